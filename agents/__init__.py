@@ -1,0 +1,3 @@
+"""Controllers that act in swarm_env."""
+
+__all__: list[str] = []
