@@ -1,0 +1,199 @@
+"""Obstacles and the skewing function, against independent geometric computations.
+
+Distances are compared with the distance to a densely sampled boundary (a k-d tree query),
+and inside/outside with matplotlib's point-in-path test or the shape's inequality.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from matplotlib.path import Path
+from scipy.spatial import cKDTree
+
+from planners import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
+from planners.occupancy import as_points, obstacle_from_dict
+
+
+def _boundary(ob, n=200_001):
+    """Densely sampled boundary of an obstacle, shape (n, 2), and an inside test."""
+    t = np.linspace(0.0, 2 * np.pi, n)
+    if isinstance(ob, Circle):
+        pts = np.asarray(ob.center) + ob.radius * np.stack([np.cos(t), np.sin(t)], 1)
+        return pts, lambda X: np.hypot(*(X - ob.center).T) < ob.radius
+    if isinstance(ob, Ellipse):
+        a, b = ob.semi_axes
+        c, s = math.cos(ob.angle), math.sin(ob.angle)
+        local = np.stack([a * np.cos(t), b * np.sin(t)], 1)
+        pts = np.asarray(ob.center) + local @ np.array([[c, s], [-s, c]])
+
+        def inside(X):
+            d = X - ob.center
+            u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+            return (u / a) ** 2 + (v / b) ** 2 < 1
+
+        return pts, inside
+    if isinstance(ob, Rectangle):
+        (x0, y0), (x1, y1) = ob.lower, ob.upper
+        V = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    else:
+        V = np.asarray(ob.vertices)
+    E = np.roll(V, -1, axis=0) - V
+    per_edge = n // len(V)
+    s = np.linspace(0, 1, per_edge, endpoint=False)
+    pts = (V[:, None, :] + s[None, :, None] * E[:, None, :]).reshape(-1, 2)
+    path = Path(V)
+    return pts, lambda X: path.contains_points(X)
+
+
+SHAPES = [
+    Circle((1.0, 2.0), 0.7),
+    Rectangle((0.0, 0.0), (2.0, 1.0)),
+    Polygon([(0, 0), (3, 0.5), (2, 2), (0.2, 1.5)]),
+    Polygon([(0, 0), (0.2, 1.5), (2, 2), (3, 0.5)]),  # clockwise: reoriented
+    Ellipse((0.5, -0.5), (2.0, 0.6), 0.4),
+    Ellipse((0.0, 0.0), (0.5, 1.5), -1.1),  # major axis along the second semi-axis
+]
+
+
+@pytest.mark.parametrize("ob", SHAPES, ids=lambda o: type(o).__name__)
+def test_signed_distance_matches_dense_boundary(ob):
+    rng = np.random.default_rng(0)
+    (x0, y0), (x1, y1) = ob.bounding_box()
+    X = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1], size=(2000, 2))
+    pts, inside = _boundary(ob)
+    dist, _ = cKDTree(pts).query(X)
+    expected = np.where(inside(X), -dist, dist)
+    got = ob.signed_distance(X)
+    # The dense boundary is a polyline; its distance errs by at most ~spacing^2 / radius.
+    np.testing.assert_allclose(got, expected, atol=2e-4)
+
+
+@pytest.mark.parametrize("ob", SHAPES, ids=lambda o: type(o).__name__)
+def test_json_round_trip(ob):
+    again = obstacle_from_dict(json.loads(json.dumps(ob.to_dict())))
+    assert again == ob
+
+
+def test_bounding_box_contains_shape():
+    for ob in SHAPES:
+        pts, _ = _boundary(ob, n=4001)
+        (x0, y0), (x1, y1) = ob.bounding_box()
+        assert pts[:, 0].min() >= x0 - 1e-9 and pts[:, 0].max() <= x1 + 1e-9
+        assert pts[:, 1].min() >= y0 - 1e-9 and pts[:, 1].max() <= y1 + 1e-9
+
+
+def test_binary_skewing_function():
+    occ = OccupancyMap([Circle((5, 5), 1.0), Rectangle((7, 0), (8, 3))], ((0, 0), (10, 10)))
+    X = np.array([[5, 5], [5, 6.5], [7.5, 1], [9, 9], [-1, 5], [5, 10.5]])
+    np.testing.assert_array_equal(occ.free_probability(X), [0, 1, 0, 1, 0, 0])
+    np.testing.assert_array_equal(occ.is_free(X), [False, True, False, True, False, False])
+
+
+def test_soft_skewing_function_is_logistic_of_distance():
+    occ = OccupancyMap([Circle((0, 0), 1.0)], ((-5, -5), (5, 5)), softness=0.2)
+    r = np.linspace(0, 4, 41)
+    X = np.stack([r, np.zeros_like(r)], 1)
+    expected = 1.0 / (1.0 + np.exp(-(r - 1.0) / 0.2))
+    np.testing.assert_allclose(occ.free_probability(X), expected, rtol=1e-12)
+
+
+def test_quadrature_integrates_free_area():
+    # Free area = box minus disc: exact value known in closed form.
+    occ = OccupancyMap([Circle((5, 5), 2.0)], ((0, 0), (10, 8)))
+    q = occ.quadrature(0.02)
+    assert q.shape == (400, 500)
+    assert q.points.shape == (400 * 500, 2)
+    np.testing.assert_allclose(q.integrate(q.free), 80 - math.pi * 4, rtol=1e-3)
+    assert occ.quadrature(0.02) is q  # cached
+
+
+def test_from_grid_reproduces_grid_and_interpolates():
+    occ = OccupancyMap([Circle((5, 5), 2.0)], ((0, 0), (10, 10)), softness=0.5)
+    q = occ.quadrature(0.1)
+    grid = OccupancyMap.from_grid(q.free.reshape(q.shape), occ.bounds)
+    np.testing.assert_allclose(grid.free_probability(q.points), q.free, atol=1e-12)
+    # Between cell centres the interpolation stays close to the smooth original.
+    X = np.random.default_rng(1).uniform(0.5, 9.5, size=(500, 2))
+    np.testing.assert_allclose(grid.free_probability(X), occ.free_probability(X), atol=5e-3)
+    # The distance transform agrees with the exact distance to within a cell or so.
+    np.testing.assert_allclose(grid.signed_distance(X), occ.signed_distance(X), atol=0.15)
+    again = OccupancyMap.from_dict(json.loads(json.dumps(grid.to_dict())))
+    np.testing.assert_allclose(again.free_probability(X), grid.free_probability(X), atol=1e-12)
+
+
+def test_occupancy_json_round_trip():
+    occ = OccupancyMap(SHAPES, ((-3, -3), (5, 5)), softness=0.1)
+    again = OccupancyMap.from_dict(json.loads(json.dumps(occ.to_dict())))
+    assert again.obstacles == occ.obstacles and again.bounds == occ.bounds
+    assert again.softness == occ.softness
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: Circle((0, 0), -1), "Circle.radius"),
+        (lambda: Circle((0, np.nan), 1), "Circle.center"),
+        (lambda: Rectangle((1, 0), (0, 1)), "Rectangle.lower"),
+        (lambda: Polygon([(0, 0), (1, 1)]), "Polygon.vertices"),
+        (lambda: Polygon([(0, 0), (2, 0), (1, 0.2), (1, 2)]), "convex"),
+        (lambda: Polygon([(0, 0), (2, 0), (0, 2), (2, 2)]), "convex"),
+        (lambda: Ellipse((0, 0), (1, 0), 0.0), "semi_axes"),
+        (lambda: Ellipse((0, 0), (1, 1), "north"), "Ellipse.angle"),
+        (lambda: OccupancyMap([], ((0, 0), (0, 1))), "bounds"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1)), softness=-1), "softness"),
+        (lambda: OccupancyMap(["tree"], ((0, 0), (1, 1))), r"obstacles\[0\]"),
+        (lambda: OccupancyMap.from_grid([[0.5, 2.0], [0, 1]], ((0, 0), (1, 1))), r"\[0, 1\]"),
+        (lambda: obstacle_from_dict({"kind": "blob"}), "unknown obstacle kind"),
+        (lambda: obstacle_from_dict({"kind": "circle", "centre": [0, 0]}), "bad fields"),
+        (lambda: OccupancyMap.from_dict({"bounds": [[0, 0], [1, 1]], "walls": 1}), "walls"),
+        (lambda: as_points([[0, 0], [np.inf, 1]]), "non-finite"),
+        (lambda: as_points(np.zeros((3, 3))), r"\(n, 2\)"),
+        (lambda: as_points("abc"), "numeric"),
+    ],
+)
+def test_bad_input_names_the_field(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+_coord = st.floats(-5, 5, allow_nan=False)
+_size = st.floats(0.1, 3, allow_nan=False)
+_shapes = st.one_of(
+    st.builds(Circle, st.tuples(_coord, _coord), _size),
+    st.builds(
+        lambda c, w, h: Rectangle(c, (c[0] + w, c[1] + h)), st.tuples(_coord, _coord), _size, _size
+    ),
+    st.builds(Ellipse, st.tuples(_coord, _coord), st.tuples(_size, _size), st.floats(-3, 3)),
+    st.builds(
+        lambda c, r, k, phase: Polygon(
+            [
+                (
+                    c[0] + r * math.cos(phase + 2 * math.pi * j / k),
+                    c[1] + r * math.sin(phase + 2 * math.pi * j / k),
+                )
+                for j in range(k)
+            ]
+        ),
+        st.tuples(_coord, _coord),
+        _size,
+        st.integers(3, 8),
+        st.floats(0, 6),
+    ),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(ob=_shapes, seed=st.integers(0, 2**32 - 1))
+def test_property_signed_distance_is_1_lipschitz_and_sign_matches_inside(ob, seed):
+    rng = np.random.default_rng(seed)
+    X = rng.uniform(-9, 9, size=(300, 2))
+    Y = X + rng.normal(scale=0.3, size=X.shape)
+    dX, dY = ob.signed_distance(X), ob.signed_distance(Y)
+    assert np.all(np.abs(dX - dY) <= np.linalg.norm(X - Y, axis=1) + 1e-9)
+    _, inside = _boundary(ob, n=20_001)
+    clear = np.abs(dX) > 1e-6
+    np.testing.assert_array_equal((dX < 0)[clear], inside(X)[clear])
