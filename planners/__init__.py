@@ -1,6 +1,7 @@
 """The mathematics: obstacles and skewing functions, the skew-normal mixture, planners."""
 
 from planners.occupancy import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
+from planners.snmm import SkewNormalMixture
 
 __all__ = [
     "Circle",
@@ -8,4 +9,5 @@ __all__ = [
     "OccupancyMap",
     "Polygon",
     "Rectangle",
+    "SkewNormalMixture",
 ]
