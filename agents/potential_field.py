@@ -1,0 +1,455 @@
+"""The paper's microscopic control: each agent descends U_MC = g_Att U_Att + g_CA U_CA.
+
+The paper (Section IV-C, eqs. for U_MC, U_Att and U_CA) steers every agent down the potential
+
+    U_MC(t) = g_Att U_Att(t) + g_CA U_CA(t),
+    U_Att(t) = ∫_W [p̂(x, t) - p(x, t)]^2 dx,
+    U_CA(t) = Σ_n (1/ρ_n - 1/ρ_0)^2 1[ρ_n <= ρ_0],
+
+with p̂ a Gaussian kernel density estimate (KDE) of the agents' positions,
+p̂(ξ) = (1/N) Σ_n K_h(ξ - x_n), K_h the isotropic Gaussian of bandwidth h, p the planned
+density at time t, and ρ_n the distance from agent n to the nearest obstacle surface or other
+agent.
+
+Gradients (derived here; the paper gives none):
+
+    ∂U_Att/∂x_n = (2/N) ∫ (p̂ - p)(ξ) K_h(ξ - x_n) (ξ - x_n) / h^2 dξ = (2/N) ∇(r * K_h)(x_n),
+
+with r = p̂ - p the residual and * a convolution (K_h is symmetric), and
+
+    ∂U_CA/∂x_n = Σ_m φ'(ρ_m) ∂ρ_m/∂x_n,   φ(ρ) = (1/ρ - 1/ρ_0)^2 1[ρ <= ρ_0],
+    φ'(ρ) = -2 (1/ρ - 1/ρ_0) / ρ^2,
+
+where ρ_m depends on x_n when n is agent m itself or agent m's nearest neighbour.
+
+Evaluation: on an even grid (the occupancy map's quadrature grid), p̂ is the agents binned by
+cloud-in-cell (bilinear) deposit and smoothed with ``scipy.ndimage.gaussian_filter``; the
+gradient field ∇(r * K_h) is a Gaussian derivative filter of the residual, interpolated
+bilinearly at the agents. The cost is a few image filters per step, independent of N, plus
+O(N log N) for the nearest neighbours: no Python loop over agents.
+
+Our readings and choices where the paper is silent (documented in :class:`PotentialFieldConfig`):
+
+- ρ_n is measured surface to surface: agent disc to tree surface (centre distance minus tree
+  radius minus agent radius), agent disc to agent disc (centre distance minus twice the
+  radius), and agent disc to the workspace walls. Below ``rho_min`` the potential continues
+  linearly (the repulsion saturates instead of diverging), so overlapping discs still get a
+  finite push apart.
+- The attraction is scaled by N (we descend N g_Att U_Att) so that a gain means the same
+  thing for 30 or 3000 agents.
+- Beyond the paper: a mean-flow term pulls an agent that is far from every planned component
+  (beyond ``flow_radius`` Mahalanobis units of the component responsible for it) back toward
+  that component's ellipse. The KDE attraction vanishes where the planned density is zero, so
+  without this term agents left behind (behind a tree, say) never rejoin. Set
+  ``flow_gain=0`` for the paper's controller alone.
+- The descent direction is a velocity in m/s; it is divided by the top speed and saturated
+  to the unit disc keeping its direction, which is the env's action space [-1, 1]^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from planners.occupancy import Circle, Obstacle, Quadrature, as_points
+
+__all__ = [
+    "PotentialFieldConfig",
+    "attraction_gradient",
+    "avoidance_gradient",
+    "avoidance_potential",
+    "kde_on_grid",
+    "mean_flow",
+    "nearest_surface",
+    "saturate",
+]
+
+
+@dataclass(frozen=True)
+class PotentialFieldConfig:
+    """Parameters of the microscopic controller, validated once.
+
+    Parameters
+    ----------
+    attraction_gain : float, >= 0
+        g_Att, the weight of the KDE attraction (per agent, after scaling U_Att by N);
+        units m^5/s, so that ``attraction_gain * N * ∂U_Att/∂x_n`` is a velocity in m/s.
+    avoidance_gain : float, >= 0
+        g_CA, the weight of the collision-avoidance potential; units m^3/s.
+    bandwidth : float, > 0
+        h, the KDE bandwidth in metres.
+    rho_0 : float, > 0
+        ρ_0, the distance (surface to surface, metres) within which the repulsion acts.
+    rho_min : float, > 0
+        Below this distance the repulsive potential continues linearly (finite force).
+        Must be smaller than ``rho_0``.
+    resolution : float, > 0
+        Largest cell size of the grid on which U_Att and its gradient are evaluated, metres.
+    flow_gain : float, >= 0
+        Our addition beyond the paper: the rate (1/s) of the pull toward the responsible
+        planned component for agents outside its ``flow_radius`` ellipse. 0 disables it.
+    flow_radius : float, > 0
+        Mahalanobis radius of the ellipse inside which the mean-flow term is zero.
+    """
+
+    attraction_gain: float = 20.0
+    avoidance_gain: float = 0.02
+    bandwidth: float = 0.5
+    rho_0: float = 0.3
+    rho_min: float = 0.02
+    resolution: float = 0.2
+    flow_gain: float = 1.0
+    flow_radius: float = 1.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            try:
+                v = float(value)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"PotentialFieldConfig.{f.name} must be a number; got {value!r}"
+                ) from exc
+            nonneg = f.name in ("attraction_gain", "avoidance_gain", "flow_gain")
+            if not math.isfinite(v) or (v < 0 if nonneg else v <= 0):
+                kind = ">= 0" if nonneg else "> 0"
+                raise ValueError(
+                    f"PotentialFieldConfig.{f.name} must be a finite number {kind}; got {value!r}"
+                )
+            object.__setattr__(self, f.name, v)
+        if self.rho_min >= self.rho_0:
+            raise ValueError(
+                f"PotentialFieldConfig.rho_min must be smaller than rho_0={self.rho_0}; "
+                f"got {self.rho_min}"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> PotentialFieldConfig:
+        """A config from a mapping; unknown keys are an error."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown PotentialFieldConfig key(s) {unknown}; known: {sorted(known)}"
+            )
+        return cls(**data)
+
+
+# -- the attraction: KDE on a grid ---------------------------------------------------------
+
+
+def _grid_coordinates(X: np.ndarray, grid: Quadrature) -> tuple[np.ndarray, np.ndarray]:
+    """Fractional (column, row) indices of points on the grid's cell centres, shape (n,)."""
+    dx, dy = grid.spacing
+    x0 = grid.points[0, 0]
+    y0 = grid.points[0, 1]
+    return (X[:, 0] - x0) / dx, (X[:, 1] - y0) / dy
+
+
+def _sigma(grid: Quadrature, bandwidth: float) -> tuple[float, float]:
+    dx, dy = grid.spacing
+    return (bandwidth / dy, bandwidth / dx)
+
+
+def kde_on_grid(positions: Any, grid: Quadrature, bandwidth: float) -> np.ndarray:
+    """The Gaussian KDE p̂(ξ) = (1/N) Σ_n K_h(ξ - x_n) on the grid's cell centres.
+
+    Agents are deposited on the four nearest cell centres with bilinear (cloud-in-cell)
+    weights and the counts are smoothed by a Gaussian of standard deviation h
+    (``scipy.ndimage.gaussian_filter``, zero outside the grid). Mass that falls off the grid
+    is lost, as it is for the integral over W.
+
+    Parameters
+    ----------
+    positions : array-like, shape (N, 2)
+        Agent positions x_n.
+    grid : Quadrature
+        The even grid (``OccupancyMap.quadrature(resolution)``).
+    bandwidth : float
+        h, metres.
+
+    Returns
+    -------
+    ndarray, shape grid.shape = (ny, nx)
+        p̂ at the cell centres, in 1/m^2.
+    """
+    X = as_points(positions, "positions")
+    ny, nx = grid.shape
+    u, v = _grid_coordinates(X, grid)
+    i0 = np.floor(u).astype(np.int64)
+    j0 = np.floor(v).astype(np.int64)
+    fu = u - i0
+    fv = v - j0
+    counts = np.zeros(ny * nx)
+    for di, wu in ((0, 1.0 - fu), (1, fu)):
+        for dj, wv in ((0, 1.0 - fv), (1, fv)):
+            ii = i0 + di
+            jj = j0 + dj
+            ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+            counts += np.bincount(jj[ok] * nx + ii[ok], weights=(wu * wv)[ok], minlength=ny * nx)
+    density = counts.reshape(ny, nx) / (X.shape[0] * grid.cell_area)
+    return ndimage.gaussian_filter(density, _sigma(grid, bandwidth), mode="constant")
+
+
+def attraction_gradient(
+    positions: Any, planned: np.ndarray, grid: Quadrature, bandwidth: float
+) -> tuple[np.ndarray, float]:
+    """∂U_Att/∂x_n for all agents, and U_Att itself.
+
+    Implements ∂U_Att/∂x_n = (2/N) ∇(r * K_h)(x_n), r = p̂ - p, with
+    U_Att = ∫_W (p̂ - p)^2 dx (the paper's attractive potential).
+
+    Parameters
+    ----------
+    positions : array-like, shape (N, 2)
+        Agent positions.
+    planned : ndarray, shape grid.shape = (ny, nx)
+        The planned density p at the grid's cell centres (0 inside obstacles), 1/m^2.
+    grid : Quadrature
+        The even grid.
+    bandwidth : float
+        KDE bandwidth h, metres.
+
+    Returns
+    -------
+    gradient : ndarray, shape (N, 2)
+        ∂U_Att/∂x_n, in 1/m^3.
+    potential : float
+        U_Att, in 1/m^2.
+    """
+    X = as_points(positions, "positions")
+    planned = np.asarray(planned, dtype=np.float64)
+    if planned.shape != grid.shape:
+        raise ValueError(f"planned must have the grid's shape {grid.shape}; got {planned.shape}")
+    if not np.isfinite(planned).all():
+        raise ValueError("planned holds NaN or infinite values")
+    sigma = _sigma(grid, bandwidth)
+    residual = kde_on_grid(X, grid, bandwidth) - planned
+    potential = float(np.sum(residual**2) * grid.cell_area)
+    dx, dy = grid.spacing
+    gx = ndimage.gaussian_filter(residual, sigma, order=(0, 1), mode="constant") / dx
+    gy = ndimage.gaussian_filter(residual, sigma, order=(1, 0), mode="constant") / dy
+    u, v = _grid_coordinates(X, grid)
+    coords = np.stack([v, u])
+    grad = np.empty_like(X)
+    grad[:, 0] = ndimage.map_coordinates(gx, coords, order=1, mode="constant", cval=0.0)
+    grad[:, 1] = ndimage.map_coordinates(gy, coords, order=1, mode="constant", cval=0.0)
+    return grad * (2.0 / X.shape[0]), potential
+
+
+# -- collision avoidance -------------------------------------------------------------------
+
+
+def _split_obstacles(obstacles: Any) -> tuple[np.ndarray, np.ndarray, list[Obstacle]]:
+    circles = [ob for ob in obstacles if isinstance(ob, Circle)]
+    others = [ob for ob in obstacles if not isinstance(ob, Circle)]
+    for i, ob in enumerate(others):
+        if not isinstance(ob, Obstacle):
+            raise ValueError(f"obstacles[{i}] must be a planners obstacle; got {ob!r}")
+    centers = np.array([c.center for c in circles], dtype=np.float64).reshape(-1, 2)
+    radii = np.array([c.radius for c in circles], dtype=np.float64)
+    return centers, radii, others
+
+
+def nearest_surface(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ρ_n, its gradient in x_n and the nearest agent (or -1), surface to surface.
+
+    ρ_n = min( min_trees (|x_n - c| - R - r), min_m≠n (|x_n - x_m| - 2 r), walls - r ),
+    r the agent radius. Circles are handled in closed form; other obstacle shapes through
+    their signed distance with a central-difference gradient (step 1e-5 m).
+
+    Parameters
+    ----------
+    positions : array-like, shape (N, 2)
+    obstacles : sequence of planners obstacles (trees)
+    bounds : ((x_min, y_min), (x_max, y_max)) or None
+        The walls; None for no walls.
+    agent_radius : float, >= 0
+
+    Returns
+    -------
+    rho : ndarray, shape (N,)
+        Distance to the nearest surface, metres (negative when overlapping).
+    grad : ndarray, shape (N, 2)
+        ∂ρ_n/∂x_n, a unit vector pointing away from the nearest surface.
+    neighbour : ndarray of int, shape (N,)
+        Index m of the nearest agent when that agent is the nearest surface, else -1;
+        then ∂ρ_n/∂x_m = -grad[n].
+    """
+    X = as_points(positions, "positions")
+    n = X.shape[0]
+    r = float(agent_radius)
+    if not (math.isfinite(r) and r >= 0):
+        raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
+    rho = np.full(n, np.inf)
+    grad = np.zeros((n, 2))
+    neighbour = np.full(n, -1, dtype=np.int64)
+
+    def take(candidate: np.ndarray, direction: np.ndarray, who: np.ndarray | None) -> None:
+        better = candidate < rho
+        rho[better] = candidate[better]
+        grad[better] = direction[better]
+        neighbour[better] = -1 if who is None else who[better]
+
+    centers, radii, others = _split_obstacles(obstacles)
+    if centers.shape[0]:
+        diff = X[:, None, :] - centers[None, :, :]
+        dist = np.sqrt(np.einsum("ntd,ntd->nt", diff, diff))
+        k = np.argmin(dist - radii[None, :], axis=1)
+        rows = np.arange(n)
+        d = dist[rows, k]
+        unit = diff[rows, k] / np.maximum(d, 1e-12)[:, None]
+        take(d - radii[k] - r, unit, None)
+    h = 1e-5
+    for ob in others:
+        sd = ob.signed_distance(X)
+        ex, ey = np.array([h, 0.0]), np.array([0.0, h])
+        gx = (ob.signed_distance(X + ex) - ob.signed_distance(X - ex)) / (2 * h)
+        gy = (ob.signed_distance(X + ey) - ob.signed_distance(X - ey)) / (2 * h)
+        take(sd - r, np.stack([gx, gy], axis=1), None)
+    if bounds is not None:
+        (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
+        walls = np.stack([X[:, 0] - x0, x1 - X[:, 0], X[:, 1] - y0, y1 - X[:, 1]], axis=1)
+        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        k = np.argmin(walls, axis=1)
+        take(walls[np.arange(n), k] - r, normals[k], None)
+    if n > 1:
+        dist, idx = cKDTree(X).query(X, k=2)
+        m = idx[:, 1]
+        diff = X - X[m]
+        d = dist[:, 1]
+        unit = diff / np.maximum(d, 1e-12)[:, None]
+        take(d - 2 * r, unit, m)
+    return rho, grad, neighbour
+
+
+def _phi(rho: np.ndarray, rho_0: float, rho_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """φ(ρ) = (1/ρ - 1/ρ_0)^2 1[ρ <= ρ_0], continued linearly below rho_min; and φ'(ρ)."""
+    rc = np.maximum(rho, rho_min)
+    inside = rho <= rho_0
+    core = np.where(inside, 1.0 / rc - 1.0 / rho_0, 0.0)
+    value = core**2
+    slope = -2.0 * core / rc**2
+    value = np.where(rho < rho_min, value + slope * (rho - rho_min), value)
+    return value, slope
+
+
+def avoidance_potential(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    rho_0: float,
+    rho_min: float,
+) -> float:
+    """U_CA = Σ_n (1/ρ_n - 1/ρ_0)^2 1[ρ_n <= ρ_0] (the paper's collision-avoidance term).
+
+    Below ``rho_min`` each term continues linearly in ρ (see module notes).
+
+    Returns
+    -------
+    float
+        U_CA, in 1/m^2.
+    """
+    rho, _, _ = nearest_surface(positions, obstacles, bounds, agent_radius)
+    return float(np.sum(_phi(rho, rho_0, rho_min)[0]))
+
+
+def avoidance_gradient(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    rho_0: float,
+    rho_min: float,
+) -> np.ndarray:
+    """∂U_CA/∂x_n = Σ_m φ'(ρ_m) ∂ρ_m/∂x_n, including the neighbours whose nearest is n.
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+        The gradient, in 1/m^3.
+    """
+    X = as_points(positions, "positions")
+    rho, grad_rho, neighbour = nearest_surface(X, obstacles, bounds, agent_radius)
+    _, slope = _phi(rho, rho_0, rho_min)
+    own = slope[:, None] * grad_rho
+    out = own.copy()
+    pair = (neighbour >= 0) & (slope != 0)
+    if pair.any():
+        np.add.at(out, neighbour[pair], -own[pair])
+    return out
+
+
+# -- our addition: the mean flow toward the planned components ----------------------------
+
+
+def mean_flow(
+    positions: Any,
+    weights: Any,
+    means: Any,
+    covariances: Any,
+    radius: float,
+) -> np.ndarray:
+    """A pull toward the responsible planned component, zero inside its ``radius`` ellipse.
+
+    With γ_ni the responsibility of Gaussian component i for agent n (weights w_i, means
+    μ_i, covariances Σ_i of the planned mixture) and d_ni = ||x_n - μ_i||_{Σ_i^-1} the
+    Mahalanobis distance, the flow is
+
+        v_n = -Σ_i γ_ni (x_n - μ_i) max(0, 1 - radius / d_ni),
+
+    which moves an agent straight to the boundary of the ellipse d = radius and is zero
+    inside. This term is not in the paper (see the module notes).
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+        A displacement in metres; multiplied by ``flow_gain`` (1/s) it is a velocity.
+    """
+    from planners.gaussian import log_gaussian
+
+    X = as_points(positions, "positions")
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
+    cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
+    logp = log_gaussian(X, mu, cov) + np.log(np.maximum(w, 1e-300))[None, :]
+    logp -= logp.max(axis=1, keepdims=True)
+    gamma = np.exp(logp)
+    gamma /= gamma.sum(axis=1, keepdims=True)
+    diff = X[:, None, :] - mu[None, :, :]
+    prec = np.linalg.inv(cov)
+    d = np.sqrt(np.maximum(np.einsum("nki,kij,nkj->nk", diff, prec, diff), 0.0))
+    scale = np.maximum(0.0, 1.0 - radius / np.maximum(d, 1e-12))
+    return -np.einsum("nk,nkd->nd", gamma * scale, diff)
+
+
+def saturate(velocity: Any, max_speed: float) -> np.ndarray:
+    """Commands in the unit disc: velocity / max_speed, shrunk to norm 1 keeping direction.
+
+    Parameters
+    ----------
+    velocity : array-like, shape (N, 2)
+        Desired velocities, m/s.
+    max_speed : float, > 0
+        The agents' top speed, m/s.
+
+    Returns
+    -------
+    ndarray of float32, shape (N, 2)
+        Commands with norm at most 1 (so inside the action box [-1, 1]^2).
+    """
+    v = np.asarray(velocity, dtype=np.float64) / float(max_speed)
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    v = v / np.maximum(norm, 1.0)
+    return np.clip(v, -1.0, 1.0).astype(np.float32)

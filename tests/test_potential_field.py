@@ -1,0 +1,169 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from agents.potential_field import (
+    PotentialFieldConfig,
+    attraction_gradient,
+    avoidance_gradient,
+    avoidance_potential,
+    kde_on_grid,
+    mean_flow,
+    nearest_surface,
+    saturate,
+)
+from planners import Circle, OccupancyMap, Rectangle
+
+BOUNDS = ((0.0, 0.0), (10.0, 8.0))
+H = 0.5
+
+
+@pytest.fixture(scope="module")
+def grid():
+    return OccupancyMap([Circle((5.0, 5.0), 1.0)], bounds=BOUNDS).quadrature(0.1)
+
+
+def _planned(grid):
+    P = grid.points
+    p = np.exp(-0.5 * np.sum((P - [6.0, 4.0]) ** 2, axis=1)) / (2 * np.pi) * grid.free
+    return p.reshape(grid.shape)
+
+
+def _direct_kde(grid, X, h):
+    """Independent: exact Gaussian kernels summed at every grid point."""
+    d2 = np.sum((grid.points[:, None, :] - X[None, :, :]) ** 2, axis=-1)
+    return np.exp(-0.5 * d2 / h**2).sum(axis=1) / (2 * np.pi * h * h * X.shape[0])
+
+
+def _direct_u_att(grid, X, planned, h):
+    """U_Att = ∫ (p̂ - p)^2 as a plain grid sum of exact kernels (no binning, no filters)."""
+    return np.sum((_direct_kde(grid, X, h) - planned.ravel()) ** 2) * grid.cell_area
+
+
+def test_kde_matches_exact_kernels_and_integrates_to_one(grid):
+    X = np.random.default_rng(10).normal([4.0, 4.0], [0.8, 0.6], size=(50, 2))
+    fast = kde_on_grid(X, grid, H).ravel()
+    exact = _direct_kde(grid, X, H)
+    assert np.sum(fast) * grid.cell_area == pytest.approx(1.0, abs=1e-3)
+    assert np.max(np.abs(fast - exact)) < 0.02 * exact.max()
+
+
+def test_attraction_gradient_matches_finite_differences(grid):
+    rng = np.random.default_rng(11)
+    X = rng.normal([4.0, 4.0], [0.8, 0.6], size=(20, 2))
+    planned = _planned(grid)
+    grad, potential = attraction_gradient(X, planned, grid, H)
+    assert potential == pytest.approx(_direct_u_att(grid, X, planned, H), rel=0.01)
+    eps = 1e-4
+    fd = np.zeros_like(X)
+    for n in range(X.shape[0]):
+        for k in range(2):
+            Xp, Xm = X.copy(), X.copy()
+            Xp[n, k] += eps
+            Xm[n, k] -= eps
+            fd[n, k] = (
+                _direct_u_att(grid, Xp, planned, H) - _direct_u_att(grid, Xm, planned, H)
+            ) / (2 * eps)
+    assert np.linalg.norm(grad - fd) < 0.02 * np.linalg.norm(fd)
+    # and the descent direction agrees agent by agent
+    cos = np.sum(grad * fd, axis=1) / (np.linalg.norm(grad, axis=1) * np.linalg.norm(fd, axis=1))
+    assert cos.min() > 0.99
+
+
+def test_attraction_pulls_a_lone_agent_toward_the_planned_mass(grid):
+    planned = _planned(grid)  # mass around (6, 4)
+    grad, _ = attraction_gradient(np.array([[5.0, 4.0]]), planned, grid, H)
+    assert -grad[0, 0] > 0  # descent moves it in +x
+
+
+OBSTACLES = [Circle((5.0, 5.0), 1.0), Circle((2.0, 2.0), 0.5), Rectangle((7.0, 1.0), (8.0, 2.0))]
+
+
+def _crowd(seed, n=300):
+    return np.random.default_rng(seed).uniform([0.3, 0.3], [9.7, 7.7], size=(n, 2))
+
+
+def test_nearest_surface_matches_brute_force():
+    X = _crowd(12)
+    r = 0.05
+    rho, grad, _ = nearest_surface(X, OBSTACLES, BOUNDS, r)
+    trees = np.min([ob.signed_distance(X) for ob in OBSTACLES], axis=0) - r
+    pair = np.linalg.norm(X[:, None] - X[None], axis=-1) + np.diag(np.full(len(X), np.inf))
+    walls = np.min([X[:, 0], 10 - X[:, 0], X[:, 1], 8 - X[:, 1]], axis=0) - r
+    expected = np.minimum(np.minimum(trees, pair.min(axis=1) - 2 * r), walls)
+    np.testing.assert_allclose(rho, expected, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(grad, axis=1), 1.0, atol=1e-6)
+
+
+def test_avoidance_gradient_matches_finite_differences():
+    X = _crowd(13)
+    args = (OBSTACLES, BOUNDS, 0.05, 0.3, 0.02)
+    grad = avoidance_gradient(X, *args)
+    eps = 1e-6
+    fd = np.zeros_like(X)
+    for n in range(X.shape[0]):
+        for k in range(2):
+            Xp, Xm = X.copy(), X.copy()
+            Xp[n, k] += eps
+            Xm[n, k] -= eps
+            fd[n, k] = (avoidance_potential(Xp, *args) - avoidance_potential(Xm, *args)) / (2 * eps)
+    assert np.count_nonzero(fd) > 100  # many agents are within rho_0 of something
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-3)
+
+
+def test_avoidance_is_finite_and_pushes_apart_when_discs_overlap():
+    X = np.array([[5.0, 2.0], [5.05, 2.0]])  # 0.05 apart, radius 0.05: overlapping
+    grad = avoidance_gradient(X, [], None, 0.05, 0.3, 0.02)
+    assert np.isfinite(grad).all()
+    assert -grad[0, 0] < 0 < -grad[1, 0]
+
+
+def test_mean_flow_closed_form():
+    mean = np.array([[3.0, 2.0]])
+    cov = np.array([[[4.0, 0.0], [0.0, 1.0]]])
+    X = np.array([[3.0 + 2.0, 2.0], [3.0 + 10.0, 2.0], [3.0, 2.0 + 5.0]])
+    v = mean_flow(X, [1.0], mean, cov, radius=1.5)
+    assert np.allclose(v[0], 0.0)  # Mahalanobis distance 1 < 1.5
+    np.testing.assert_allclose(v[1], [-10.0 * (1 - 1.5 / 5.0), 0.0])
+    np.testing.assert_allclose(v[2], [0.0, -5.0 * (1 - 1.5 / 5.0)])
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(-50, 50), st.floats(-50, 50)), min_size=1, max_size=20),
+    st.floats(0.1, 5.0),
+)
+def test_saturate_keeps_direction_and_bounds_norm(vs, speed):
+    v = np.array(vs, dtype=np.float64)
+    a = saturate(v, speed).astype(np.float64)
+    assert np.all(np.linalg.norm(a, axis=1) <= 1.0 + 1e-6)
+    scaled = v / speed
+    small = np.linalg.norm(scaled, axis=1) <= 1.0
+    np.testing.assert_allclose(a[small], scaled[small], atol=1e-6)
+    big = ~small
+    cross = a[big, 0] * scaled[big, 1] - a[big, 1] * scaled[big, 0]
+    np.testing.assert_allclose(cross, 0.0, atol=1e-4 * (1 + np.abs(scaled[big]).max(initial=0)))
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(ValueError, match="bandwidth"):
+        PotentialFieldConfig(bandwidth=0.0)
+    with pytest.raises(ValueError, match="attraction_gain"):
+        PotentialFieldConfig(attraction_gain=-1.0)
+    with pytest.raises(ValueError, match="rho_min"):
+        PotentialFieldConfig(rho_0=0.1, rho_min=0.2)
+    with pytest.raises(ValueError, match="flow_gain"):
+        PotentialFieldConfig(flow_gain="fast")
+    with pytest.raises(ValueError, match="gain_att"):
+        PotentialFieldConfig.from_dict({"gain_att": 1.0})
+    assert PotentialFieldConfig.from_dict({"rho_0": 0.5}).rho_0 == 0.5
+
+
+def test_bad_positions_and_planned(grid):
+    with pytest.raises(ValueError, match="positions"):
+        attraction_gradient(np.array([[np.nan, 1.0]]), _planned(grid), grid, H)
+    with pytest.raises(ValueError, match="shape"):
+        attraction_gradient(np.zeros((3, 2)) + 4, np.zeros((5, 5)), grid, H)
+    with pytest.raises(ValueError, match="agent_radius"):
+        nearest_surface(np.zeros((3, 2)), [], None, -1.0)
