@@ -1,0 +1,633 @@
+"""Forest layouts: the workspace, its trees, the swarm's start mixture and its goal.
+
+The paper's Experiment B moves 300 agents through two forests whose figures are lost, so
+the layouts here are ours (DESIGN.md, "Our choices where the paper is silent"):
+
+- the workspace is ``[0, 30] x [0, 20]`` m with walls;
+- the start is a 2-component BRF-SN mixture on the left, means ``(4, 7)`` and ``(4, 13)``;
+- the goal is one BRF-SN component on the right, mean ``(26, 10)``;
+- Forest-I (:func:`forest_i`): 14 trees of radius 1 m, staggered in four columns across
+  ``x in [10, 20]``;
+- Forest-II (:func:`forest_ii`): 50 trees of radius 0.4 m placed at random with a fixed seed
+  in ``x in [9, 21]``, at least :data:`FOREST_II_MIN_GAP` apart;
+- :func:`random_forest` builds other layouts from a seed.
+
+A :class:`Forest` checks on construction that its layout is possible: every tree lies
+inside the workspace, no tree touches the start or goal region (the 2-sigma ellipse of a
+component, see :func:`component_region`), and some passage wider than an agent joins every
+start component to every goal component (see :func:`passage_exists`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from planners.occupancy import Circle, Ellipse, OccupancyMap
+from planners.snmm import SkewNormalMixture
+
+__all__ = [
+    "AGENT_RADIUS",
+    "FOREST_II_MIN_GAP",
+    "FOREST_II_SEED",
+    "GOAL_COVARIANCE",
+    "GOAL_MEAN",
+    "PASSAGE_RESOLUTION",
+    "QUADRATURE_RESOLUTION",
+    "REGION_SIGMAS",
+    "START_COVARIANCES",
+    "START_MEANS",
+    "START_WEIGHTS",
+    "WORKSPACE",
+    "Forest",
+    "component_region",
+    "forest_i",
+    "forest_ii",
+    "load",
+    "passage_exists",
+    "random_forest",
+]
+
+Bounds = tuple[tuple[float, float], tuple[float, float]]
+
+#: The workspace ((x_min, y_min), (x_max, y_max)) in metres.
+WORKSPACE: Bounds = ((0.0, 0.0), (30.0, 20.0))
+#: Radius of an agent's disc, metres (DESIGN.md).
+AGENT_RADIUS = 0.05
+#: Weights of the start mixture's two components.
+START_WEIGHTS = (0.5, 0.5)
+#: Means of the start mixture's components, metres.
+START_MEANS = ((4.0, 7.0), (4.0, 13.0))
+#: Covariances of the start mixture's components, m^2.
+START_COVARIANCES = (((1.0, 0.0), (0.0, 1.5)), ((1.0, 0.0), (0.0, 1.5)))
+#: Mean of the goal component, metres.
+GOAL_MEAN = (26.0, 10.0)
+#: Covariance of the goal component, m^2.
+GOAL_COVARIANCE = ((1.0, 0.0), (0.0, 2.0))
+#: A component's region is its ellipse of this many standard deviations (Mahalanobis radius).
+REGION_SIGMAS = 2.0
+#: Grid spacing (m) of the quadrature on which the start and goal mixtures are normalised.
+QUADRATURE_RESOLUTION = 0.1
+#: Grid spacing (m) of the passage check; passages must be wider than 2 r + this.
+PASSAGE_RESOLUTION = 0.05
+
+#: Forest-I: x of the four tree columns, metres.
+FOREST_I_COLUMNS = (11.0, 13.0 + 2.0 / 3.0, 16.0 + 1.0 / 3.0, 19.0)
+#: Forest-I: y of the trees in the columns with four trees and in those with three.
+FOREST_I_ROWS = ((2.5, 7.5, 12.5, 17.5), (5.0, 10.0, 15.0))
+#: Forest-I: tree radius, metres.
+FOREST_I_RADIUS = 1.0
+
+#: Forest-II: number of trees, their radius (m), the x range of their centres (m).
+FOREST_II_TREES = 50
+FOREST_II_RADIUS = 0.4
+FOREST_II_X_RANGE = (9.0, 21.0)
+#: Forest-II: the seed of its layout.
+FOREST_II_SEED = 2
+#: Forest-II: smallest gap between two tree surfaces, or a tree and a wall, metres.
+FOREST_II_MIN_GAP = 0.5
+
+_MAX_ATTEMPTS_PER_TREE = 500
+_CANDIDATE_BATCH = 1024
+
+
+def component_region(mean: Any, covariance: Any, sigmas: float = REGION_SIGMAS) -> Ellipse:
+    """The ellipse ``(x - mu)^T Sigma^-1 (x - mu) <= sigmas^2`` of one component.
+
+    Parameters
+    ----------
+    mean : (2,) array-like
+    covariance : (2, 2) array-like, positive definite
+    sigmas : float
+        Mahalanobis radius.
+
+    Returns
+    -------
+    Ellipse
+        Semi-axes ``sigmas * sqrt(eigenvalues)`` along the eigenvectors of Sigma.
+    """
+    C = np.asarray(covariance, dtype=np.float64)
+    eigenvalues, eigenvectors = np.linalg.eigh(C)
+    angle = math.atan2(eigenvectors[1, 0], eigenvectors[0, 0])
+    return Ellipse(
+        center=tuple(np.asarray(mean, dtype=np.float64)),
+        semi_axes=tuple(sigmas * np.sqrt(eigenvalues)),
+        angle=angle,
+    )
+
+
+def _clearance_grid(
+    trees: tuple[Circle, ...], bounds: Bounds, resolution: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distance from grid cell centres to the nearest tree surface or wall, (ny, nx)."""
+    (x0, y0), (x1, y1) = bounds
+    nx = max(2, math.ceil((x1 - x0) / resolution))
+    ny = max(2, math.ceil((y1 - y0) / resolution))
+    xs = x0 + (x1 - x0) / nx * (np.arange(nx) + 0.5)
+    ys = y0 + (y1 - y0) / ny * (np.arange(ny) + 0.5)
+    gx, gy = np.meshgrid(xs, ys)
+    clearance = np.minimum.reduce([gx - x0, x1 - gx, gy - y0, y1 - gy])
+    for tree in trees:
+        d = np.hypot(gx - tree.center[0], gy - tree.center[1]) - tree.radius
+        np.minimum(clearance, d, out=clearance)
+    return clearance, xs, ys
+
+
+def passage_exists(
+    trees: tuple[Circle, ...],
+    bounds: Bounds,
+    sources: Any,
+    targets: Any,
+    agent_radius: float = AGENT_RADIUS,
+    resolution: float = PASSAGE_RESOLUTION,
+) -> bool:
+    """Whether a disc of ``agent_radius`` can move from every source to every target.
+
+    The workspace is cut into cells of side at most ``resolution``; a cell is passable if
+    its centre is farther than ``agent_radius + resolution / 2`` from every tree surface
+    and wall. Two 4-adjacent passable cells are joined by a segment each point of which is
+    within ``resolution / 2`` of a passable centre, so a disc of ``agent_radius`` moving
+    along it touches nothing. Connected passable regions come from a flood fill
+    (``scipy.ndimage.label``). The test is sufficient, not necessary: it may reject a
+    passage only ``resolution`` wider than an agent's diameter.
+
+    Parameters
+    ----------
+    trees : tuple of Circle
+    bounds : ((x_min, y_min), (x_max, y_max))
+    sources, targets : array-like, shape (n, 2)
+        Points to be joined (for a forest: the start and goal means).
+    agent_radius : float
+    resolution : float
+
+    Returns
+    -------
+    bool
+    """
+    clearance, xs, ys = _clearance_grid(trees, bounds, resolution)
+    passable = clearance > agent_radius + 0.5 * max(xs[1] - xs[0], ys[1] - ys[0])
+    labels, _ = ndimage.label(passable)  # 4-connectivity
+
+    (x0, y0), _ = bounds
+    dx, dy = xs[1] - xs[0], ys[1] - ys[0]
+
+    def label_of(point: np.ndarray) -> int:
+        """The label of the passable cell nearest the point among the 3 x 3 around it."""
+        i = int(np.clip((point[1] - y0) // dy, 0, ys.size - 1))
+        j = int(np.clip((point[0] - x0) // dx, 0, xs.size - 1))
+        for di in (0, -1, 1):
+            for dj in (0, -1, 1):
+                ii, jj = i + di, j + dj
+                if 0 <= ii < ys.size and 0 <= jj < xs.size and labels[ii, jj]:
+                    return int(labels[ii, jj])
+        return 0
+
+    src = [label_of(p) for p in np.asarray(sources, dtype=np.float64).reshape(-1, 2)]
+    dst = [label_of(p) for p in np.asarray(targets, dtype=np.float64).reshape(-1, 2)]
+    return all(s and s == d for s in src for d in dst)
+
+
+def _mixture_parameters(model: SkewNormalMixture, name: str) -> dict[str, list]:
+    return {
+        "weights": np.asarray(model.weights_, dtype=np.float64).tolist(),
+        "means": np.asarray(model.means_, dtype=np.float64).tolist(),
+        "covariances": np.asarray(model.covariances_, dtype=np.float64).tolist(),
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class Forest:
+    """A workspace with trees, the swarm's start mixture and its goal.
+
+    Build one with :meth:`from_parameters` (or :func:`forest_i`, :func:`forest_ii`,
+    :func:`random_forest`, :func:`load`); the mixtures then share the trees' occupancy map.
+
+    Parameters
+    ----------
+    bounds : ((x_min, y_min), (x_max, y_max))
+        The walled workspace, metres.
+    trees : tuple of Circle
+        The trees, each wholly inside the workspace.
+    start : SkewNormalMixture
+        The swarm's initial distribution, on the map ``OccupancyMap(trees, bounds)``.
+    goal : SkewNormalMixture
+        The target distribution (the paper's single BRF-SN), on the same map.
+    name : str
+        A label for figures and tables.
+    agent_radius : float
+        The agent radius for which the passage check was made, metres.
+
+    Raises
+    ------
+    ValueError
+        If a tree leaves the workspace, a tree overlaps the region of a start or goal
+        component (its 2-sigma ellipse), a component's mean lies outside the workspace, the
+        mixtures are not on this forest's map, or no passage wider than an agent joins
+        every start mean to every goal mean.
+    """
+
+    bounds: Bounds
+    trees: tuple[Circle, ...]
+    start: SkewNormalMixture
+    goal: SkewNormalMixture
+    name: str = "forest"
+    agent_radius: float = AGENT_RADIUS
+
+    def __post_init__(self) -> None:
+        occupancy = OccupancyMap(tuple(self.trees), self.bounds)  # validates bounds, trees
+        object.__setattr__(self, "bounds", occupancy.bounds)
+        object.__setattr__(self, "trees", occupancy.obstacles)
+        if not isinstance(self.name, str):
+            raise ValueError(f"Forest.name must be a string; got {self.name!r}")
+        radius = float(self.agent_radius) if _is_number(self.agent_radius) else float("nan")
+        if not (math.isfinite(radius) and radius > 0):
+            raise ValueError(f"Forest.agent_radius must be a positive number; got {radius!r}")
+        object.__setattr__(self, "agent_radius", radius)
+        (x0, y0), (x1, y1) = self.bounds
+        for i, tree in enumerate(self.trees):
+            if not isinstance(tree, Circle):
+                raise ValueError(f"Forest.trees[{i}] must be a planners.Circle; got {tree!r}")
+            (lx, ly), (hx, hy) = tree.bounding_box()
+            if lx < x0 or ly < y0 or hx > x1 or hy > y1:
+                raise ValueError(
+                    f"Forest.trees[{i}] (center {tree.center}, radius {tree.radius}) reaches "
+                    f"outside the workspace {self.bounds}"
+                )
+        for role in ("start", "goal"):
+            model = getattr(self, role)
+            if not isinstance(model, SkewNormalMixture):
+                raise ValueError(
+                    f"Forest.{role} must be a planners.SkewNormalMixture; got {model!r}"
+                )
+            occ = model.occupancy
+            if tuple(occ.obstacles) != self.trees or tuple(occ.bounds) != self.bounds:
+                raise ValueError(
+                    f"Forest.{role} must be defined on this forest's occupancy map "
+                    "(its trees and bounds); build forests with Forest.from_parameters"
+                )
+            means = np.asarray(model.means_, dtype=np.float64)
+            covs = np.asarray(model.covariances_, dtype=np.float64)
+            for k, (mean, cov) in enumerate(zip(means, covs, strict=True)):
+                if not occupancy.in_bounds(mean)[0]:
+                    raise ValueError(
+                        f"Forest.{role} component {k} has its mean {mean.tolist()} outside "
+                        f"the workspace {self.bounds}"
+                    )
+                region = component_region(mean, cov)
+                if not self.trees:
+                    continue
+                centers = np.array([t.center for t in self.trees])
+                radii = np.array([t.radius for t in self.trees])
+                hits = np.flatnonzero(region.signed_distance(centers) < radii)
+                if hits.size:
+                    t = self.trees[hits[0]]
+                    raise ValueError(
+                        f"Forest.trees[{hits[0]}] (center {t.center}, radius {t.radius}) "
+                        f"overlaps the {role} region: the {REGION_SIGMAS:g}-sigma ellipse of "
+                        f"{role} component {k} (mean {mean.tolist()}); {hits.size} tree(s) "
+                        "overlap it"
+                    )
+        if not passage_exists(self.trees, self.bounds, self.start.means_, self.goal.means_, radius):
+            raise ValueError(
+                f"Forest {self.name!r}: no passage wider than an agent (radius {radius} m, "
+                f"grid {PASSAGE_RESOLUTION} m) joins every start mean to every goal mean"
+            )
+
+    # -- construction -------------------------------------------------------------------
+
+    @classmethod
+    def from_parameters(
+        cls,
+        *,
+        trees: Any,
+        start_means: Any = START_MEANS,
+        start_covariances: Any = START_COVARIANCES,
+        start_weights: Any = START_WEIGHTS,
+        goal_means: Any = (GOAL_MEAN,),
+        goal_covariances: Any = (GOAL_COVARIANCE,),
+        goal_weights: Any = (1.0,),
+        bounds: Any = WORKSPACE,
+        name: str = "forest",
+        agent_radius: float = AGENT_RADIUS,
+    ) -> Forest:
+        """A forest whose start and goal mixtures live on the trees' occupancy map.
+
+        Parameters
+        ----------
+        trees : sequence of Circle
+        start_means : array-like, shape (K, 2)
+        start_covariances : array-like, shape (K, 2, 2)
+        start_weights : array-like, shape (K,)
+        goal_means : array-like, shape (K_goal, 2)
+        goal_covariances : array-like, shape (K_goal, 2, 2)
+        goal_weights : array-like, shape (K_goal,)
+        bounds : ((x_min, y_min), (x_max, y_max))
+        name : str
+        agent_radius : float
+
+        Returns
+        -------
+        Forest
+        """
+        trees = tuple(trees)
+        for i, tree in enumerate(trees):
+            if not isinstance(tree, Circle):
+                raise ValueError(f"trees[{i}] must be a planners.Circle; got {tree!r}")
+        occupancy = OccupancyMap(trees, bounds)
+        start = SkewNormalMixture.from_parameters(
+            start_weights,
+            start_means,
+            start_covariances,
+            occupancy=occupancy,
+            resolution=QUADRATURE_RESOLUTION,
+        )
+        goal = SkewNormalMixture.from_parameters(
+            goal_weights,
+            goal_means,
+            goal_covariances,
+            occupancy=occupancy,
+            resolution=QUADRATURE_RESOLUTION,
+        )
+        return cls(
+            bounds=occupancy.bounds,
+            trees=trees,
+            start=start,
+            goal=goal,
+            name=name,
+            agent_radius=agent_radius,
+        )
+
+    # -- queries ------------------------------------------------------------------------
+
+    @property
+    def occupancy(self) -> OccupancyMap:
+        """The trees' occupancy map (binary skewing function), shared by start and goal."""
+        return self.start.occupancy
+
+    @property
+    def tree_centers(self) -> np.ndarray:
+        """Tree centres, shape (n_trees, 2)."""
+        return np.array([t.center for t in self.trees], dtype=np.float64).reshape(-1, 2)
+
+    @property
+    def tree_radii(self) -> np.ndarray:
+        """Tree radii, shape (n_trees,)."""
+        return np.array([t.radius for t in self.trees], dtype=np.float64)
+
+    # -- serialisation ------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description; :meth:`from_dict` reads it back."""
+        return {
+            "name": self.name,
+            "bounds": [list(self.bounds[0]), list(self.bounds[1])],
+            "agent_radius": self.agent_radius,
+            "trees": [t.to_dict() for t in self.trees],
+            "start": _mixture_parameters(self.start, "start"),
+            "goal": _mixture_parameters(self.goal, "goal"),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Forest:
+        """Read the dictionary written by :meth:`to_dict`.
+
+        Raises
+        ------
+        ValueError
+            On missing or unknown keys, trees that are not circles, or an impossible layout.
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f"a forest must be a JSON object; got {type(data).__name__}")
+        required = {"bounds", "trees", "start", "goal"}
+        known = required | {"name", "agent_radius"}
+        missing, unknown = required - set(data), set(data) - known
+        if missing:
+            raise ValueError(f"a forest needs the keys {sorted(missing)}")
+        if unknown:
+            raise ValueError(f"unknown forest keys {sorted(unknown)}; expected {sorted(known)}")
+        if not isinstance(data["trees"], list):
+            raise ValueError(f"forest 'trees' must be a list; got {data['trees']!r}")
+        trees = []
+        for i, t in enumerate(data["trees"]):
+            if not isinstance(t, dict) or t.get("kind") != "circle":
+                raise ValueError(f"forest trees[{i}] must be a circle object; got {t!r}")
+            fields = {k: v for k, v in t.items() if k != "kind"}
+            if set(fields) != {"center", "radius"}:
+                raise ValueError(
+                    f"forest trees[{i}] needs exactly 'center' and 'radius'; got {sorted(fields)}"
+                )
+            trees.append(Circle(**fields))
+        mixtures = {}
+        for role in ("start", "goal"):
+            m = data[role]
+            if not isinstance(m, dict) or set(m) != {"weights", "means", "covariances"}:
+                raise ValueError(
+                    f"forest '{role}' must be an object with exactly 'weights', 'means' and "
+                    f"'covariances'; got {m!r}"
+                )
+            mixtures[role] = m
+        return cls.from_parameters(
+            trees=trees,
+            start_means=mixtures["start"]["means"],
+            start_covariances=mixtures["start"]["covariances"],
+            start_weights=mixtures["start"]["weights"],
+            goal_means=mixtures["goal"]["means"],
+            goal_covariances=mixtures["goal"]["covariances"],
+            goal_weights=mixtures["goal"]["weights"],
+            bounds=data["bounds"],
+            name=data.get("name", "forest"),
+            agent_radius=data.get("agent_radius", AGENT_RADIUS),
+        )
+
+    def save(self, path: str | Path) -> None:
+        """Write the layout to ``path`` as JSON."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Forest:
+        """Read a layout written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            If the file is not valid JSON or not a possible forest.
+        """
+        return load(path)
+
+
+def _is_number(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return not isinstance(value, bool)
+
+
+def load(path: str | Path) -> Forest:
+    """Read a forest layout written by :meth:`Forest.save`.
+
+    Raises
+    ------
+    ValueError
+        If the file cannot be read, is not valid JSON, or is not a possible forest.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"cannot read forest file {str(path)!r}: {exc}") from exc
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"forest file {str(path)!r} is not valid JSON: {exc}") from exc
+    return Forest.from_dict(data)
+
+
+def forest_i() -> Forest:
+    """Forest-I: 14 trees of radius 1 m in four staggered columns across x in [10, 20].
+
+    Columns at :data:`FOREST_I_COLUMNS` alternate four trees (y = 2.5, 7.5, 12.5, 17.5)
+    and three (y = 5, 10, 15): straight gaps of 3 m within a column, diagonal gaps of about
+    1.66 m between columns.
+    """
+    trees = []
+    for c, x in enumerate(FOREST_I_COLUMNS):
+        for y in FOREST_I_ROWS[c % 2]:
+            trees.append(Circle((x, y), FOREST_I_RADIUS))
+    return Forest.from_parameters(trees=trees, name="forest-i")
+
+
+def _place_trees(
+    rng: np.random.Generator,
+    n_trees: int,
+    radius: float,
+    x_range: tuple[float, float],
+    bounds: Bounds,
+    min_gap: float,
+    keep_out: list[Ellipse],
+) -> list[Circle]:
+    """Rejection sampling of tree centres, uniform in the x range and the workspace height."""
+    (_, y0), (_, y1) = bounds
+    lo = np.array([x_range[0], y0 + radius + min_gap])
+    hi = np.array([x_range[1], y1 - radius - min_gap])
+    if np.any(hi <= lo):
+        raise ValueError(
+            f"trees of radius {radius} with gap {min_gap} do not fit in x {x_range}, y ({y0}, {y1})"
+        )
+    budget = _MAX_ATTEMPTS_PER_TREE * max(n_trees, 1)
+    centers = np.empty((0, 2))
+    attempts = 0
+    while centers.shape[0] < n_trees:
+        if attempts >= budget:
+            raise ValueError(
+                f"could not place {n_trees} trees of radius {radius} with gaps of at least "
+                f"{min_gap} m in x {x_range} after {attempts} attempts (placed "
+                f"{centers.shape[0]}); use fewer or smaller trees or a smaller gap"
+            )
+        batch = rng.uniform(lo, hi, size=(_CANDIDATE_BATCH, 2))
+        attempts += _CANDIDATE_BATCH
+        clear = np.ones(_CANDIDATE_BATCH, dtype=bool)
+        for region in keep_out:
+            clear &= region.signed_distance(batch) >= radius
+        # Candidates are accepted in the order drawn, so the layout depends only on the seed.
+        for c in batch[clear]:
+            if centers.shape[0] == n_trees:
+                break
+            d2 = np.sum((centers - c) ** 2, axis=1)
+            if np.all(d2 >= (2 * radius + min_gap) ** 2):
+                centers = np.vstack([centers, c])
+    return [Circle((float(x), float(y)), radius) for x, y in centers]
+
+
+def random_forest(
+    n_trees: int,
+    radius: float,
+    seed: int,
+    *,
+    x_range: tuple[float, float] = FOREST_II_X_RANGE,
+    min_gap: float = FOREST_II_MIN_GAP,
+    bounds: Any = WORKSPACE,
+    name: str | None = None,
+    agent_radius: float = AGENT_RADIUS,
+) -> Forest:
+    """A forest of ``n_trees`` trees of one radius placed at random from ``seed``.
+
+    Centres are uniform in ``x_range`` times the workspace height (keeping ``min_gap`` from
+    the walls), rejected when closer than ``2 radius + min_gap`` to another centre or when
+    the tree would touch a start or goal region. The start and goal are the defaults.
+
+    Parameters
+    ----------
+    n_trees : int, >= 0
+    radius : float, > 0
+        Tree radius, metres.
+    seed : int
+        Seed of ``numpy.random.default_rng``.
+    x_range : (float, float)
+        Range of the tree centres' x, metres.
+    min_gap : float, >= 0
+        Smallest gap between tree surfaces and between a tree and a wall, metres. A gap
+        wider than an agent's diameter leaves passages.
+    bounds : ((x_min, y_min), (x_max, y_max))
+    name : str, optional
+        Defaults to ``"random-{seed}"``.
+    agent_radius : float
+
+    Returns
+    -------
+    Forest
+
+    Raises
+    ------
+    ValueError
+        On bad arguments, or when the trees cannot be placed.
+    """
+    if isinstance(n_trees, bool) or not isinstance(n_trees, int | np.integer) or n_trees < 0:
+        raise ValueError(f"n_trees must be an integer >= 0; got {n_trees!r}")
+    if not _is_number(radius) or not (math.isfinite(float(radius)) and float(radius) > 0):
+        raise ValueError(f"radius must be a positive number; got {radius!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ValueError(f"seed must be an integer; got {seed!r}")
+    if not _is_number(min_gap) or not (math.isfinite(float(min_gap)) and float(min_gap) >= 0):
+        raise ValueError(f"min_gap must be a number >= 0; got {min_gap!r}")
+    try:
+        xr = tuple(float(v) for v in x_range)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"x_range must be two numbers (low, high); got {x_range!r}") from exc
+    if len(xr) != 2 or not xr[0] < xr[1]:
+        raise ValueError(f"x_range must be two numbers with low < high; got {x_range!r}")
+    occupancy = OccupancyMap((), bounds)
+    keep_out = [component_region(m, c) for m, c in zip(START_MEANS, START_COVARIANCES, strict=True)]
+    keep_out.append(component_region(GOAL_MEAN, GOAL_COVARIANCE))
+    rng = np.random.default_rng(int(seed))
+    trees = _place_trees(
+        rng, int(n_trees), float(radius), xr, occupancy.bounds, float(min_gap), keep_out
+    )
+    return Forest.from_parameters(
+        trees=trees,
+        bounds=occupancy.bounds,
+        name=name if name is not None else f"random-{seed}",
+        agent_radius=agent_radius,
+    )
+
+
+def forest_ii() -> Forest:
+    """Forest-II: 50 trees of radius 0.4 m at random (seed :data:`FOREST_II_SEED`).
+
+    Centres in x in [9, 21] with gaps of at least :data:`FOREST_II_MIN_GAP` m between tree
+    surfaces, ten times an agent's diameter.
+    """
+    return random_forest(
+        FOREST_II_TREES,
+        FOREST_II_RADIUS,
+        FOREST_II_SEED,
+        x_range=FOREST_II_X_RANGE,
+        min_gap=FOREST_II_MIN_GAP,
+        name="forest-ii",
+    )
