@@ -60,12 +60,15 @@ from planners.occupancy import Circle, Obstacle, Quadrature, as_points
 
 __all__ = [
     "PotentialFieldConfig",
+    "PotentialFieldController",
     "attraction_gradient",
     "avoidance_gradient",
     "avoidance_potential",
     "kde_on_grid",
     "mean_flow",
     "nearest_surface",
+    "planned_density_on_grid",
+    "safety_filter",
     "saturate",
 ]
 
@@ -95,16 +98,22 @@ class PotentialFieldConfig:
         planned component for agents outside its ``flow_radius`` ellipse. 0 disables it.
     flow_radius : float, > 0
         Mahalanobis radius of the ellipse inside which the mean-flow term is zero.
+    safety_margin : float, > 0
+        Our addition beyond the paper: a safety filter. After saturation, the velocity
+        component toward the nearest tree or wall is cut so that one control period at that
+        velocity leaves at least this clearance (metres): inward speed <= (ρ - margin) / dt.
+        Tangential motion is kept, so agents slide around trees instead of into them.
     """
 
-    attraction_gain: float = 20.0
-    avoidance_gain: float = 0.02
+    attraction_gain: float = 50.0
+    avoidance_gain: float = 2e-4
     bandwidth: float = 0.5
-    rho_0: float = 0.3
-    rho_min: float = 0.02
+    rho_0: float = 0.15
+    rho_min: float = 0.01
     resolution: float = 0.2
     flow_gain: float = 1.0
-    flow_radius: float = 1.5
+    flow_radius: float = 2.5
+    safety_margin: float = 0.02
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -261,6 +270,7 @@ def nearest_surface(
     obstacles: Any,
     bounds: Any,
     agent_radius: float,
+    agents: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ρ_n, its gradient in x_n and the nearest agent (or -1), surface to surface.
 
@@ -275,6 +285,8 @@ def nearest_surface(
     bounds : ((x_min, y_min), (x_max, y_max)) or None
         The walls; None for no walls.
     agent_radius : float, >= 0
+    agents : bool, default True
+        Whether other agents count as surfaces (False: trees and walls only).
 
     Returns
     -------
@@ -323,7 +335,7 @@ def nearest_surface(
         normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
         k = np.argmin(walls, axis=1)
         take(walls[np.arange(n), k] - r, normals[k], None)
-    if n > 1:
+    if agents and n > 1:
         dist, idx = cKDTree(X).query(X, k=2)
         m = idx[:, 1]
         diff = X - X[m]
@@ -434,6 +446,48 @@ def mean_flow(
     return -np.einsum("nk,nkd->nd", gamma * scale, diff)
 
 
+def safety_filter(
+    velocity: Any,
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    dt: float,
+    margin: float,
+) -> np.ndarray:
+    """Cut the velocity toward the nearest tree or wall so one period keeps ``margin``.
+
+    With ρ_n the clearance to the nearest tree or wall and n̂_n the unit normal pointing
+    away from it, the inward speed s_n = -v_n · n̂_n is limited to max(0, ρ_n - margin) / dt
+    by adding the excess along n̂_n; tangential motion is unchanged, so |v| never grows.
+    This filter is our addition, not the paper's.
+
+    Parameters
+    ----------
+    velocity : array-like, shape (N, 2)
+        Velocities, m/s.
+    positions : array-like, shape (N, 2)
+    obstacles, bounds, agent_radius
+        As for :func:`nearest_surface`.
+    dt : float, > 0
+        Control period, seconds.
+    margin : float, >= 0
+        Clearance to keep, metres.
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+    """
+    v = np.array(velocity, dtype=np.float64)
+    rho, normal, _ = nearest_surface(positions, obstacles, bounds, agent_radius, agents=False)
+    if not np.isfinite(rho).any():
+        return v
+    inward = -np.sum(v * normal, axis=1)
+    allowed = np.maximum(rho - margin, 0.0) / dt
+    excess = np.where(np.isfinite(rho), np.maximum(inward - allowed, 0.0), 0.0)
+    return v + excess[:, None] * normal
+
+
 def saturate(velocity: Any, max_speed: float) -> np.ndarray:
     """Commands in the unit disc: velocity / max_speed, shrunk to norm 1 keeping direction.
 
@@ -453,3 +507,163 @@ def saturate(velocity: Any, max_speed: float) -> np.ndarray:
     norm = np.linalg.norm(v, axis=1, keepdims=True)
     v = v / np.maximum(norm, 1.0)
     return np.clip(v, -1.0, 1.0).astype(np.float32)
+
+
+# -- the controller ------------------------------------------------------------------------
+
+
+def _log_gaussian_2d(X: np.ndarray, means: Any, covariances: Any) -> np.ndarray:
+    """The log density log φ(x_n | μ_k, Σ_k) of 2-D Gaussians in closed form, shape (n, K).
+
+    A loop over the K components (not over points); faster than a batched einsum for the
+    many grid points the controller evaluates each step.
+    """
+    mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
+    cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
+    out = np.empty((X.shape[0], mu.shape[0]))
+    for k in range(mu.shape[0]):
+        (a, b), (_, c) = cov[k]
+        det = a * c - b * b
+        if not det > 0:
+            raise ValueError(f"covariances[{k}] is not positive definite: {cov[k].tolist()}")
+        dx = X[:, 0] - mu[k, 0]
+        dy = X[:, 1] - mu[k, 1]
+        quad = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
+        out[:, k] = -0.5 * quad - math.log(2.0 * math.pi) - 0.5 * math.log(det)
+    return out
+
+
+def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
+    """The planned density p at the grid's cell centres, shape grid.shape (0 in trees).
+
+    Parameters
+    ----------
+    reference : SkewNormalMixture
+        The planned density now (anything with ``score_samples(X)`` returning log p).
+    grid : Quadrature
+
+    Returns
+    -------
+    ndarray, shape (ny, nx)
+    """
+    if all(hasattr(reference, a) for a in ("weights_", "means_", "covariances_")) and hasattr(
+        reference, "log_normalizers_"
+    ):
+        # p = Q Σ_i w_i φ_i / c_i (the BRF-SNMM), with Q cached on the grid: no signed
+        # distances per step.
+        w = np.asarray(reference.weights_, dtype=np.float64)
+        log_terms = _log_gaussian_2d(grid.points, reference.means_, reference.covariances_)
+        log_terms += np.log(w)[None, :] - np.asarray(reference.log_normalizers_)[None, :]
+        top = log_terms.max(axis=1, keepdims=True)
+        p = np.exp(top[:, 0]) * np.exp(log_terms - top).sum(axis=1) * grid.free
+        return p.reshape(grid.shape)
+    logp = np.asarray(reference.score_samples(grid.points), dtype=np.float64)
+    if logp.shape != (grid.points.shape[0],) or np.isnan(logp).any():
+        raise ValueError(
+            "reference.score_samples must return one finite or -inf log density per grid "
+            f"point; got shape {logp.shape}"
+        )
+    return np.exp(logp).reshape(grid.shape)
+
+
+class PotentialFieldController:
+    """The microscopic controller on a known map: positions and a planned density in, commands out.
+
+    Parameters
+    ----------
+    obstacles : sequence of planners obstacles
+        The trees.
+    bounds : ((x_min, y_min), (x_max, y_max))
+        The walled workspace; its quadrature grid carries U_Att.
+    agent_radius : float, >= 0
+        Radius of an agent's disc, metres.
+    max_speed : float, > 0
+        Top speed, m/s: a descent velocity of this size is a command of norm 1.
+    control_period : float, > 0
+        Seconds between commands (for the safety filter).
+    config : PotentialFieldConfig, optional
+    occupancy : OccupancyMap, optional
+        The map whose quadrature grid to use; built from ``obstacles`` and ``bounds`` if
+        omitted.
+    """
+
+    def __init__(
+        self,
+        obstacles: Any,
+        bounds: Any,
+        agent_radius: float,
+        max_speed: float,
+        control_period: float,
+        config: PotentialFieldConfig | None = None,
+        occupancy: Any = None,
+    ) -> None:
+        from planners.occupancy import OccupancyMap
+
+        self.config = PotentialFieldConfig() if config is None else config
+        if not isinstance(self.config, PotentialFieldConfig):
+            raise ValueError(f"config must be a PotentialFieldConfig; got {config!r}")
+        self.obstacles = tuple(obstacles)
+        self.occupancy = OccupancyMap(self.obstacles, bounds) if occupancy is None else occupancy
+        self.bounds = self.occupancy.bounds
+        r = float(agent_radius)
+        if not (math.isfinite(r) and r >= 0):
+            raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
+        self.agent_radius = r
+        s = float(max_speed)
+        if not (math.isfinite(s) and s > 0):
+            raise ValueError(f"max_speed must be a positive number; got {max_speed!r}")
+        self.max_speed = s
+        dt = float(control_period)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"control_period must be a positive number; got {control_period!r}")
+        self.control_period = dt
+        self.grid = self.occupancy.quadrature(self.config.resolution)
+
+    def velocities(self, positions: Any, reference: Any) -> np.ndarray:
+        """The descent velocity of every agent, before saturation, shape (N, 2), m/s.
+
+        v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n (see the module notes).
+        """
+        c = self.config
+        X = as_points(positions, "positions")
+        v = np.zeros_like(X)
+        if c.attraction_gain > 0:
+            planned = planned_density_on_grid(reference, self.grid)
+            grad, _ = attraction_gradient(X, planned, self.grid, c.bandwidth)
+            v -= c.attraction_gain * X.shape[0] * grad
+        if c.avoidance_gain > 0:
+            repulsion = -c.avoidance_gain * avoidance_gradient(
+                X, self.obstacles, self.bounds, self.agent_radius, c.rho_0, c.rho_min
+            )
+            # Step limit: within one control period the repulsion may carry an agent at
+            # most back to ρ_0 (half the gap to a neighbour moving the other way), so the
+            # discrete-time descent does not overshoot and oscillate.
+            rho, _, _ = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius)
+            cap = np.maximum(c.rho_0 - rho, 0.0) / (2.0 * self.control_period)
+            norm = np.linalg.norm(repulsion, axis=1)
+            repulsion *= (np.minimum(norm, cap) / np.maximum(norm, 1e-300))[:, None]
+            v += repulsion
+        if c.flow_gain > 0:
+            v += c.flow_gain * mean_flow(
+                X, reference.weights_, reference.means_, reference.covariances_, c.flow_radius
+            )
+        return v
+
+    def commands(self, positions: Any, reference: Any) -> np.ndarray:
+        """Actions in [-1, 1]^2, shape (N, 2) float32.
+
+        The descent velocity is saturated at top speed keeping its direction, passed
+        through :func:`safety_filter`, and divided by the top speed.
+        """
+        X = as_points(positions, "positions")
+        v = saturate(self.velocities(X, reference), self.max_speed) * self.max_speed
+        v = safety_filter(
+            v,
+            X,
+            self.obstacles,
+            self.bounds,
+            self.agent_radius,
+            self.control_period,
+            self.config.safety_margin,
+        )
+        return saturate(v, self.max_speed)

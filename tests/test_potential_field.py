@@ -167,3 +167,29 @@ def test_bad_positions_and_planned(grid):
         attraction_gradient(np.zeros((3, 2)) + 4, np.zeros((5, 5)), grid, H)
     with pytest.raises(ValueError, match="agent_radius"):
         nearest_surface(np.zeros((3, 2)), [], None, -1.0)
+
+
+def test_planned_density_on_grid_matches_score_samples():
+    from agents.potential_field import planned_density_on_grid
+    from swarm_env.forests import forest_i
+
+    forest = forest_i()
+    grid = forest.occupancy.quadrature(0.2)
+    fast = planned_density_on_grid(forest.start, grid)
+    exact = np.exp(forest.start.score_samples(grid.points)).reshape(grid.shape)
+    np.testing.assert_allclose(fast, exact, rtol=1e-10, atol=1e-300)
+    assert np.all(fast[~forest.occupancy.is_free(grid.points).reshape(grid.shape)] == 0)
+
+
+def test_safety_filter_cuts_only_the_inward_speed():
+    from agents.potential_field import safety_filter
+
+    tree = [Circle((5.0, 5.0), 1.0)]
+    X = np.array([[3.9, 5.0], [3.9, 5.0], [2.0, 2.0]])  # clearance 0.05 to the tree
+    v = np.array([[1.0, 0.0], [1.0, 1.0], [1.0, 0.0]])
+    out = safety_filter(v, X, tree, None, 0.05, 0.1, 0.02)
+    # inward speed limited to (0.05 - 0.02) / 0.1 = 0.3 m/s, tangential part kept
+    np.testing.assert_allclose(out[0], [0.3, 0.0], atol=1e-12)
+    np.testing.assert_allclose(out[1], [0.3, 1.0], atol=1e-12)
+    np.testing.assert_allclose(out[2], v[2])  # far away: unchanged
+    assert np.all(np.linalg.norm(out, axis=1) <= np.linalg.norm(v, axis=1) + 1e-12)
