@@ -21,6 +21,8 @@ by covariances Σ_i or by ``L_i``, the lower-triangular Cholesky factor of the p
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 from scipy.special import logsumexp
 
@@ -57,28 +59,52 @@ def log_gaussian_cholesky(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarra
     -------
     ndarray, shape (n, K)
     """
+    return _log_gaussian_kn(X, means, prec_chol).T
+
+
+def _log_gaussian_kn(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarray) -> np.ndarray:
+    """As :func:`log_gaussian_cholesky` but shape (K, n)."""
     d = X.shape[1]
     log_det = np.sum(np.log(np.abs(np.diagonal(prec_chol, axis1=1, axis2=2))), axis=1)
-    # z[n, k, i] = sum_j (x_n - mu_k)_j L_k[j, i]  =  (L_k^T (x_n - mu_k))_i
-    z = np.einsum("nj,kji->nki", X, prec_chol) - np.einsum("kj,kji->ki", means, prec_chol)[None]
-    return -0.5 * d * _LOG_2PI + log_det[None, :] - 0.5 * np.sum(z * z, axis=2)
+    # z[k, n] = L_k^T (x_n - mu_k), computed as (x_n - mu_k)^T L_k
+    z = np.matmul(X[None, :, :] - means[:, None, :], prec_chol)  # (K, n, d)
+    return (-0.5 * d * _LOG_2PI + log_det)[:, None] - 0.5 * np.einsum("kni,kni->kn", z, z)
+
+
+def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
+    """Log-sum-exp: log Σ_j exp(a[k, j]) for each row of a finite (K, m) array."""
+    top = a.max(axis=1)
+    return top + np.log(np.sum(np.exp(a - top[:, None]), axis=1))
+
+
+_NODE_CACHE: dict[int, tuple[weakref.ref, np.ndarray, np.ndarray]] = {}
 
 
 def _free_nodes(quadrature: Quadrature) -> tuple[np.ndarray, np.ndarray]:
-    """The grid nodes with Q > 0 and log(Q ΔxΔy) there: shapes (m, 2) and (m,)."""
+    """The grid nodes with Q > 0 and log(Q ΔxΔy) there: shapes (m, 2) and (m,); cached."""
+    key = id(quadrature)
+    hit = _NODE_CACHE.get(key)
+    if hit is not None and hit[0]() is quadrature:
+        return hit[1], hit[2]
     keep = quadrature.free > 0.0
-    return quadrature.points[keep], np.log(quadrature.free[keep] * quadrature.cell_area)
+    nodes = np.ascontiguousarray(quadrature.points[keep])
+    log_qa = np.log(quadrature.free[keep] * quadrature.cell_area)
+    if len(_NODE_CACHE) > 64:
+        for k in [k for k, v in _NODE_CACHE.items() if v[0]() is None]:
+            del _NODE_CACHE[k]
+    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_qa)
+    return nodes, log_qa
 
 
 def _grid_log_weights(
     quadrature: Quadrature, means: np.ndarray, prec_chol: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Free nodes, log(φ_i(ξ_j) Q(ξ_j) ΔxΔy) of shape (m, K), and log c_i of shape (K,)."""
+    """Free nodes (m, 2), log(φ_i(ξ_j) Q(ξ_j) ΔxΔy) of shape (K, m), and log c_i (K,)."""
     nodes, log_qa = _free_nodes(quadrature)
     if nodes.shape[0] == 0:
         raise ValueError("the workspace has no free cell (Q = 0 on every grid node)")
-    log_w = log_gaussian_cholesky(nodes, means, prec_chol) + log_qa[:, None]
-    return nodes, log_w, logsumexp(log_w, axis=0)
+    log_w = _log_gaussian_kn(nodes, means, prec_chol) + log_qa[None, :]
+    return nodes, log_w, _logsumexp_rows(log_w)
 
 
 def log_normalizers(
@@ -134,10 +160,10 @@ def truncated_moments(
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
     nodes, log_w, log_c = _grid_log_weights(quadrature, means, prec_chol)
-    w = np.exp(log_w - log_c[None, :])  # (m, K), columns sum to 1
-    mean = w.T @ nodes  # (K, 2)
-    diff = nodes[:, None, :] - means[None, :, :]  # (m, K, 2)
-    scatter = np.einsum("mk,mki,mkj->kij", w, diff, diff)
+    w = np.exp(log_w - log_c[:, None])  # (K, m), rows sum to 1
+    mean = w @ nodes  # (K, 2)
+    diff = nodes[None, :, :] - means[:, None, :]  # (K, m, 2)
+    scatter = np.matmul(np.swapaxes(diff * w[:, :, None], 1, 2), diff)  # (K, 2, 2)
     return log_c, mean, scatter
 
 
@@ -248,6 +274,22 @@ def responsibilities(
     return log_prob, resp
 
 
+def _data_moments(
+    X: np.ndarray, resp: np.ndarray, means: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """N_i = Σ_n γ_ni, μ̂_i and Σ̂_i(μ_i) = Σ_n γ_ni (x_n - μ_i)(x_n - μ_i)^T / N_i.
+
+    Shapes (K,), (K, 2), (K, 2, 2); components with N_i = 0 get μ̂_i = 0 and Σ̂_i = 0.
+    """
+    Nk = resp.sum(axis=0)
+    safe = np.maximum(Nk, 1e-300)
+    mu_hat = (resp.T @ X) / safe[:, None]
+    diff = X[None, :, :] - means[:, None, :]  # (K, n, 2)
+    weighted = diff * resp.T[:, :, None]
+    sigma_hat = np.matmul(np.swapaxes(weighted, 1, 2), diff) / safe[:, None, None]
+    return Nk, mu_hat, sigma_hat
+
+
 def m_step_gradients(
     X: np.ndarray,
     resp: np.ndarray,
@@ -282,11 +324,7 @@ def m_step_gradients(
     grad_prec_chol : ndarray, shape (K, 2, 2), lower triangular
     """
     log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
-    Nk = resp.sum(axis=0)  # (K,)
-    safe = np.maximum(Nk, 1e-300)
-    mu_hat = (resp.T @ X) / safe[:, None]  # (K, 2)
-    diff = X[:, None, :] - means[None, :, :]  # (n, K, 2)
-    sigma_hat = np.einsum("nk,nki,nkj->kij", resp, diff, diff) / safe[:, None, None]
+    Nk, mu_hat, sigma_hat = _data_moments(X, resp, means)
     precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
     grad_means = Nk[:, None] * np.einsum("kij,kj->ki", precision, t_mean - mu_hat)
     grad_L = -Nk[:, None, None] * ((t_scatter - sigma_hat) @ prec_chol)
@@ -332,11 +370,7 @@ def nll_gradients(
     log_mix = logsumexp(joint, axis=1)
     nll = -float(np.sum(log_mix + log_q))
     resp = np.exp(joint - log_mix[:, None])
-    Nk = resp.sum(axis=0)
-    safe = np.maximum(Nk, 1e-300)
-    mu_hat = (resp.T @ X) / safe[:, None]
-    diff = X[:, None, :] - means[None, :, :]
-    sigma_hat = np.einsum("nk,nki,nkj->kij", resp, diff, diff) / safe[:, None, None]
+    Nk, mu_hat, sigma_hat = _data_moments(X, resp, means)
     precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
     grad_means = Nk[:, None] * np.einsum("kij,kj->ki", precision, t_mean - mu_hat)
     grad_L = np.tril(-Nk[:, None, None] * ((t_scatter - sigma_hat) @ prec_chol))

@@ -7,10 +7,19 @@
 
 from __future__ import annotations
 
+import json
 import math
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import minimize
+from sklearn.base import BaseEstimator, DensityMixin
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from sklearn.utils.validation import check_is_fitted
+from tqdm.auto import tqdm
 
 from planners import brfsn
 from planners.gaussian import check_covariances, precision_cholesky
@@ -19,8 +28,13 @@ from planners.occupancy import OccupancyMap, as_points
 __all__ = [
     "MIN_FREE_MASS",
     "CoarseGridWarning",
+    "ConvergenceWarning",
     "SkewNormalMixture",
 ]
+
+#: The JSON format tag written by :meth:`SkewNormalMixture.save`.
+JSON_FORMAT = "snmm-swarm/SkewNormalMixture"
+JSON_VERSION = 1
 
 #: A component whose free mass c_i = E_φ[Q] falls below this is treated as lost inside
 #: the obstacles: its density is not defined to any useful accuracy on the grid and it can
@@ -52,7 +66,7 @@ def _check_resolution(resolution: Any) -> float:
     return r
 
 
-def _check_weights(weights: Any, name: str = "weights") -> np.ndarray:
+def _check_weights(weights: Any, name: str = "weights", *, normalise: bool = True) -> np.ndarray:
     try:
         w = np.asarray(weights, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -63,7 +77,7 @@ def _check_weights(weights: Any, name: str = "weights") -> np.ndarray:
         raise ValueError(f"{name} must be finite and positive; got {w.tolist()}")
     if abs(w.sum() - 1.0) > 1e-6:
         raise ValueError(f"{name} must sum to 1; got sum {w.sum():.8g} for {w.tolist()}")
-    return w / w.sum()
+    return w / w.sum() if normalise else w
 
 
 def _check_means(means: Any, n_components: int, name: str = "means") -> np.ndarray:
@@ -78,8 +92,32 @@ def _check_means(means: Any, n_components: int, name: str = "means") -> np.ndarr
     return m
 
 
-class SkewNormalMixture:
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+def _check_float(value: Any, name: str, *, positive: bool) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number; got {value!r}") from exc
+    if not math.isfinite(v) or v < 0 or (positive and v == 0):
+        kind = "positive" if positive else "non-negative"
+        raise ValueError(f"{name} must be a {kind} finite number; got {value!r}")
+    return v
+
+
+_SOLVERS = ("lbfgs", "em")
+
+
+class SkewNormalMixture(DensityMixin, BaseEstimator):
     """A mixture of BRF-SN distributions: Gaussians skewed by the probability of being free.
+
+    ``p(x) = Σ_i ω_i φ(x | μ_i, Σ_i) Q(x) / c_i`` (the paper's BRF-SNMM), fitted by maximum
+    likelihood. Every integral is a sum over the even grid of
+    ``occupancy.quadrature(resolution)``.
 
     Parameters
     ----------
@@ -88,7 +126,38 @@ class SkewNormalMixture:
     occupancy : OccupancyMap
         The workspace and its skewing function Q(x).
     resolution : float, default 0.1
-        Largest cell size of the even quadrature grid used for every integral.
+        Largest cell size of the even quadrature grid (the paper's Δx, Δy). A
+        :class:`CoarseGridWarning` says when it is too coarse for a component.
+    solver : {"lbfgs", "em"}, default "lbfgs"
+        ``"em"`` is the paper's Algorithm 1: EM whose M-step is gradient descent on μ_i and
+        L_i (Σ_i^-1 = L_i L_i^T) with fixed learning rates, ``inner_iter`` steps per E-step.
+        ``"lbfgs"`` minimises the same negative log-likelihood with scipy's L-BFGS-B on the
+        analytic gradient, over softmax weight logits, the means and the Cholesky factors of
+        the precisions (log diagonal); it needs far fewer grid passes.
+    max_iter : int, default 200
+        Outer iterations: E-steps (``"em"``, the paper's L_1) or L-BFGS iterations.
+    tol : float, default 1e-6
+        Convergence threshold on the change of the mean negative log-likelihood per
+        iteration (``"em"``); for ``"lbfgs"``, scipy's ``ftol`` (the relative reduction of
+        the mean negative log-likelihood in an iteration) is ``tol / 1000``, so that it
+        stops no earlier than Algorithm 1 would.
+    n_init : int, default 1
+        Number of starts (each from scikit-learn's GaussianMixture with its own seed); the
+        best fit is kept.
+    reg_covar : float, default 1e-6
+        Added to the diagonal of the covariances of the initial Gaussian mixture.
+    inner_iter : int, default 10
+        Gradient steps per M-step for ``"em"`` (the paper's L_2).
+    learning_rate_mean : float, default 0.2
+        λ_μ for ``"em"``, applied to the per-sample objective J̃ / N (the paper's λ_μ is
+        this divided by N): μ_i <- μ_i - λ_μ ω_i Σ_i^-1 (E_fi[X] - μ̂_i).
+    learning_rate_precision : float, default 0.1
+        λ_L for ``"em"``, applied likewise: L_i <- L_i + λ_L ω_i (E_fi[(X-μ_i)(X-μ_i)^T] -
+        Σ̂_i(μ_i)) L_i.
+    random_state : None, int or numpy.random.Generator
+        Seeds the initial Gaussian mixtures.
+    verbose : bool, default False
+        Show a progress bar.
 
     Attributes
     ----------
@@ -102,6 +171,23 @@ class SkewNormalMixture:
         L_i, lower triangular, Σ_i^-1 = L_i L_i^T.
     log_normalizers_ : ndarray, shape (K,)
         log c_i on the quadrature grid.
+    converged_ : bool
+    n_iter_ : int
+        Iterations of the best start.
+    lower_bound_ : float
+        Mean log-likelihood of the training data at the best start's end.
+
+    Examples
+    --------
+    >>> from planners import OccupancyMap, Rectangle, SkewNormalMixture
+    >>> occ = OccupancyMap([Rectangle((9.5, 5), (12, 14))], bounds=((4, 2), (15, 17)))
+    >>> truth = SkewNormalMixture.from_parameters(
+    ...     [0.5, 0.5], [[9, 12], [9, 7]],
+    ...     [[[1, 0.3], [0.3, 0.7]], [[1, -0.3], [-0.3, 0.7]]], occupancy=occ)
+    >>> X, _ = truth.sample(300, random_state=0)
+    >>> model = SkewNormalMixture(2, occupancy=occ, random_state=0).fit(X)
+    >>> model.weights_.shape
+    (2,)
     """
 
     def __init__(
@@ -110,10 +196,30 @@ class SkewNormalMixture:
         *,
         occupancy: OccupancyMap,
         resolution: float = 0.1,
+        solver: str = "lbfgs",
+        max_iter: int = 200,
+        tol: float = 1e-6,
+        n_init: int = 1,
+        reg_covar: float = 1e-6,
+        inner_iter: int = 10,
+        learning_rate_mean: float = 0.2,
+        learning_rate_precision: float = 0.1,
+        random_state: Any = None,
+        verbose: bool = False,
     ) -> None:
         self.n_components = n_components
         self.occupancy = occupancy
         self.resolution = resolution
+        self.solver = solver
+        self.max_iter = max_iter
+        self.tol = tol
+        self.n_init = n_init
+        self.reg_covar = reg_covar
+        self.inner_iter = inner_iter
+        self.learning_rate_mean = learning_rate_mean
+        self.learning_rate_precision = learning_rate_precision
+        self.random_state = random_state
+        self.verbose = verbose
 
     # -- construction -------------------------------------------------------------------
 
@@ -133,14 +239,14 @@ class SkewNormalMixture:
         Parameters
         ----------
         weights : array-like, shape (K,)
-            Positive, summing to 1.
+            Positive, summing to 1 (to within 1e-6; renormalised).
         means : array-like, shape (K, 2)
         covariances : array-like, shape (K, 2, 2)
             Symmetric positive definite.
         occupancy : OccupancyMap
         resolution : float, default 0.1
         **kwargs
-            Further constructor arguments (used when the model is later refitted).
+            Further constructor arguments (used if the model is later refitted).
 
         Returns
         -------
@@ -153,15 +259,34 @@ class SkewNormalMixture:
             :data:`MIN_FREE_MASS` (it lies inside the obstacles or outside the workspace).
         """
         w = _check_weights(weights)
+        return cls._from_checked(w, means, covariances, occupancy, resolution, kwargs)
+
+    @classmethod
+    def _from_checked(cls, w, means, covariances, occupancy, resolution, kwargs):
         model = cls(n_components=w.shape[0], occupancy=occupancy, resolution=resolution, **kwargs)
-        _check_occupancy(occupancy)
-        _check_resolution(resolution)
+        model._check_hyperparameters()
         m = _check_means(means, w.shape[0])
         C = check_covariances(covariances, w.shape[0])
         if C.shape[1] != 2:
             raise ValueError(f"covariances must have shape (K, 2, 2); got {C.shape}")
         model._set_parameters(w, m, C)
+        model.converged_ = True
+        model.n_iter_ = 0
         return model
+
+    def _check_hyperparameters(self) -> None:
+        _check_int(self.n_components, "n_components", 1)
+        _check_occupancy(self.occupancy)
+        _check_resolution(self.resolution)
+        if self.solver not in _SOLVERS:
+            raise ValueError(f"solver must be one of {_SOLVERS}; got {self.solver!r}")
+        _check_int(self.max_iter, "max_iter", 1)
+        _check_float(self.tol, "tol", positive=False)
+        _check_int(self.n_init, "n_init", 1)
+        _check_float(self.reg_covar, "reg_covar", positive=False)
+        _check_int(self.inner_iter, "inner_iter", 1)
+        _check_float(self.learning_rate_mean, "learning_rate_mean", positive=True)
+        _check_float(self.learning_rate_precision, "learning_rate_precision", positive=True)
 
     def _quadrature(self):
         return self.occupancy.quadrature(_check_resolution(self.resolution))
@@ -184,43 +309,246 @@ class SkewNormalMixture:
         lost = np.flatnonzero(~(log_c >= math.log(MIN_FREE_MASS)))
         if lost.size:
             k = int(lost[0])
+            mass = math.exp(log_c[k]) if np.isfinite(log_c[k]) else 0.0
             raise ValueError(
-                f"component {k} (mean {means[k].tolist()}) has free mass "
-                f"c = {math.exp(log_c[k]) if np.isfinite(log_c[k]) else 0.0:.3g} "
+                f"component {k} (mean {means[k].tolist()}) has free mass c = {mass:.3g} "
                 f"< {MIN_FREE_MASS:g}: it lies inside the obstacles or outside the workspace. "
-                "Move its mean into free space or widen its covariance."
+                "Move its mean into free space, widen its covariance, or use fewer components."
             )
 
     @staticmethod
     def _warn_coarse_grid(covariances: np.ndarray, spacing: tuple[float, float]) -> None:
-        import warnings
-
         std = np.sqrt(np.linalg.eigvalsh(covariances)[:, 0])
         cell = max(spacing)
         for k in np.flatnonzero(std < MIN_CELLS_PER_STD * cell):
             warnings.warn(
                 f"component {k} has smallest standard deviation {std[k]:.3g}, below "
-                f"{MIN_CELLS_PER_STD:g} grid cells ({cell:.3g} each): its normaliser is "
-                "inaccurate. Use a finer resolution.",
+                f"{MIN_CELLS_PER_STD:g} grid cells ({cell:.3g} each): its normaliser and "
+                "moments are inaccurate. Use a finer resolution.",
                 CoarseGridWarning,
-                stacklevel=3,
+                stacklevel=4,
             )
 
-    # -- fitted checks ------------------------------------------------------------------
+    # -- fitting ------------------------------------------------------------------------
 
-    def _check_is_fitted(self) -> None:
-        if not hasattr(self, "weights_"):
-            from sklearn.exceptions import NotFittedError
-
-            raise NotFittedError(
-                "This SkewNormalMixture is not fitted yet: call fit(X) or build it with "
-                "SkewNormalMixture.from_parameters(...)."
+    def _check_training_data(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
+        X = as_points(X)
+        K = self.n_components
+        if X.shape[0] < K:
+            raise ValueError(
+                f"X has {X.shape[0]} samples, fewer than n_components={K}; "
+                "give more samples or fewer components"
             )
+        q = self.occupancy.free_probability(X)
+        bad = np.flatnonzero(q <= 0.0)
+        if bad.size:
+            raise ValueError(
+                f"{bad.size} of {X.shape[0]} training samples lie where Q = 0 (inside an "
+                f"obstacle or outside the workspace bounds {self.occupancy.bounds}), e.g. "
+                f"rows {bad[:5].tolist()} at {X[bad[:5]].tolist()}; their likelihood is 0"
+            )
+        return X, np.log(q)
+
+    def fit(self, X: Any, y: Any = None) -> SkewNormalMixture:
+        """Estimate the parameters by maximum likelihood, starting from a Gaussian mixture.
+
+        Parameters
+        ----------
+        X : array-like, shape (n_samples, 2)
+            Training points, all where Q > 0.
+        y : ignored
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            On bad hyperparameters or data (see :meth:`_check_training_data`), or when a
+            component's free mass vanishes during fitting.
+
+        Warns
+        -----
+        ConvergenceWarning
+            When no start converged within ``max_iter``.
+        CoarseGridWarning
+            When the grid is too coarse for a fitted component.
+        """
+        self._check_hyperparameters()
+        X, log_q = self._check_training_data(X)
+        rng = np.random.default_rng(self.random_state)
+        quad = self._quadrature()
+        best = None
+        for _ in range(self.n_init):
+            seed = int(rng.integers(2**31 - 1))
+            gmm = GaussianMixture(
+                self.n_components,
+                covariance_type="full",
+                reg_covar=self.reg_covar,
+                random_state=seed,
+            ).fit(X)
+            start = (gmm.weights_, gmm.means_, gmm.covariances_)
+            if self.solver == "lbfgs":
+                result = self._fit_lbfgs(X, log_q, quad, *start)
+            else:
+                result = self._fit_em(X, log_q, quad, *start)
+            if best is None or result[0] < best[0]:
+                best = result
+        nll, w, m, C, converged, n_iter = best
+        self._set_parameters(w, m, C)
+        self.converged_ = converged
+        self.n_iter_ = n_iter
+        self.lower_bound_ = -nll / X.shape[0]
+        if not converged:
+            hint = (
+                "increase max_iter, or raise tol"
+                if self.solver == "lbfgs"
+                else "increase max_iter or inner_iter, raise the learning rates if the NLL "
+                "falls steadily but slowly (lower them if it oscillates), or use "
+                "solver='lbfgs'"
+            )
+            warnings.warn(
+                f"SkewNormalMixture (solver={self.solver!r}) did not converge in "
+                f"max_iter={self.max_iter} iterations (tol={self.tol:g}): {hint}.",
+                ConvergenceWarning,
+                stacklevel=2,
+            )
+        return self
+
+    def _fit_lbfgs(self, X, log_q, quad, weights, means, covariances):
+        """Minimise the mean NLL with L-BFGS-B on the analytic gradient."""
+        K, n = self.n_components, X.shape[0]
+        rows, cols = np.tril_indices(2)
+        diag = rows == cols
+        L0 = precision_cholesky(covariances)
+        tri0 = L0[:, rows, cols].copy()
+        tri0[:, diag] = np.log(tri0[:, diag])  # the diagonal of a Cholesky factor is > 0
+        # Keep every component's smallest standard deviation at least MIN_CELLS_PER_STD grid
+        # cells, where the quadrature is accurate (and the likelihood's singularities, a
+        # component collapsing onto a few samples, are out of reach): bounding each entry
+        # of L by b gives trace(L L^T) <= 3 b^2, so the largest precision is <= 1 / s_min^2.
+        s_min = MIN_CELLS_PER_STD * quad.resolution
+        b = 1.0 / (math.sqrt(3.0) * s_min)
+        tri_bounds = [(None, math.log(b)) if dg else (-b, b) for dg in diag]
+        bounds = [(None, None)] * (3 * K) + tri_bounds * K
+        lower = np.array([-np.inf if lo is None else lo for lo, _ in bounds])
+        upper = np.array([np.inf if hi is None else hi for _, hi in bounds])
+        theta0 = np.concatenate(
+            [np.log(weights) - np.log(weights).mean(), means.ravel(), tri0.ravel()]
+        )
+        theta0 = np.clip(theta0, lower, upper)
+
+        def unpack(theta):
+            logits = theta[:K]
+            w = np.exp(logits - logits.max())
+            w /= w.sum()
+            mu = theta[K : 3 * K].reshape(K, 2)
+            tri = theta[3 * K :].reshape(K, 3)
+            L = np.zeros((K, 2, 2))
+            L[:, rows, cols] = np.where(diag, np.exp(tri), tri)
+            return w, mu, L
+
+        def objective(theta):
+            w, mu, L = unpack(theta)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                nll, g_w, g_mu, g_L = brfsn.nll_gradients(X, log_q, quad, w, mu, L)
+            if not np.isfinite(nll):
+                return np.inf, np.zeros_like(theta)
+            Nk = -g_w * w  # N_k
+            g_logits = -(Nk - n * w)
+            g_tri = g_L[:, rows, cols] * np.where(diag, L[:, rows, cols], 1.0)
+            grad = np.concatenate([g_logits, g_mu.ravel(), g_tri.ravel()]) / n
+            return nll / n, grad
+
+        bar = tqdm(total=self.max_iter, disable=not self.verbose, desc="SNMM L-BFGS")
+        res = minimize(
+            objective,
+            theta0,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            callback=lambda *_: bar.update(1),
+            options={"maxiter": self.max_iter, "ftol": self.tol * 1e-3, "gtol": 1e-8},
+        )
+        bar.close()
+        w, mu, L = unpack(res.x)
+        P = L @ np.swapaxes(L, 1, 2)
+        C = np.linalg.inv(P)
+        C = 0.5 * (C + np.swapaxes(C, 1, 2))
+        # status 1: the iteration limit; status 2 (line search stalls) happens at the optimum
+        # when the grid's round-off dominates the remaining decrease.
+        converged = res.status != 1 and bool(np.isfinite(res.fun))
+        return float(res.fun) * n, w, mu, C, converged, int(res.nit)
+
+    def _fit_em(self, X, log_q, quad, weights, means, covariances):
+        """The paper's Algorithm 1: EM with gradient-descent M-steps on μ_i and L_i.
+
+        The inner loops of the components (the algorithm's ``for i = 1 to N_C``) are run
+        side by side: given Γ, component i's gradients depend only on (μ_i, L_i), so this is
+        the same computation.
+        """
+        n = X.shape[0]
+        lr_mu, lr_L = self.learning_rate_mean, self.learning_rate_precision
+        w, mu, C = weights.copy(), means.copy(), covariances.copy()
+        prev = np.inf
+        converged = False
+        bar = tqdm(total=self.max_iter, disable=not self.verbose, desc="SNMM EM")
+        n_iter = 0
+        for n_iter in range(1, self.max_iter + 1):
+            L = precision_cholesky(C)
+            log_c = brfsn._grid_log_weights(quad, mu, L)[2]
+            self._check_em_step(log_c, mu, n_iter)
+            log_prob, resp = brfsn.responsibilities(
+                X, self.occupancy, w, mu, None, log_c, prec_chol=L
+            )
+            nll = -float(np.sum(log_prob))
+            if abs(prev - nll) / n < self.tol:
+                converged = True
+                break
+            prev = nll
+            w = resp.mean(axis=0)  # eq. cal_omega_k
+            for _ in range(self.inner_iter):
+                L = precision_cholesky(C)
+                _, g_mu, g_L = brfsn.m_step_gradients(X, resp, quad, mu, L)
+                mu = mu - lr_mu * g_mu / n  # eq. update_mu
+                L = L - lr_L * g_L / n
+                P = L @ np.swapaxes(L, 1, 2)
+                C = np.linalg.inv(P)  # eq. update_Sigma
+                C = 0.5 * (C + np.swapaxes(C, 1, 2))
+                if not np.all(np.linalg.eigvalsh(C)[:, 0] > 0):
+                    raise ValueError(
+                        "Algorithm 1 produced a covariance that is not positive definite; "
+                        f"lower learning_rate_precision (now {lr_L:g})"
+                    )
+            bar.update(1)
+        bar.close()
+        L = precision_cholesky(C)
+        log_c = brfsn._grid_log_weights(quad, mu, L)[2]
+        self._check_free_mass(log_c, mu)
+        log_prob = brfsn.log_density(X, self.occupancy, w, mu, None, log_c, prec_chol=L)
+        return -float(np.sum(log_prob)), w, mu, C, converged, n_iter
+
+    def _check_em_step(self, log_c: np.ndarray, mu: np.ndarray, n_iter: int) -> None:
+        if not np.all(np.isfinite(mu)) or not np.all(np.isfinite(log_c)):
+            raise ValueError(
+                f"Algorithm 1 diverged at iteration {n_iter} (non-finite parameters): lower "
+                f"learning_rate_mean (now {self.learning_rate_mean:g}) and "
+                f"learning_rate_precision (now {self.learning_rate_precision:g})"
+            )
+        try:
+            self._check_free_mass(log_c, mu)
+        except ValueError as exc:
+            raise ValueError(
+                f"Algorithm 1 at iteration {n_iter}: {exc} If the fit diverged, lower "
+                f"learning_rate_mean (now {self.learning_rate_mean:g}) and "
+                f"learning_rate_precision (now {self.learning_rate_precision:g})."
+            ) from exc
 
     # -- evaluation ---------------------------------------------------------------------
 
     def _joint(self, X: Any) -> np.ndarray:
-        self._check_is_fitted()
+        check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
         X = as_points(X)
         return brfsn.component_log_densities(
             X,
@@ -251,7 +579,10 @@ class SkewNormalMixture:
         return float(np.mean(self.score_samples(X)))
 
     def predict_proba(self, X: Any) -> np.ndarray:
-        """Responsibilities γ_ni, shape (n, K); uniform for points where p = 0."""
+        """Responsibilities γ_ni (the paper's eq. gamma_n_i), shape (n, K).
+
+        Uniform 1/K for points where p = 0.
+        """
         joint = self._joint(X)
         log_prob = brfsn._row_logsumexp(joint)
         resp = np.full(joint.shape, 1.0 / joint.shape[1])
@@ -262,6 +593,20 @@ class SkewNormalMixture:
     def predict(self, X: Any) -> np.ndarray:
         """The most responsible component of each point, shape (n,) of int."""
         return np.argmax(self.predict_proba(X), axis=1)
+
+    def _n_parameters(self) -> int:
+        K = self.weights_.shape[0]
+        return (K - 1) + 2 * K + 3 * K
+
+    def bic(self, X: Any) -> float:
+        """Bayesian information criterion, ``-2 log L + p ln n`` with p = 6K - 1."""
+        X = as_points(X)
+        return -2.0 * self.score(X) * X.shape[0] + self._n_parameters() * math.log(X.shape[0])
+
+    def aic(self, X: Any) -> float:
+        """Akaike information criterion, ``-2 log L + 2 p`` with p = 6K - 1."""
+        X = as_points(X)
+        return -2.0 * self.score(X) * X.shape[0] + 2.0 * self._n_parameters()
 
     # -- sampling -----------------------------------------------------------------------
 
@@ -290,11 +635,8 @@ class SkewNormalMixture:
             If a component's free mass is below :data:`MIN_FREE_MASS` (rejection would
             never finish).
         """
-        self._check_is_fitted()
-        if isinstance(n_samples, bool) or not isinstance(n_samples, int | np.integer):
-            raise ValueError(f"n_samples must be a positive integer; got {n_samples!r}")
-        if n_samples < 1:
-            raise ValueError(f"n_samples must be >= 1; got {n_samples}")
+        check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
+        n_samples = _check_int(n_samples, "n_samples", 1)
         self._check_free_mass(self.log_normalizers_, self.means_)
         rng = np.random.default_rng(random_state)
         counts = rng.multinomial(n_samples, self.weights_)
@@ -318,3 +660,96 @@ class SkewNormalMixture:
             chunks.append(np.concatenate(got)[:count])
             labels.append(np.full(count, k, dtype=np.int64))
         return np.concatenate(chunks), np.concatenate(labels)
+
+    # -- serialisation ------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description: hyperparameters, occupancy map and fitted parameters."""
+        check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
+        params = self.get_params()
+        params.pop("occupancy")
+        params.pop("n_components")
+        if not (params["random_state"] is None or isinstance(params["random_state"], int)):
+            params["random_state"] = None  # a Generator is not serialisable
+        return {
+            "format": JSON_FORMAT,
+            "version": JSON_VERSION,
+            "params": params,
+            "occupancy": self.occupancy.to_dict(),
+            "weights": self.weights_.tolist(),
+            "means": self.means_.tolist(),
+            "covariances": self.covariances_.tolist(),
+            "converged": bool(getattr(self, "converged_", True)),
+            "n_iter": int(getattr(self, "n_iter_", 0)),
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> SkewNormalMixture:
+        """Read the dictionary written by :meth:`to_dict`.
+
+        Raises
+        ------
+        ValueError
+            On a wrong format tag or version, missing or unknown keys, or malformed values.
+        """
+        if not isinstance(data, dict):
+            raise ValueError(
+                f"a SkewNormalMixture must be a JSON object; got {type(data).__name__}"
+            )
+        required = {"format", "version", "params", "occupancy", "weights", "means", "covariances"}
+        known = required | {"converged", "n_iter"}
+        missing, unknown = required - set(data), set(data) - known
+        if missing:
+            raise ValueError(f"SkewNormalMixture JSON is missing keys {sorted(missing)}")
+        if unknown:
+            raise ValueError(f"SkewNormalMixture JSON has unknown keys {sorted(unknown)}")
+        if data["format"] != JSON_FORMAT:
+            raise ValueError(f"format must be {JSON_FORMAT!r}; got {data['format']!r}")
+        if data["version"] != JSON_VERSION:
+            raise ValueError(f"unsupported version {data['version']!r}; expected {JSON_VERSION}")
+        params = data["params"]
+        if not isinstance(params, dict):
+            raise ValueError(f"'params' must be an object; got {params!r}")
+        allowed = set(cls._get_param_names()) - {"occupancy", "n_components"}
+        bad = set(params) - allowed
+        if bad:
+            raise ValueError(f"unknown params {sorted(bad)}; expected some of {sorted(allowed)}")
+        occupancy = OccupancyMap.from_dict(data["occupancy"])
+        w = _check_weights(data["weights"], normalise=False)
+        params = dict(params)
+        resolution = params.pop("resolution", 0.1)
+        model = cls._from_checked(
+            w, data["means"], data["covariances"], occupancy, resolution, params
+        )
+        model.converged_ = bool(data.get("converged", True))
+        model.n_iter_ = int(data.get("n_iter", 0))
+        return model
+
+    def to_json(self) -> str:
+        """The model as a JSON string (floats written exactly)."""
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> SkewNormalMixture:
+        """Read a model from the string written by :meth:`to_json`."""
+        try:
+            data = json.loads(text)
+        except (json.JSONDecodeError, TypeError) as exc:
+            raise ValueError(f"not a valid SkewNormalMixture JSON document: {exc}") from exc
+        return cls.from_dict(data)
+
+    def save(self, path: str | Path) -> None:
+        """Write the model to a JSON file."""
+        Path(path).write_text(self.to_json())
+
+    @classmethod
+    def load(cls, path: str | Path) -> SkewNormalMixture:
+        """Read a model from a JSON file written by :meth:`save`."""
+        try:
+            text = Path(path).read_text()
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path} is not a text JSON file: {exc}") from exc
+        try:
+            return cls.from_json(text)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from exc
