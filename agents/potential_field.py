@@ -106,10 +106,10 @@ class PotentialFieldConfig:
     """
 
     attraction_gain: float = 50.0
-    avoidance_gain: float = 2e-4
+    avoidance_gain: float = 6e-5
     bandwidth: float = 0.5
-    rho_0: float = 0.15
-    rho_min: float = 0.01
+    rho_0: float = 0.08
+    rho_min: float = 0.005
     resolution: float = 0.2
     flow_gain: float = 1.0
     flow_radius: float = 2.5
@@ -533,6 +533,22 @@ def _log_gaussian_2d(X: np.ndarray, means: Any, covariances: Any) -> np.ndarray:
     return out
 
 
+def _skewing_on(reference: Any, grid: Quadrature) -> np.ndarray:
+    """Q of the reference's own occupancy map at the grid points, shape (M,).
+
+    The reference may live on a different map than the controller (GMM-APF plans plain
+    Gaussians on the obstacle-free map); its quadrature grid is cached per map, so this is
+    free after the first call when both grids coincide.
+    """
+    occupancy = getattr(reference, "occupancy", None)
+    if occupancy is None:
+        return np.ones(grid.points.shape[0])
+    quad = occupancy.quadrature(grid.resolution)
+    if quad.shape == grid.shape and np.allclose(quad.points[[0, -1]], grid.points[[0, -1]]):
+        return quad.free
+    return occupancy.free_probability(grid.points)
+
+
 def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
     """The planned density p at the grid's cell centres, shape grid.shape (0 in trees).
 
@@ -555,7 +571,7 @@ def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
         log_terms = _log_gaussian_2d(grid.points, reference.means_, reference.covariances_)
         log_terms += np.log(w)[None, :] - np.asarray(reference.log_normalizers_)[None, :]
         top = log_terms.max(axis=1, keepdims=True)
-        p = np.exp(top[:, 0]) * np.exp(log_terms - top).sum(axis=1) * grid.free
+        p = np.exp(top[:, 0]) * np.exp(log_terms - top).sum(axis=1) * _skewing_on(reference, grid)
         return p.reshape(grid.shape)
     logp = np.asarray(reference.score_samples(grid.points), dtype=np.float64)
     if logp.shape != (grid.points.shape[0],) or np.isnan(logp).any():
