@@ -1,0 +1,217 @@
+"""The reference: a planned density trajectory, re-timed for the agents, and its pull.
+
+:func:`plan` runs one of the distribution path planners of :mod:`planners` from a
+forest's start mixture to its goal, re-times the result so that no component moves faster
+than the agents (``DensityTrajectory.retime``), and caches it by layout and parameters so
+that an environment's reset does not plan again. :class:`PullField` evaluates, for agents
+at given positions, the direction in which the planned density grows fastest.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+from scipy.special import logsumexp
+
+from planners.gaussian import log_gaussian
+
+__all__ = ["PLANNERS", "PullField", "Regions", "clear_cache", "plan"]
+
+#: Reference names and the planner function in :mod:`planners` each one calls.
+PLANNERS = {
+    "snmm-di": "plan_displacement_interpolation",
+    "snmm-apf": "plan_snmm_apf",
+    "gmm-apf": "plan_gmm_apf",
+}
+
+_CACHE: dict[str, tuple[Any, Any, PullField]] = {}
+#: Components whose normalisers are integrated at once (bounds memory: chunk x grid).
+_CHUNK = 64
+
+
+class Regions:
+    """The ellipses ``(x - μ_i)^T Σ_i^-1 (x - μ_i) <= s^2`` of a mixture's components.
+
+    Parameters
+    ----------
+    means : ndarray, shape (K, 2)
+    covariances : ndarray, shape (K, 2, 2)
+    sigmas : float
+        The Mahalanobis radius s.
+    """
+
+    def __init__(self, means: np.ndarray, covariances: np.ndarray, sigmas: float) -> None:
+        self.means = np.asarray(means, dtype=np.float64)
+        covariances = np.asarray(covariances, dtype=np.float64)
+        self.precisions = np.linalg.inv(covariances)
+        self.scales = np.linalg.det(covariances) ** 0.25  # geometric-mean standard deviation
+        self.sigmas = float(sigmas)
+
+    def mahalanobis(self, X: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance of each point to each component's mean, shape (n, K)."""
+        d = X[:, None, :] - self.means[None, :, :]
+        q = np.einsum("nki,kij,nkj->nk", d, self.precisions, d)
+        return np.sqrt(np.maximum(q, 0.0))
+
+    def inside(self, X: np.ndarray) -> np.ndarray:
+        """Whether each point lies in some component's region, shape (n,) of bool."""
+        return (self.mahalanobis(X) <= self.sigmas).any(axis=1)
+
+    def outside_distance(self, X: np.ndarray) -> np.ndarray:
+        """``min_i max(0, m_i(x) - s) * scale_i``: roughly metres outside the regions, (n,)."""
+        excess = np.maximum(self.mahalanobis(X) - self.sigmas, 0.0) * self.scales[None, :]
+        return excess.min(axis=1)
+
+
+class PullField:
+    """The pull of a planned density trajectory on agents.
+
+    Away from obstacles the skewing function is 1, so the planned log-density is
+    ``log Σ_i ω_i φ(x | μ_i, Σ_i) / c_i`` and its gradient is
+
+        g(x) = Σ_i γ_i(x) Σ_i^-1 (μ_i - x),   γ_i ∝ ω_i φ(x | μ_i, Σ_i) / c_i,
+
+    with γ the responsibilities. The pull is ``g / max(1, |g|)``: its direction, with a
+    length that fades to zero at a mode and saturates at 1 far away.
+
+    Parameters
+    ----------
+    trajectory : planners.DensityTrajectory
+        Re-timed, with arrays ``weights`` (T, K), ``means`` (T, K, 2), ``covariances``
+        (T, K, 2, 2).
+    sigmas : float
+        Mahalanobis radius of the components' regions (:meth:`regions`).
+    """
+
+    def __init__(self, trajectory: Any, sigmas: float) -> None:
+        self.trajectory = trajectory
+        self.weights = np.asarray(trajectory.weights, dtype=np.float64)
+        self.means = np.asarray(trajectory.means, dtype=np.float64)
+        self.covariances = np.asarray(trajectory.covariances, dtype=np.float64)
+        self.precisions = np.linalg.inv(self.covariances)
+        self.sigmas = sigmas
+        self.log_normalizers = _log_normalizers(
+            trajectory.density_occupancy, trajectory.resolution, self.means, self.covariances
+        )
+        with np.errstate(divide="ignore"):
+            self._log_mix = np.log(self.weights) - self.log_normalizers  # (T, K)
+
+    @property
+    def n_times(self) -> int:
+        """T, the number of planned times."""
+        return self.means.shape[0]
+
+    def log_responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
+        """The log responsibilities log γ_i(x) at time index k, shape (n, K)."""
+        joint = log_gaussian(X, self.means[k], self.covariances[k]) + self._log_mix[k][None, :]
+        return joint - logsumexp(joint, axis=1, keepdims=True)
+
+    def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
+        """g(x), the gradient of the planned log-density away from obstacles, (n, 2)."""
+        gamma = np.exp(self.log_responsibilities(X, k))  # (n, K)
+        d = self.means[k][None, :, :] - X[:, None, :]  # (n, K, 2)
+        pulled = np.einsum("kij,nkj->nki", self.precisions[k], d)
+        return np.einsum("nk,nki->ni", gamma, pulled)
+
+    def pull(self, X: np.ndarray, k: int) -> np.ndarray:
+        """``g / max(1, |g|)`` at time index k, shape (n, 2)."""
+        g = self.gradient(X, k)
+        return g / np.maximum(1.0, np.sqrt(np.sum(g * g, axis=1)))[:, None]
+
+    def regions(self, k: int) -> Regions:
+        """The components' regions at time index k."""
+        return Regions(self.means[k], self.covariances[k], self.sigmas)
+
+    def density_grid(self, k: int, resolution: float = 0.25) -> np.ndarray:
+        """The planned density on a grid over the workspace, shape (ny, nx)."""
+        return self.trajectory.density_grid(k, resolution=resolution)
+
+
+def _log_normalizers(occupancy, resolution, means, covariances) -> np.ndarray:
+    """Log normalisers log c_i = log ∫ φ(x | μ_i, Σ_i) Q(x) dx on the grid, shape (T, K)."""
+    quad = occupancy.quadrature(resolution)
+    keep = quad.free > 0
+    nodes = quad.points[keep]
+    log_qa = np.log(quad.free[keep] * quad.cell_area)
+    T, K = means.shape[:2]
+    flat_m = means.reshape(T * K, 2)
+    flat_c = covariances.reshape(T * K, 2, 2)
+    out = np.empty(T * K)
+    for s in range(0, T * K, _CHUNK):
+        logp = log_gaussian(nodes, flat_m[s : s + _CHUNK], flat_c[s : s + _CHUNK])  # (m, c)
+        out[s : s + _CHUNK] = logsumexp(logp + log_qa[:, None], axis=0)
+    return out.reshape(T, K)
+
+
+def _planner(name: str):
+    import planners
+
+    func = getattr(planners, PLANNERS[name], None)
+    if func is None:
+        raise ValueError(
+            f"reference={name!r} needs planners.{PLANNERS[name]}, which this installation "
+            "of planners does not provide"
+        )
+    return func
+
+
+def plan(
+    forest: Any,
+    name: str,
+    *,
+    max_speed: float,
+    dt: float,
+    planner_kwargs: dict[str, Any],
+    sigmas: float,
+) -> tuple[Any, Any, PullField]:
+    """Plan from the forest's start to its goal, re-time, and cache.
+
+    Parameters
+    ----------
+    forest : Forest
+    name : str
+        A key of :data:`PLANNERS`.
+    max_speed : float
+        The agents' top speed, m/s: no planned component mean moves faster.
+    dt : float
+        The control period, s: the re-timed trajectory has one density per control period.
+    planner_kwargs : dict
+        Passed to the planner.
+    sigmas : float
+        Mahalanobis radius of the planned components' regions (used for rewards).
+
+    Returns
+    -------
+    planned : planners.DensityTrajectory
+        The planner's iterates (``n_steps`` is the paper's "Step").
+    trajectory : planners.DensityTrajectory
+        Re-timed: ``trajectory.at(t)`` is the planned density after t control periods.
+    field : PullField
+    """
+    if name not in PLANNERS:
+        raise ValueError(f"reference must be one of {sorted(PLANNERS)}; got {name!r}")
+    key = json.dumps(
+        {
+            "forest": forest.to_dict(),
+            "planner": name,
+            "max_speed": max_speed,
+            "dt": dt,
+            "kwargs": planner_kwargs,
+            "sigmas": sigmas,
+        },
+        sort_keys=True,
+        default=repr,
+    )
+    if key not in _CACHE:
+        func = _planner(name)
+        planned = func(forest.start, forest.goal, **planner_kwargs)
+        timed = planned.retime(max_speed, dt)
+        _CACHE[key] = (planned, timed, PullField(timed, sigmas))
+    return _CACHE[key]
+
+
+def clear_cache() -> None:
+    """Forget every cached plan."""
+    _CACHE.clear()

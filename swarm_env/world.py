@@ -1,0 +1,236 @@
+"""The pymunk world: trees as static circles, walls at the border, agents as small discs.
+
+One :class:`SwarmWorld` is one episode's physics. It is built fresh on every reset (as
+PettingZoo's pistonball does): a new ``pymunk.Space`` with no gravity, the trees and four
+walls as static shapes on ``space.static_body``, and one dynamic disc per agent.
+
+Agents are velocity-commanded: at the start of each control period of ``control_period``
+seconds every agent's body velocity is set to its command, then the space takes
+``substeps`` equal steps. Contacts with trees, walls and (optionally) other agents are
+resolved by pymunk's solver (inelastic, frictionless). At 1 m/s and the default 20
+sub-steps an agent moves 5 mm per sub-step, a tenth of its radius, so it cannot tunnel
+through anything, and a new contact sinks in by at most that much before the solver
+pushes it out (half the overlap per sub-step, :data:`OVERLAP_CORRECTION`). In a crowd
+pressed against a tree, pushes between agents can briefly give an agent more than its
+commanded speed.
+
+Positions and velocities go in and out of pymunk through its batch API
+(:mod:`pymunk.batch`, pymunk >= 7), one call each per control period.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from planners.occupancy import Circle
+
+__all__ = [
+    "AGENT_MASS",
+    "COLLISION_SLOP",
+    "CONTROL_PERIOD",
+    "OVERLAP_CORRECTION",
+    "SUBSTEPS",
+    "WALL_THICKNESS",
+    "SwarmWorld",
+    "tree_gaps",
+]
+
+#: Seconds between two velocity commands.
+CONTROL_PERIOD = 0.1
+#: Physics steps per control period (5 mm per step at 1 m/s).
+SUBSTEPS = 20
+#: Overlap (m) pymunk allows between touching shapes before it pushes them apart.
+COLLISION_SLOP = 1e-3
+#: Fraction of an overlap pymunk's solver removes in one physics step (its default is
+#: about 6% at our step; a pile of agents pushed into a tree then sinks in by centimetres).
+OVERLAP_CORRECTION = 0.5
+#: Thickness (m) of the walls, which lie wholly outside the workspace.
+WALL_THICKNESS = 1.0
+#: Mass (kg) of an agent's disc; only ratios matter when agents push each other.
+AGENT_MASS = 1.0
+
+_AGENT_GROUP = 1
+
+
+def tree_gaps(positions: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """Distance from each point to each tree's surface.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (n, 2)
+    centers : ndarray, shape (m, 2)
+    radii : ndarray, shape (m,)
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+        ``|x_n - c_m| - r_m``: negative inside a tree.
+    """
+    dx = positions[:, 0, None] - centers[None, :, 0]
+    dy = positions[:, 1, None] - centers[None, :, 1]
+    return np.sqrt(dx * dx + dy * dy) - radii[None, :]
+
+
+class SwarmWorld:
+    """Trees, walls and agents in a pymunk space, stepped one control period at a time.
+
+    Parameters
+    ----------
+    trees : sequence of Circle
+        Static circular obstacles.
+    bounds : ((x_min, y_min), (x_max, y_max))
+        The walled workspace.
+    positions : array-like, shape (n_agents, 2)
+        Initial agent centres; they should not overlap trees, walls or each other.
+    agent_radius : float
+        Radius of every agent's disc, metres.
+    agent_collisions : bool
+        Whether agents collide with one another (they always collide with trees and walls).
+    control_period : float
+        Seconds per call of :meth:`step`.
+    substeps : int
+        pymunk steps per control period.
+
+    Attributes
+    ----------
+    space : pymunk.Space
+    bodies : list of pymunk.Body
+        The agents' bodies, in agent order.
+    """
+
+    def __init__(
+        self,
+        trees: Sequence[Circle],
+        bounds: Any,
+        positions: Any,
+        *,
+        agent_radius: float = 0.05,
+        agent_collisions: bool = True,
+        control_period: float = CONTROL_PERIOD,
+        substeps: int = SUBSTEPS,
+    ) -> None:
+        (x0, y0), (x1, y1) = bounds
+        self.bounds = ((float(x0), float(y0)), (float(x1), float(y1)))
+        self.agent_radius = float(agent_radius)
+        self.control_period = float(control_period)
+        self.substeps = int(substeps)
+        self._dt = self.control_period / self.substeps
+
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.damping = 1.0
+        space.collision_slop = COLLISION_SLOP
+        # pymunk's collision_bias is the fraction of an overlap left after one second.
+        space.collision_bias = (1.0 - OVERLAP_CORRECTION) ** (1.0 / self._dt)
+        static = space.static_body
+        shapes: list[pymunk.Shape] = []
+        for tree in trees:
+            shapes.append(pymunk.Circle(static, tree.radius, offset=tree.center))
+        w = WALL_THICKNESS
+        corners = [(x0 - w, y0 - w), (x1 + w, y0 - w), (x1 + w, y1 + w), (x0 - w, y1 + w)]
+        for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
+            shapes.append(pymunk.Segment(static, a, b, w))
+        for shape in shapes:
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+        space.add(*shapes)
+
+        P = np.asarray(positions, dtype=np.float64)
+        moment = pymunk.moment_for_circle(AGENT_MASS, 0.0, self.agent_radius)
+        agent_filter = (
+            pymunk.ShapeFilter()
+            if agent_collisions
+            else pymunk.ShapeFilter(group=_AGENT_GROUP)  # one group: no agent-agent contact
+        )
+        self.bodies: list[pymunk.Body] = []
+        for x, y in P:
+            body = pymunk.Body(AGENT_MASS, moment)
+            body.position = (float(x), float(y))
+            shape = pymunk.Circle(body, self.agent_radius)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.filter = agent_filter
+            space.add(body, shape)
+            self.bodies.append(body)
+        self.space = space
+        self.n_agents = len(self.bodies)
+
+        # The batch API walks the space's bodies in its own order (the static body
+        # included); map that order to agent indices once.
+        buf = pb.Buffer()
+        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
+        index = {body.id: i for i, body in enumerate(self.bodies)}
+        self._rows = np.array([index.get(int(i), -1) for i in ids], dtype=np.intp)
+        self._agent_rows = np.flatnonzero(self._rows >= 0)
+        self._agent_of_row = self._rows[self._agent_rows]
+        if self._agent_of_row.size != self.n_agents:
+            raise RuntimeError("pymunk's batch API did not list every agent body once")
+        self._velocity_records = np.zeros((ids.size, 2))
+        self._read_buffer = pb.Buffer()
+        self._write_buffer = pb.Buffer()
+        self._write_buffer.set_float_buf(self._velocity_records)
+        self._positions = np.empty((self.n_agents, 2))
+        self._velocities = np.empty((self.n_agents, 2))
+        self._read_state()
+
+    # -- state --------------------------------------------------------------------------
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Agent centres, shape (n_agents, 2), metres (a read-only view)."""
+        view = self._positions.view()
+        view.setflags(write=False)
+        return view
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Agent velocities after the last step, shape (n_agents, 2), m/s (read-only)."""
+        view = self._velocities.view()
+        view.setflags(write=False)
+        return view
+
+    def _read_state(self) -> None:
+        buf = self._read_buffer
+        buf.clear()
+        pb.get_space_bodies(self.space, _POS_VEL, buf)
+        records = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        rows = records[self._agent_rows]
+        self._positions[self._agent_of_row] = rows[:, _POS]
+        self._velocities[self._agent_of_row] = rows[:, _VEL]
+
+    # -- dynamics -----------------------------------------------------------------------
+
+    def step(self, velocities: np.ndarray) -> None:
+        """Command velocities for one control period and advance the physics.
+
+        Parameters
+        ----------
+        velocities : ndarray, shape (n_agents, 2)
+            Commanded velocities, m/s, already validated and limited by the caller.
+        """
+        self._velocity_records[self._agent_rows] = velocities[self._agent_of_row]
+        pb.set_space_bodies(self.space, pb.BodyFields.VELOCITY, self._write_buffer)
+        step, dt = self.space.step, self._dt
+        for _ in range(self.substeps):
+            step(dt)
+        self._read_state()
+
+    def __repr__(self) -> str:
+        return (
+            f"SwarmWorld(n_agents={self.n_agents}, agent_radius={self.agent_radius}, "
+            f"substeps={self.substeps}, dt={self._dt:g})"
+        )
+
+
+_POS_VEL = pb.BodyFields.POSITION | pb.BodyFields.VELOCITY
+_LAYOUT = pb.get_body_layout(_POS_VEL)
+if _LAYOUT.float_stride != 4:  # pragma: no cover - a pymunk layout change
+    raise ImportError(f"unexpected pymunk batch layout: stride {_LAYOUT.float_stride}")
+_POS = slice(_LAYOUT[pb.BodyFields.POSITION][0], _LAYOUT[pb.BodyFields.POSITION][0] + 2)
+_VEL = slice(_LAYOUT[pb.BodyFields.VELOCITY][0], _LAYOUT[pb.BodyFields.VELOCITY][0] + 2)
