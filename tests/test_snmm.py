@@ -1,0 +1,403 @@
+"""SkewNormalMixture: density, sampling, fitting, bad input and JSON, checked independently."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.stats import multivariate_normal as mvn
+from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
+from sklearn.mixture import GaussianMixture
+
+from planners import Circle, Ellipse, OccupancyMap, Polygon, Rectangle, SkewNormalMixture
+from planners.snmm import MIN_FREE_MASS, CoarseGridWarning, ConvergenceWarning
+
+BOUNDS = ((4.0, 2.0), (15.0, 17.0))
+RECT = Rectangle((9.5, 5.0), (12.0, 14.0))
+WEIGHTS = [0.5, 0.5]
+MEANS = [[9.0, 12.0], [9.0, 7.0]]
+COVS = [[[1.0, 0.3], [0.3, 0.7]], [[1.0, -0.3], [-0.3, 0.7]]]
+
+
+@pytest.fixture(scope="module")
+def occ():
+    return OccupancyMap([RECT], bounds=BOUNDS)
+
+
+@pytest.fixture(scope="module")
+def truth(occ):
+    return SkewNormalMixture.from_parameters(WEIGHTS, MEANS, COVS, occupancy=occ, resolution=0.1)
+
+
+@pytest.fixture(scope="module")
+def data(truth):
+    return truth.sample(300, random_state=0)[0]
+
+
+# -- the density --------------------------------------------------------------------------
+
+
+def test_density_integrates_to_one_on_a_much_finer_grid(truth, occ):
+    fine = occ.quadrature(0.025)
+    total = np.sum(np.exp(truth.score_samples(fine.points))) * fine.cell_area
+    assert total == pytest.approx(1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize(("resolution", "atol"), [(0.1, 2e-4), (0.025, 1e-5)])
+def test_score_samples_matches_scipy_times_q_over_a_fine_grid_normaliser(occ, resolution, atol):
+    model = SkewNormalMixture.from_parameters(
+        WEIGHTS, MEANS, COVS, occupancy=occ, resolution=resolution
+    )
+    fine = occ.quadrature(0.01)
+    X = np.array([[8.0, 10.0], [9.0, 12.0], [9.4, 6.0], [12.5, 9.0], [5.0, 16.0]])
+    dens = 0.0
+    for w, m, c in zip(WEIGHTS, MEANS, COVS, strict=True):
+        d = mvn(m, c)
+        norm = np.sum(d.pdf(fine.points) * fine.free) * fine.cell_area
+        dens = dens + w * d.pdf(X) / norm
+    np.testing.assert_allclose(model.score_samples(X), np.log(dens), atol=atol)
+
+
+def test_score_samples_is_minus_inf_inside_obstacles_and_outside_bounds(truth):
+    X = np.array([[10.0, 10.0], [11.9, 5.1], [3.0, 10.0], [9.0, 20.0]])
+    assert np.all(truth.score_samples(X) == -np.inf)
+    assert truth.score(X) == -np.inf
+
+
+def test_predict_proba_matches_bayes_rule(truth):
+    X = np.array([[8.0, 10.0], [9.0, 9.5]])
+    p = [
+        w * mvn(m, c).pdf(X) / np.exp(lc)
+        for w, m, c, lc in zip(WEIGHTS, MEANS, COVS, truth.log_normalizers_, strict=True)
+    ]
+    want = np.stack(p, axis=1) / np.sum(p, axis=0)[:, None]
+    np.testing.assert_allclose(truth.predict_proba(X), want, rtol=1e-10)
+    np.testing.assert_array_equal(truth.predict(X), np.argmax(want, axis=1))
+
+
+def test_bic_and_aic_follow_their_formulas(truth, data):
+    log_l = np.sum(truth.score_samples(data))
+    p = 2 * 6 - 1
+    assert truth.bic(data) == pytest.approx(-2 * log_l + p * np.log(300))
+    assert truth.aic(data) == pytest.approx(-2 * log_l + 2 * p)
+
+
+# -- sampling -----------------------------------------------------------------------------
+
+
+def test_samples_reproduce_the_grid_moments_and_avoid_the_obstacle(truth, occ):
+    X, labels = truth.sample(40_000, random_state=1)
+    assert X.shape == (40_000, 2) and labels.shape == (40_000,)
+    assert occ.is_free(X).all()
+    fine = occ.quadrature(0.02)
+    p = np.exp(truth.score_samples(fine.points)) * fine.cell_area
+    mean = p @ fine.points
+    cov = (fine.points - mean).T @ ((fine.points - mean) * p[:, None])
+    se = np.sqrt(np.diag(cov) / X.shape[0])
+    assert np.all(np.abs(X.mean(axis=0) - mean) < 4 * se)
+    np.testing.assert_allclose(np.cov(X.T), cov, atol=0.06)
+    assert abs(np.mean(labels == 0) - 0.5) < 4 * np.sqrt(0.25 / X.shape[0])
+
+
+def test_sampling_is_deterministic_for_a_seed(truth):
+    a, la = truth.sample(500, random_state=7)
+    b, lb = truth.sample(500, random_state=np.random.default_rng(7))
+    c, _ = truth.sample(500, random_state=8)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(la, lb)
+    assert not np.array_equal(a, c)
+
+
+# -- property tests -------------------------------------------------------------------------
+
+shapes = st.one_of(
+    st.builds(
+        lambda x, y, r: Circle((x, y), r),
+        st.floats(-2, 2),
+        st.floats(-2, 2),
+        st.floats(0.2, 1.5),
+    ),
+    st.builds(
+        lambda x, y, w, h: Rectangle((x, y), (x + w, y + h)),
+        st.floats(-2, 1),
+        st.floats(-2, 1),
+        st.floats(0.3, 2),
+        st.floats(0.3, 2),
+    ),
+    st.builds(
+        lambda x, y, s, a: Polygon(
+            [[x + s * np.cos(a + t), y + s * np.sin(a + t)] for t in (0, 2.1, 4.2)]
+        ),
+        st.floats(-2, 2),
+        st.floats(-2, 2),
+        st.floats(0.4, 1.5),
+        st.floats(0, 3),
+    ),
+    st.builds(
+        lambda x, y, a, b, t: Ellipse((x, y), (a, b), t),
+        st.floats(-2, 2),
+        st.floats(-2, 2),
+        st.floats(0.3, 1.5),
+        st.floats(0.3, 1.5),
+        st.floats(0, 3),
+    ),
+)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    obstacle=shapes,
+    n_components=st.integers(1, 3),
+    seed=st.integers(0, 10_000),
+    softness=st.sampled_from([0.0, 0.2]),
+)
+def test_density_is_normalised_nonnegative_and_zero_inside_obstacles(
+    obstacle, n_components, seed, softness
+):
+    rng = np.random.default_rng(seed)
+    occ = OccupancyMap([obstacle], bounds=((-5, -5), (5, 5)), softness=softness)
+    weights = rng.dirichlet(np.ones(n_components) * 2)
+    weights = np.maximum(weights, 0.05)
+    weights /= weights.sum()
+    means = rng.uniform(-2.5, 2.5, size=(n_components, 2))
+    A = rng.normal(size=(n_components, 2, 2)) * 0.5
+    covs = A @ np.swapaxes(A, 1, 2) + 0.3 * np.eye(2)
+    try:
+        model = SkewNormalMixture.from_parameters(
+            weights, means, covs, occupancy=occ, resolution=0.05
+        )
+    except ValueError as exc:  # a component buried in the obstacle: a clear error
+        assert "free mass" in str(exc)
+        return
+    fine = occ.quadrature(0.05)
+    log_p = model.score_samples(fine.points)
+    assert not np.isnan(log_p).any()
+    assert np.all(np.exp(log_p) >= 0)
+    # On the model's own grid the density sums to one exactly (up to round-off).
+    assert np.sum(np.exp(log_p)) * fine.cell_area == pytest.approx(1.0, rel=1e-9)
+    # Where Q = 0 (binary map: inside the obstacle) the log density is -inf.
+    if softness == 0.0:
+        lo, hi = obstacle.bounding_box()
+        inside = rng.uniform(lo, hi, size=(400, 2))
+        inside = inside[obstacle.contains(inside)]
+        assert inside.shape[0] > 0
+        assert np.all(model.score_samples(inside) == -np.inf)
+    outside = np.array([[-5.5, 0.0], [0.0, 5.2]])
+    assert np.all(model.score_samples(outside) == -np.inf)
+    X, _ = model.sample(200, random_state=seed)
+    assert np.all(occ.free_probability(X) > 0)
+
+
+# -- fitting ------------------------------------------------------------------------------
+
+
+def test_fit_beats_the_gmm_and_lands_near_the_truth(occ, data, truth):
+    model = SkewNormalMixture(2, occupancy=occ, random_state=0).fit(data)
+    gmm = GaussianMixture(2, random_state=0).fit(data)
+    assert model.converged_
+    nll = -model.score(data) * 300
+    assert nll < -gmm.score(data) * 300 - 30  # the GMM wastes mass in the obstacle
+    assert nll <= -truth.score(data) * 300  # the MLE is at least as good as the truth
+    order = np.argsort(model.means_[:, 1])[::-1]
+    np.testing.assert_allclose(model.means_[order], MEANS, atol=0.35)
+    np.testing.assert_allclose(model.weights_[order], WEIGHTS, atol=0.08)
+
+
+def test_fit_is_a_moment_matching_stationary_point(occ, data):
+    # The paper's gradients vanish at the optimum: each truncated component's mean and
+    # scatter about μ_i equal the responsibility-weighted sample mean and scatter.
+    from planners import brfsn
+
+    model = SkewNormalMixture(2, occupancy=occ, random_state=0, tol=1e-9).fit(data)
+    resp = model.predict_proba(data)
+    Nk = resp.sum(axis=0)
+    _, t_mean, t_scatter = brfsn.truncated_moments(
+        occ.quadrature(0.1), model.means_, model.covariances_
+    )
+    mu_hat = resp.T @ data / Nk[:, None]
+    np.testing.assert_allclose(t_mean, mu_hat, atol=2e-3)
+    for k in range(2):
+        d = data - model.means_[k]
+        np.testing.assert_allclose(t_scatter[k], (resp[:, k] * d.T) @ d / Nk[k], atol=5e-3)
+    np.testing.assert_allclose(model.weights_, Nk / 300, atol=1e-3)
+
+
+def test_default_solver_is_no_worse_than_algorithm_1(occ, data):
+    lbfgs = SkewNormalMixture(2, occupancy=occ, random_state=0).fit(data)
+    em = SkewNormalMixture(2, occupancy=occ, random_state=0, solver="em").fit(data)
+    assert em.n_iter_ > 1
+    assert lbfgs.score(data) >= em.score(data) - 1e-9
+    # Both start from the same GMM and reach the same optimum.
+    assert lbfgs.score(data) == pytest.approx(em.score(data), abs=1e-4)
+
+
+def test_algorithm_1_decreases_the_nll_from_the_gmm_start(occ, data):
+    gmm = GaussianMixture(2, random_state=0).fit(data)
+    start = SkewNormalMixture.from_parameters(
+        gmm.weights_, gmm.means_, gmm.covariances_, occupancy=occ
+    )
+    em = SkewNormalMixture(2, occupancy=occ, solver="em", max_iter=3, random_state=0)
+    with pytest.warns(ConvergenceWarning, match="max_iter=3"):
+        em.fit(data)
+    assert em.score(data) > start.score(data) + 0.05
+
+
+def test_fit_is_deterministic_for_a_seed(occ, data):
+    a = SkewNormalMixture(2, occupancy=occ, random_state=3, n_init=2).fit(data)
+    b = SkewNormalMixture(2, occupancy=occ, random_state=3, n_init=2).fit(data)
+    np.testing.assert_array_equal(a.means_, b.means_)
+    np.testing.assert_array_equal(a.covariances_, b.covariances_)
+
+
+def test_non_convergence_warns_and_says_what_to_change(occ, data):
+    with pytest.warns(ConvergenceWarning, match="increase max_iter"):
+        SkewNormalMixture(2, occupancy=occ, max_iter=1, random_state=0).fit(data)
+
+
+def test_coarse_grid_warns(occ):
+    with pytest.warns(CoarseGridWarning, match="finer resolution"):
+        SkewNormalMixture.from_parameters(
+            [1.0], [[7.0, 9.0]], [[[0.05, 0.0], [0.0, 1.0]]], occupancy=occ, resolution=0.5
+        )
+
+
+def test_estimator_protocol(occ, data):
+    model = SkewNormalMixture(2, occupancy=occ, solver="em", max_iter=5)
+    assert "solver='em'" in repr(model)
+    assert clone(model).get_params()["max_iter"] == 5
+    with pytest.raises(NotFittedError):
+        model.score_samples(data)
+    with pytest.raises(NotFittedError):
+        model.sample(3)
+
+
+# -- bad input ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("X", "match"),
+    [
+        (np.array([[5.0, 5.0], [np.nan, 3.0]]), "non-finite"),
+        (np.array([[5.0, 5.0], [6.0, np.inf]]), "non-finite"),
+        (np.zeros((4, 3)), r"shape \(n, 2\)"),
+        ("abc", "numeric"),
+        (np.array([[5.0, 5.0]]), "fewer than n_components=2"),
+    ],
+)
+def test_bad_training_data(occ, X, match):
+    with pytest.raises(ValueError, match=match):
+        SkewNormalMixture(2, occupancy=occ).fit(X)
+
+
+def test_training_samples_in_obstacles_are_reported_with_where(occ, data):
+    X = np.concatenate([data[:50], [[10.0, 10.0], [11.0, 6.0], [20.0, 3.0]]])
+    with pytest.raises(ValueError, match=r"3 of 53 training samples .*rows \[50, 51, 52\]"):
+        SkewNormalMixture(2, occupancy=occ).fit(X)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_components": 0}, "n_components"),
+        ({"solver": "newton"}, "solver"),
+        ({"max_iter": 0}, "max_iter"),
+        ({"tol": -1.0}, "tol"),
+        ({"resolution": 0.0}, "resolution"),
+        ({"learning_rate_mean": 0.0}, "learning_rate_mean"),
+        ({"n_init": 1.5}, "n_init"),
+        ({"occupancy": "map"}, "OccupancyMap"),
+    ],
+)
+def test_bad_hyperparameters_are_reported_in_fit(occ, data, kwargs, match):
+    params = {"n_components": 2, "occupancy": occ, **kwargs}
+    model = SkewNormalMixture(**params)  # __init__ only stores
+    with pytest.raises(ValueError, match=match):
+        model.fit(data)
+
+
+@pytest.mark.parametrize(
+    ("weights", "means", "covs", "match"),
+    [
+        ([0.5, 0.5], MEANS, [[[1.0, 2.0], [2.0, 1.0]], COVS[1]], r"covariances\[0\].*positive"),
+        ([0.5, 0.5], MEANS, [[[1.0, 0.3], [0.0, 0.7]], COVS[1]], "symmetric"),
+        ([0.5, 0.5], MEANS, COVS[:1], "2 matrices"),
+        ([0.7, 0.5], MEANS, COVS, "sum to 1"),
+        ([1.2, -0.2], MEANS, COVS, "positive"),
+        ([0.5, 0.5], [[9.0, 12.0]], COVS, r"shape \(2, 2\)"),
+        ([0.5, 0.5], [[9.0, np.nan], [9.0, 7.0]], COVS, "non-finite"),
+    ],
+)
+def test_bad_parameters(occ, weights, means, covs, match):
+    with pytest.raises(ValueError, match=match):
+        SkewNormalMixture.from_parameters(weights, means, covs, occupancy=occ)
+
+
+def test_component_buried_in_the_obstacle_is_an_error_not_nan(occ):
+    with pytest.raises(ValueError, match=r"component 1 .* free mass"):
+        SkewNormalMixture.from_parameters(
+            WEIGHTS,
+            [[7.0, 9.0], [10.75, 9.5]],
+            [COVS[0], [[0.01, 0], [0, 0.01]]],
+            occupancy=occ,
+            resolution=0.05,
+        )
+    assert MIN_FREE_MASS > 0
+
+
+def test_diverging_algorithm_1_says_to_lower_the_learning_rates(occ, data):
+    model = SkewNormalMixture(
+        1, occupancy=occ, solver="em", learning_rate_precision=50.0, random_state=0
+    )
+    with pytest.raises(ValueError, match="lower"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit(data)
+
+
+# -- JSON -----------------------------------------------------------------------------------
+
+
+def test_json_round_trip_is_exact(occ, data, tmp_path):
+    model = SkewNormalMixture(2, occupancy=occ, random_state=0).fit(data)
+    path = tmp_path / "model.json"
+    model.save(path)
+    back = SkewNormalMixture.load(path)
+    for name in ("weights_", "means_", "covariances_", "log_normalizers_"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(model, name))
+    np.testing.assert_array_equal(back.score_samples(data), model.score_samples(data))
+    assert back.get_params(deep=False).keys() == model.get_params(deep=False).keys()
+    assert back.occupancy.to_dict() == occ.to_dict()
+    assert back.converged_ == model.converged_ and back.n_iter_ == model.n_iter_
+
+
+@pytest.mark.parametrize(
+    ("mutate", "match"),
+    [
+        (lambda d: d.pop("means"), "missing keys"),
+        (lambda d: d.update(extra=1), "unknown keys"),
+        (lambda d: d.update(format="pickle"), "format"),
+        (lambda d: d.update(version=99), "version"),
+        (lambda d: d.update(means=[[1.0, 2.0]]), "shape"),
+        (lambda d: d.update(covariances="x"), "covariances"),
+        (lambda d: d["params"].update(colour="red"), "unknown params"),
+        (lambda d: d.update(occupancy={"bounds": 3}), "bounds"),
+    ],
+)
+def test_malformed_json_is_a_clear_error(truth, tmp_path, mutate, match):
+    data = truth.to_dict()
+    mutate(data)
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=match):
+        SkewNormalMixture.load(path)
+
+
+def test_not_json_is_a_clear_error(tmp_path):
+    path = tmp_path / "bad.json"
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match="not a valid SkewNormalMixture JSON"):
+        SkewNormalMixture.load(path)
+    with pytest.raises(ValueError, match="JSON object"):
+        SkewNormalMixture.from_json("[1, 2]")
