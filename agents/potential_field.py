@@ -59,8 +59,10 @@ from scipy.spatial import cKDTree
 from planners.occupancy import Circle, Obstacle, Quadrature, as_points
 
 __all__ = [
+    "PlannedMixture",
     "PotentialFieldConfig",
     "PotentialFieldController",
+    "PotentialFieldPolicy",
     "attraction_gradient",
     "avoidance_gradient",
     "avoidance_potential",
@@ -582,6 +584,81 @@ def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
     return np.exp(logp).reshape(grid.shape)
 
 
+@dataclass(frozen=True, eq=False)
+class PlannedMixture:
+    """The planned density at one time, by its parameters: p = Q Σ_i w_i φ_i / c_i.
+
+    Reading the parameters straight from a re-timed ``DensityTrajectory`` avoids building a
+    ``SkewNormalMixture`` (and its fine-grid normalisers) every control period; the
+    controller normalises on its own grid.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (K,)
+    means : ndarray, shape (K, 2)
+    covariances : ndarray, shape (K, 2, 2)
+    skewed : bool
+        True for a BRF-SNMM (Q of the map's obstacles); False for a plain Gaussian mixture
+        on the workspace (GMM-APF).
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    skewed: bool = True
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.weights, dtype=np.float64).reshape(-1)
+        mu = np.asarray(self.means, dtype=np.float64)
+        cov = np.asarray(self.covariances, dtype=np.float64)
+        k = w.shape[0]
+        if mu.shape != (k, 2) or cov.shape != (k, 2, 2):
+            raise ValueError(
+                f"PlannedMixture needs weights (K,), means (K, 2), covariances (K, 2, 2); got "
+                f"{w.shape}, {mu.shape}, {cov.shape}"
+            )
+        if not (np.isfinite(w).all() and np.isfinite(mu).all() and np.isfinite(cov).all()):
+            raise ValueError("PlannedMixture parameters hold NaN or infinite values")
+        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "means", mu)
+        object.__setattr__(self, "covariances", cov)
+        object.__setattr__(self, "skewed", bool(self.skewed))
+
+    @classmethod
+    def from_trajectory(cls, trajectory: Any, t: int) -> PlannedMixture:
+        """The density of a re-timed trajectory after ``t`` control periods (held at the end)."""
+        k = min(int(t), trajectory.means.shape[0] - 1)
+        return cls(
+            trajectory.weights[k],
+            trajectory.means[k],
+            trajectory.covariances[k],
+            skewed=trajectory.skewed,
+        )
+
+    @classmethod
+    def from_mixture(cls, mixture: Any) -> PlannedMixture:
+        """The parameters of a fitted ``SkewNormalMixture`` (skewed by its map)."""
+        return cls(mixture.weights_, mixture.means_, mixture.covariances_, skewed=True)
+
+    def density_on_grid(self, grid: Quadrature) -> np.ndarray:
+        """P on the grid's cell centres, normalised on that grid, shape grid.shape.
+
+        c_i = Σ_grid φ_i Q ΔA (the paper's quadrature), Q the grid's skewing function when
+        ``skewed`` and 1 otherwise.
+        """
+        free = grid.free if self.skewed else np.ones(grid.points.shape[0])
+        log_phi = _log_gaussian_2d(grid.points, self.means, self.covariances)
+        phi = np.exp(log_phi) * free[:, None]
+        c = phi.sum(axis=0) * grid.cell_area
+        if not np.all(c > 0):
+            bad = int(np.flatnonzero(~(c > 0))[0])
+            raise ValueError(
+                f"planned component {bad} (mean {self.means[bad].tolist()}) has no mass on "
+                "the free part of the grid"
+            )
+        return (phi @ (self.weights / c)).reshape(grid.shape)
+
+
 class PotentialFieldController:
     """The microscopic controller on a known map: positions and a planned density in, commands out.
 
@@ -638,13 +715,25 @@ class PotentialFieldController:
     def velocities(self, positions: Any, reference: Any) -> np.ndarray:
         """The descent velocity of every agent, before saturation, shape (N, 2), m/s.
 
+        ``reference`` is the planned density now: a :class:`PlannedMixture` or a fitted
+        ``planners.SkewNormalMixture``.
+
         v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n (see the module notes).
         """
         c = self.config
         X = as_points(positions, "positions")
         v = np.zeros_like(X)
+        if isinstance(reference, PlannedMixture):
+            weights, means, covariances = reference.weights, reference.means, reference.covariances
+        else:
+            weights, means = reference.weights_, reference.means_
+            covariances = reference.covariances_
         if c.attraction_gain > 0:
-            planned = planned_density_on_grid(reference, self.grid)
+            planned = (
+                reference.density_on_grid(self.grid)
+                if isinstance(reference, PlannedMixture)
+                else planned_density_on_grid(reference, self.grid)
+            )
             grad, _ = attraction_gradient(X, planned, self.grid, c.bandwidth)
             v -= c.attraction_gain * X.shape[0] * grad
         if c.avoidance_gain > 0:
@@ -660,9 +749,7 @@ class PotentialFieldController:
             repulsion *= (np.minimum(norm, cap) / np.maximum(norm, 1e-300))[:, None]
             v += repulsion
         if c.flow_gain > 0:
-            v += c.flow_gain * mean_flow(
-                X, reference.weights_, reference.means_, reference.covariances_, c.flow_radius
-            )
+            v += c.flow_gain * mean_flow(X, weights, means, covariances, c.flow_radius)
         return v
 
     def commands(self, positions: Any, reference: Any) -> np.ndarray:
@@ -683,3 +770,61 @@ class PotentialFieldController:
             self.config.safety_margin,
         )
         return saturate(v, self.max_speed)
+
+
+class PotentialFieldPolicy:
+    """The paper's microscopic controller as a policy for ``swarm_env.forest_v0``.
+
+    ``policy = PotentialFieldPolicy(env)``, then every step ``actions = policy(observations)``.
+    The KDE term needs every agent's position, so the policy reads the env's global state
+    (``env.positions``) and the planned density now (``env.trajectory`` at ``env.t``; the
+    forest's goal when the env has no reference); the observations only give the live
+    agents' names. All agents are computed together: no loop over agents.
+
+    Parameters
+    ----------
+    env : swarm_env.forest_env.ForestEnv
+        A reset environment (the policy reads its forest and configuration at construction).
+    config : PotentialFieldConfig, optional
+        Gains, bandwidth, ρ_0, grid resolution; the defaults are tuned for Experiment B.
+    """
+
+    def __init__(self, env: Any, config: PotentialFieldConfig | None = None) -> None:
+        self.env = env
+        forest = env.forest
+        cfg = env.config
+        self.controller = PotentialFieldController(
+            forest.trees,
+            forest.bounds,
+            agent_radius=cfg.agent_radius,
+            max_speed=cfg.max_speed,
+            control_period=cfg.control_period,
+            config=config,
+            occupancy=forest.occupancy,
+        )
+        self.config = self.controller.config
+        self._goal = PlannedMixture.from_mixture(forest.goal)
+        self._index = {a: i for i, a in enumerate(env.possible_agents)}
+
+    def reference(self) -> PlannedMixture:
+        """The planned density the controller follows now."""
+        trajectory = getattr(self.env, "trajectory", None)
+        if trajectory is None:
+            return self._goal
+        return PlannedMixture.from_trajectory(trajectory, self.env.t)
+
+    def actions(self) -> np.ndarray:
+        """Commands for all agents in ``env.possible_agents`` order, shape (n_agents, 2)."""
+        return self.controller.commands(self.env.positions, self.reference())
+
+    def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Actions for the agents in ``observations`` (the live agents), each shape (2,)."""
+        if not isinstance(observations, dict):
+            raise ValueError(
+                f"observations must be a dict of agent to observation; got {type(observations)}"
+            )
+        unknown = [a for a in observations if a not in self._index]
+        if unknown:
+            raise ValueError(f"observations name unknown agents {unknown[:5]}")
+        A = self.actions()
+        return {a: A[self._index[a]] for a in observations}

@@ -1,0 +1,40 @@
+"""The floor: every agent commands a uniformly random velocity in the action box."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RandomPolicy"]
+
+
+class RandomPolicy:
+    """Uniform random commands in [-1, 1]^2 for every live agent, from an explicit seed.
+
+    Parameters
+    ----------
+    env : ParallelEnv
+        The environment; its ``action_space(agent)`` bounds the commands.
+    seed : int or numpy.random.Generator, optional
+        Same seed, same sequence of actions.
+    """
+
+    def __init__(self, env: Any, seed: int | np.random.Generator | None = None) -> None:
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
+        """One random command of shape (2,) float32 per agent in ``observations``."""
+        if not isinstance(observations, dict):
+            raise ValueError(
+                f"observations must be a dict of agent to observation; got {type(observations)}"
+            )
+        agents = list(observations)
+        if not agents:
+            return {}
+        space = self.env.action_space(agents[0])
+        low = np.asarray(space.low, dtype=np.float64)
+        high = np.asarray(space.high, dtype=np.float64)
+        A = self.rng.uniform(low, high, size=(len(agents), *low.shape)).astype(np.float32)
+        return dict(zip(agents, A, strict=True))
