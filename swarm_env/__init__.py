@@ -1,11 +1,18 @@
 """The simulator: forest layouts, the pymunk world and the PettingZoo ParallelEnv."""
 
+from swarm_env import forest_v0
+from swarm_env.forest_env import ForestEnv
 from swarm_env.forests import Forest, forest_i, forest_ii, load, random_forest
+from swarm_env.rendering import record_episode, write_gif
 
 __all__ = [
     "Forest",
+    "ForestEnv",
     "forest_i",
     "forest_ii",
+    "forest_v0",
     "load",
     "random_forest",
+    "record_episode",
+    "write_gif",
 ]

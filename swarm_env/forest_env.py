@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from swarm_env import reference as reference_module
 from swarm_env.forests import Forest, forest_i, forest_ii
 from swarm_env.reference import Regions
+from swarm_env.sensing import TreeIndex, nearest_neighbours
 from swarm_env.world import CONTROL_PERIOD, SUBSTEPS, SwarmWorld, tree_gaps
 
 __all__ = [
@@ -283,6 +284,16 @@ class ForestEnv(ParallelEnv):
         self._tree_radii = self.forest.tree_radii
         self.k_trees = min(config.n_tree_obs, len(self.forest.trees))
         self.k_neighbours = min(config.n_neighbour_obs, config.n_agents - 1)
+        self._tree_index = (
+            TreeIndex(
+                self._tree_centers, self._tree_radii, self.forest.bounds, max(self.k_trees, 1)
+            )
+            if self.forest.trees
+            else None
+        )
+        obs_dim = 6 + 2 * (self.k_trees + self.k_neighbours) + 1
+        self._obs_buffer = np.zeros((config.n_agents, obs_dim))
+        self._no_contacts = np.zeros(config.n_agents, dtype=bool)
         (x0, y0), (x1, y1) = self.forest.bounds
         width, height = x1 - x0, y1 - y0
         vmax = 2.0 * config.max_speed
@@ -468,7 +479,8 @@ class ForestEnv(ParallelEnv):
             )
         values = [actions[a] for a in self.possible_agents]
         try:
-            A = np.asarray(values, dtype=np.float64)
+            A = np.array(values)
+            A = A.astype(np.float64) if A.dtype.kind in "fiu" else None
         except (TypeError, ValueError):
             A = None
         if A is None or A.shape != (self.n_agents, 2):
@@ -562,47 +574,33 @@ class ForestEnv(ParallelEnv):
         """Observations (n, obs_dim) float32 and this step's tree / agent contacts (n,) bool."""
         cfg = self.config
         P = self.world.positions
-        V = self.world.velocities
         n = P.shape[0]
-        vmax = 2.0 * cfg.max_speed
-        parts = [P, np.clip(V, -vmax, vmax)]
+        out = self._obs_buffer
+        out[:, 0:2] = P
+        out[:, 2:4] = self.world.velocities
         if self._pull_field is not None:
-            parts.append(self._pull_field.pull(P, self._reference_index(self.t)))
-        else:
-            parts.append(np.zeros((n, 2)))
-        touching_tree = np.zeros(n, dtype=bool)
-        if self._tree_radii.size:
-            gaps = tree_gaps(P, self._tree_centers, self._tree_radii)  # (n, m)
-            touching_tree = gaps.min(axis=1) <= cfg.agent_radius + CONTACT_TOLERANCE
-            if self.k_trees:
-                k = self.k_trees
-                idx = (
-                    np.argpartition(gaps, k - 1, axis=1)[:, :k]
-                    if k < gaps.shape[1]
-                    else np.broadcast_to(np.arange(gaps.shape[1]), gaps.shape)
-                )
-                g = np.take_along_axis(gaps, idx, axis=1)
-                order = np.argsort(g, axis=1, kind="stable")
-                idx = np.take_along_axis(idx, order, axis=1)
-                g = np.take_along_axis(g, order, axis=1)
-                rel = self._tree_centers[idx] - P[:, None, :]  # (n, k, 2)
-                dist = np.sqrt(np.sum(rel * rel, axis=2, keepdims=True))
-                surface = rel * (g[..., None] / np.maximum(dist, 1e-12))
-                parts.append(surface.reshape(n, 2 * k))
-        touching_agent = np.zeros(n, dtype=bool)
-        k = self.k_neighbours
-        if n > 1:
-            kq = max(k, 1) + 1
-            dist, idx = cKDTree(P).query(P, k=kq)
-            own = idx == np.arange(n)[:, None]
-            order = np.argsort(own, axis=1, kind="stable")  # self (if listed) goes last
-            idx = np.take_along_axis(idx, order, axis=1)[:, : kq - 1]
-            dist = np.take_along_axis(dist, order, axis=1)[:, : kq - 1]
-            touching_agent = dist[:, 0] <= 2.0 * cfg.agent_radius + CONTACT_TOLERANCE
+            out[:, 4:6] = self._pull_field.pull(P, self._reference_index(self.t))
+        col = 6
+        touching_tree = self._no_contacts
+        if self._tree_index is not None:
+            gaps, idx = self._tree_index.query(P)  # (n, k) nearest first
+            touching_tree = gaps[:, 0] <= cfg.agent_radius + CONTACT_TOLERANCE
+            k = self.k_trees
             if k:
-                parts.append((P[idx[:, :k]] - P[:, None, :]).reshape(n, 2 * k))
-        parts.append(np.full((n, 1), self.t / cfg.max_steps))
-        obs = np.concatenate(parts, axis=1).astype(np.float32)
+                rel = self._tree_centers[idx[:, :k]] - P[:, None, :]  # (n, k, 2)
+                dist = np.sqrt(np.einsum("nki,nki->nk", rel, rel))
+                rel *= (gaps[:, :k] / np.maximum(dist, 1e-12))[..., None]
+                out[:, col : col + 2 * k] = rel.reshape(n, 2 * k)
+                col += 2 * k
+        touching_agent = self._no_contacts
+        if n > 1:
+            dist, idx = nearest_neighbours(P, max(self.k_neighbours, 1))
+            touching_agent = dist[:, 0] <= 2.0 * cfg.agent_radius + CONTACT_TOLERANCE
+            k = self.k_neighbours
+            if k:
+                out[:, col : col + 2 * k] = (P[idx] - P[:, None, :]).reshape(n, 2 * k)
+        out[:, -1] = self.t / cfg.max_steps
+        obs = out.astype(np.float32)
         np.clip(obs, self._obs_low, self._obs_high, out=obs)
         return obs, touching_tree, touching_agent
 
