@@ -1,0 +1,140 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planners import Circle
+from swarm_env import forest_ii, random_forest
+from swarm_env.sensing import TreeIndex, nearest_neighbours
+from swarm_env.world import COLLISION_SLOP, SwarmWorld, tree_gaps
+
+BOUNDS = ((0.0, 0.0), (30.0, 20.0))
+
+
+def test_free_agent_moves_exactly_by_its_command():
+    world = SwarmWorld([], BOUNDS, [[5.0, 5.0], [10.0, 10.0]], substeps=20)
+    world.step(np.array([[1.0, 0.0], [-0.3, 0.4]]))
+    np.testing.assert_allclose(world.positions, [[5.1, 5.0], [9.97, 10.04]], atol=1e-12)
+    np.testing.assert_allclose(world.velocities, [[1.0, 0.0], [-0.3, 0.4]], atol=1e-12)
+
+
+def test_tree_stops_an_agent():
+    tree = Circle((6.0, 5.0), 0.5)
+    world = SwarmWorld([tree], BOUNDS, [[4.0, 5.0]])
+    for _ in range(40):
+        world.step(np.array([[1.0, 0.0]]))
+    x = world.positions[0, 0]
+    # Resting against the tree: overlapping it by at most pymunk's slop (1 mm).
+    assert 5.5 - 0.05 - 0.01 <= x <= 5.5 - 0.05 + COLLISION_SLOP + 1e-4
+
+
+def test_walls_hold_agents():
+    world = SwarmWorld([], BOUNDS, [[0.5, 0.5], [29.5, 19.5]])
+    for _ in range(30):
+        world.step(np.array([[-1.0, -1.0], [1.0, 1.0]]) / np.sqrt(2))
+    P = world.positions
+    assert P.min() >= 0.05 - 0.01
+    assert P[1, 0] <= 30 - 0.05 + 0.01 and P[1, 1] <= 20 - 0.05 + 0.01
+
+
+def test_agent_collisions_can_be_switched_off():
+    start = [[5.0, 5.0], [6.0, 5.0]]
+    for collide, expect_pass in [(True, False), (False, True)]:
+        world = SwarmWorld([], BOUNDS, start, agent_collisions=collide)
+        for _ in range(10):
+            world.step(np.array([[1.0, 0.0], [-1.0, 0.0]]))
+        crossed = world.positions[0, 0] > world.positions[1, 0]
+        assert crossed == expect_pass
+
+
+def test_positions_are_read_only_and_in_agent_order():
+    start = np.array([[3.0, 4.0], [5.0, 6.0], [7.0, 8.0]])
+    world = SwarmWorld([], BOUNDS, start)
+    np.testing.assert_array_equal(world.positions, start)
+    world.step(np.array([[0.0, 1.0], [0.0, 0.0], [1.0, 0.0]]))
+    np.testing.assert_allclose(
+        world.positions, start + np.array([[0, 0.1], [0, 0], [0.1, 0]]), atol=1e-12
+    )
+    with pytest.raises(ValueError):
+        world.positions[0, 0] = 1.0
+
+
+def test_tree_gaps_closed_form():
+    g = tree_gaps(np.array([[0.0, 0.0], [3.0, 4.0]]), np.array([[0.0, 0.0]]), np.array([1.0]))
+    np.testing.assert_allclose(g[:, 0], [-1.0, 4.0])
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), k=st.integers(1, 6))
+def test_tree_index_matches_brute_force(seed, k):
+    rng = np.random.default_rng(seed)
+    centers = rng.uniform([1, 1], [29, 19], size=(25, 2))
+    radii = rng.uniform(0.1, 1.5, size=25)  # mixed radii: nearest surface != nearest centre
+    index = TreeIndex(centers, radii, BOUNDS, k)
+    X = rng.uniform([0, 0], [30, 20], size=(400, 2))
+    gaps, idx = index.query(X)
+    brute = tree_gaps(X, centers, radii)
+    expect = np.sort(brute, axis=1)[:, :k]
+    np.testing.assert_allclose(gaps, expect, atol=1e-12)
+    np.testing.assert_allclose(np.take_along_axis(brute, idx, axis=1), expect, atol=1e-12)
+
+
+def test_nearest_neighbours_match_brute_force():
+    rng = np.random.default_rng(3)
+    X = rng.uniform(0, 5, size=(200, 2))
+    dist, idx = nearest_neighbours(X, 4)
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    np.fill_diagonal(D, np.inf)
+    np.testing.assert_allclose(dist, np.sort(D, axis=1)[:, :4], atol=1e-12)
+    assert not np.any(idx == np.arange(200)[:, None])
+
+
+def _ram(world, centers, radii, steps, seed):
+    """Drive agents at full speed into their nearest tree, then into the walls."""
+    rng = np.random.default_rng(seed)
+    worst_tree, worst_wall = -np.inf, -np.inf
+    wall_dir = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    for t in range(steps):
+        P = world.positions
+        if (t // 100) % 2 == 0:
+            g = tree_gaps(P, centers, radii)
+            d = centers[g.argmin(axis=1)] - P
+            v = d / np.linalg.norm(d, axis=1, keepdims=True)
+        else:
+            v = wall_dir[rng.integers(0, 4)] + 0.2 * rng.normal(size=(P.shape[0], 2))
+            v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1.0)
+        world.step(v)
+        P = world.positions
+        r = world.agent_radius
+        worst_tree = max(worst_tree, float((r - tree_gaps(P, centers, radii).min(axis=1)).max()))
+        (x0, y0), (x1, y1) = world.bounds
+        beyond = np.maximum.reduce(
+            [x0 + r - P[:, 0], P[:, 0] - (x1 - r), y0 + r - P[:, 1], P[:, 1] - (y1 - r)]
+        )
+        worst_wall = max(worst_wall, float(beyond.max()))
+    return worst_tree, worst_wall
+
+
+def _grid_start(n, forest):
+    side = int(np.ceil(np.sqrt(n)))
+    gx, gy = np.meshgrid(np.linspace(1.0, 7.0, side), np.linspace(1.0, 19.0, side))
+    return np.c_[gx.ravel(), gy.ravel()][:n]
+
+
+@pytest.mark.parametrize("forest_fn", [forest_ii, lambda: random_forest(40, 0.6, seed=11)])
+def test_never_more_than_1cm_inside_a_tree_or_wall(forest_fn):
+    forest = forest_fn()
+    world = SwarmWorld(forest.trees, forest.bounds, _grid_start(80, forest))
+    worst_tree, worst_wall = _ram(world, forest.tree_centers, forest.tree_radii, 250, 0)
+    assert worst_tree <= 0.01, worst_tree
+    assert worst_wall <= 0.01, worst_wall
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_never_more_than_1cm_inside_full(seed):
+    for forest in (forest_ii(), random_forest(60, 0.5, seed=seed)):
+        world = SwarmWorld(forest.trees, forest.bounds, _grid_start(300, forest))
+        worst_tree, worst_wall = _ram(world, forest.tree_centers, forest.tree_radii, 1000, seed)
+        assert worst_tree <= 0.01, (forest.name, worst_tree)
+        assert worst_wall <= 0.01, (forest.name, worst_wall)
