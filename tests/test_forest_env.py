@@ -1,0 +1,299 @@
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from planners import Circle
+from swarm_env import Forest, forest_v0
+from swarm_env.forest_env import GOAL_REGION_SIGMAS, SUCCESS_BONUS, ForestEnv
+from swarm_env.world import tree_gaps
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def small_env(**kwargs):
+    args = {"n_agents": 20, "forest": "forest-ii", "max_steps": 60} | kwargs
+    return forest_v0.parallel_env(**args)
+
+
+def random_actions(env, rng):
+    A = rng.uniform(-1, 1, size=(len(env.agents), 2)).astype(np.float32)
+    return dict(zip(env.agents, A, strict=True))
+
+
+def test_parallel_api():
+    parallel_api_test(small_env(max_steps=40), num_cycles=50)
+
+
+def test_parallel_seed():
+    parallel_seed_test(lambda: small_env(max_steps=30), num_cycles=40)
+
+
+def test_render_through_aec():
+    def env_fn(render_mode=None):
+        return parallel_to_aec(small_env(n_agents=4, forest="forest-i", render_mode=render_mode))
+
+    with pytest.warns(UserWarning, match="interactive matplotlib backend"):
+        render_test(env_fn)
+
+
+def test_aec_env_module_function():
+    aec = forest_v0.env(n_agents=3, max_steps=5)
+    aec.reset(seed=1)
+    assert aec.agents == ["agent_0", "agent_1", "agent_2"]
+
+
+def _rollout(seed, steps, n_agents=30):
+    env = small_env(n_agents=n_agents, max_steps=steps + 10)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(123)
+    obs_log, rew_log, pos_log = [np.stack(list(obs.values()))], [], [env.positions.copy()]
+    for _ in range(steps):
+        obs, rew, *_ = env.step(random_actions(env, rng))
+        obs_log.append(np.stack(list(obs.values())))
+        rew_log.append(np.array(list(rew.values())))
+        pos_log.append(env.positions.copy())
+    return np.array(obs_log), np.array(rew_log), np.array(pos_log)
+
+
+def test_same_seed_identical_over_500_steps_and_different_seed_differs():
+    a, b, c = _rollout(5, 500), _rollout(5, 500), _rollout(6, 20)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert not np.array_equal(a[2][:21], c[2])
+
+
+def test_bit_identical_across_processes():
+    code = textwrap.dedent(
+        """
+        import hashlib, numpy as np
+        from swarm_env import forest_v0
+        env = forest_v0.parallel_env(n_agents=25, forest="forest-ii", max_steps=100)
+        env.reset(seed=9)
+        rng = np.random.default_rng(1)
+        for _ in range(60):
+            A = rng.uniform(-1, 1, (25, 2)).astype(np.float32)
+            env.step(dict(zip(env.agents, A)))
+        print(hashlib.sha256(env.positions.tobytes()).hexdigest())
+        """
+    )
+    out = [
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
+        ).stdout.strip()
+        for _ in range(2)
+    ]
+    assert out[0] == out[1] and len(out[0]) == 64
+
+
+def test_spaces_are_shared_objects():
+    env = small_env()
+    assert env.observation_space("agent_0") is env.observation_space("agent_7")
+    assert env.action_space("agent_0") is env.action_space("agent_0")
+    assert env.observation_space("agent_0").shape == (6 + 2 * 4 + 2 * 4 + 1,)
+
+
+def test_start_positions_free_and_not_overlapping():
+    env = forest_v0.parallel_env(n_agents=300, forest="forest-ii")
+    env.reset(seed=3)
+    P = env.positions
+    assert tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min() > 0.05
+    D = np.linalg.norm(P[:, None] - P[None], axis=2)
+    np.fill_diagonal(D, np.inf)
+    assert D.min() > 0.1
+    # Drawn from the start mixture: both components used, near their means.
+    labels = env.forest.start.predict(P)
+    assert 100 < np.sum(labels == 0) < 200
+
+
+def test_observation_layout_against_brute_force():
+    env = small_env(n_agents=40)
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs, *_ = env.step(random_actions(env, rng))
+    O = np.stack([obs[a] for a in env.possible_agents]).astype(np.float64)
+    P, V = env.positions, env.velocities
+    np.testing.assert_allclose(O[:, 0:2], P, atol=1e-5)
+    np.testing.assert_allclose(O[:, 2:4], V, atol=1e-5)
+    np.testing.assert_array_equal(O[:, 4:6], 0.0)  # no reference
+    C, R = env.forest.tree_centers, env.forest.tree_radii
+    gaps = tree_gaps(P, C, R)
+    for n in range(P.shape[0]):
+        near = np.argsort(gaps[n])[:4]
+        surface = [(C[j] - P[n]) / np.linalg.norm(C[j] - P[n]) * gaps[n, j] for j in near]
+        np.testing.assert_allclose(O[n, 6:14], np.ravel(surface), atol=1e-4)
+        d = np.linalg.norm(P - P[n], axis=1)
+        d[n] = np.inf
+        nb = np.argsort(d)[:4]
+        np.testing.assert_allclose(O[n, 14:22], np.ravel(P[nb] - P[n]), atol=1e-4)
+    np.testing.assert_allclose(O[:, 22], 5 / 60, atol=1e-7)
+
+
+def test_out_of_range_commands_are_clipped_to_top_speed():
+    forest = Forest.from_parameters(trees=[Circle((15.0, 10.0), 1.0)])
+    env = forest_v0.parallel_env(n_agents=2, forest=forest, agent_collisions=False)
+    env.reset(seed=0)
+    before = env.positions.copy()
+    env.step({"agent_0": np.array([5.0, 0.0]), "agent_1": np.array([-3.0, 3.0])})
+    step = env.positions - before
+    np.testing.assert_allclose(step[0], [0.1, 0.0], atol=1e-9)
+    np.testing.assert_allclose(step[1], [-0.1 / np.sqrt(2), 0.1 / np.sqrt(2)], atol=1e-9)
+
+
+def _state(env):
+    return (env.positions.copy(), env.velocities.copy(), env.t, list(env.agents), env.state())
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda a: a.pop("agent_3"), r"missing \['agent_3'\]"),
+        (lambda a: a.update(agent_99=np.zeros(2)), r"unexpected \['agent_99'\]"),
+        (lambda a: a.update(agent_2=np.array([np.nan, 0.0])), "NaN or infinite.*agent_2"),
+        (lambda a: a.update(agent_1=np.array([np.inf, 0.0])), "NaN or infinite.*agent_1"),
+        (lambda a: a.update(agent_4=np.zeros(3)), r"actions\['agent_4'\] must be 2 numbers"),
+        (lambda a: a.update(agent_0="fast"), r"actions\['agent_0'\] must be 2 numbers"),
+        (lambda a: a.update(agent_5=np.zeros((1, 2))), r"actions\['agent_5'\]"),
+    ],
+)
+def test_bad_actions_raise_and_leave_state_unchanged(edit, match):
+    env = small_env(n_agents=8)
+    env.reset(seed=0)
+    env.step(dict.fromkeys(env.agents, np.array([0.5, 0.1])))
+    before = _state(env)
+    actions = dict.fromkeys(env.agents, np.zeros(2))
+    edit(actions)
+    with pytest.raises(ValueError, match=match):
+        env.step(actions)
+    after = _state(env)
+    for x, y in zip(before, after, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_actions_must_be_a_dict():
+    env = small_env(n_agents=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="dict"):
+        env.step(np.zeros((3, 2)))
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n_agent": 5}, r"unknown argument\(s\) \['n_agent'\]"),
+        ({"n_agents": 0}, "n_agents"),
+        ({"n_agents": 2.5}, "n_agents"),
+        ({"forest": "forest-iii"}, "forest must be one of"),
+        ({"reference": "rrt"}, "reference must be None or one of"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"max_steps": 0}, "max_steps"),
+        ({"agent_radius": -1}, "agent_radius"),
+        ({"agent_radius": 0.2}, "larger than the radius"),
+        ({"max_speed": float("nan")}, "max_speed"),
+        ({"substeps": 1}, "raise substeps"),
+        ({"success_fraction": 1.5}, "success_fraction"),
+        ({"agent_collisions": "yes"}, "agent_collisions"),
+        ({"planner_kwargs": {"a": 1}}, "planner_kwargs given but reference is None"),
+    ],
+)
+def test_bad_constructor_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        forest_v0.parallel_env(**kwargs)
+
+
+def test_truncation_at_max_steps():
+    env = small_env(n_agents=5, max_steps=3)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for t in range(3):
+        _, _, term, trunc, _ = env.step(random_actions(env, rng))
+        assert all(v == (t == 2) for v in trunc.values())
+        assert not any(term.values())
+    assert env.agents == []
+    with pytest.raises(ValueError, match="episode has ended"):
+        env.step({})
+
+
+def test_success_terminates_everyone_with_the_bonus():
+    # A goal equal to the start: the swarm starts inside the goal region.
+    means = ((4.0, 7.0), (4.0, 13.0))
+    covs = (((1.0, 0.0), (0.0, 1.5)),) * 2
+    forest = Forest.from_parameters(
+        trees=[Circle((15.0, 10.0), 1.0)],
+        goal_means=means,
+        goal_covariances=covs,
+        goal_weights=(0.5, 0.5),
+    )
+    env = forest_v0.parallel_env(n_agents=50, forest=forest, success_fraction=0.9)
+    env.reset(seed=4)
+    m = env._goal_regions.mahalanobis(env.positions).min(axis=1)
+    assert np.mean(m <= GOAL_REGION_SIGMAS) >= 0.9  # independent check of the premise
+    _, rew, term, trunc, infos = env.step(dict.fromkeys(env.agents, np.zeros(2)))
+    assert all(term.values()) and not any(trunc.values())
+    assert env.agents == []
+    assert min(rew.values()) >= SUCCESS_BONUS - 1.0 - 0.6
+    assert sum(i["in_goal"] for i in infos.values()) >= 45
+
+
+def test_progress_reward_and_infos():
+    forest = Forest.from_parameters(trees=[Circle((15.0, 16.0), 1.0)])
+    env = forest_v0.parallel_env(n_agents=2, forest=forest, agent_collisions=False)
+    env.reset(seed=0)
+    # Toward the goal (26, 10) at full speed from far away: progress close to +1; away: -1.
+    toward = np.array([26.0, 10.0]) - env.positions
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    _, rew, _, _, infos = env.step({"agent_0": toward[0], "agent_1": -toward[1]})
+    assert rew["agent_0"] > 0.8 and rew["agent_1"] < -0.8
+    assert infos["agent_0"]["path_length"] == pytest.approx(0.1, abs=1e-9)
+    assert infos["agent_0"]["tree_contacts"] == 0 and infos["agent_0"]["agent_contacts"] == 0
+
+
+def test_tree_contacts_are_counted_and_penalised():
+    forest = Forest.from_parameters(trees=[Circle((9.0, 10.0), 0.5)])
+    env = forest_v0.parallel_env(n_agents=1, forest=forest, max_steps=200)
+    env.reset(seed=0)
+    for _ in range(150):
+        d = np.array([9.0, 10.0]) - env.positions[0]
+        _, rew, *_, infos = env.step({"agent_0": d / np.linalg.norm(d)})
+    assert infos["agent_0"]["tree_contacts"] > 50
+    assert rew["agent_0"] < 0  # pressed against the tree: penalty, no progress
+
+
+def test_state_layout():
+    env = small_env(n_agents=6)
+    env.reset(seed=1)
+    s = env.state()
+    assert s.shape == env.state_space.shape == (4 * 6 + 1,)
+    np.testing.assert_allclose(s[:12].reshape(6, 2), env.positions, atol=1e-5)
+    assert env.state_space.contains(s)
+
+
+def test_use_before_reset_is_an_error():
+    env = small_env()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.state()
+
+
+def test_rgb_array_frame_shows_agents():
+    env = small_env(n_agents=50, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    blue = (frame[..., 2] > 120) & (frame[..., 0] < 80)
+    assert blue.sum() >= 20  # agents are drawn in blue
+    env.step(dict.fromkeys(env.agents, np.array([1.0, 0.0])))
+    assert not np.array_equal(env.render(), frame)
+    env.close()
+
+
+def test_forest_object_accepted():
+    forest = Forest.from_parameters(trees=[Circle((15.0, 10.0), 1.0)], name="one-tree")
+    env = ForestEnv(n_agents=3, forest=forest)
+    env.reset(seed=0)
+    assert env.forest is forest and env.k_trees == 1
