@@ -1,0 +1,131 @@
+import evaluate
+import gymnasium
+import numpy as np
+import pytest
+
+from agents import RandomPolicy, SB3Policy, load_policy
+from swarm_env import forest_v0
+
+SMALL = {"n_agents": 6, "forest": "forest-i", "reference": None, "max_steps": 10}
+
+
+class _Dummy(gymnasium.Env):
+    def __init__(self, obs_space, act_space):
+        self.observation_space = obs_space
+        self.action_space = act_space
+
+    def reset(self, *, seed=None, options=None):
+        return self.observation_space.sample(), {}
+
+    def step(self, action):
+        return self.observation_space.sample(), 0.0, True, False, {}
+
+
+def _save_ppo(path, obs_space, act_space):
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", _Dummy(obs_space, act_space), n_steps=8, batch_size=8, seed=0)
+    model.save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = forest_v0.parallel_env(**SMALL)
+    e.reset(seed=0)
+    return e
+
+
+def test_loaded_policy_acts_for_every_agent(env, tmp_path):
+    agent = env.possible_agents[0]
+    path = _save_ppo(tmp_path / "fits.zip", env.observation_space(agent), env.action_space(agent))
+    policy = load_policy(path, env)
+    assert isinstance(policy, SB3Policy)
+    obs, _ = env.reset(seed=1)
+    actions = policy(obs)
+    assert set(actions) == set(env.agents)
+    A = np.stack(list(actions.values()))
+    assert A.shape == (6, 2) and np.isfinite(A).all()
+    again = policy(obs)
+    assert all(np.array_equal(actions[a], again[a]) for a in actions)  # deterministic
+    env.step(actions)  # the env accepts them
+    # and the harness runs it end to end
+    rc = evaluate.main(
+        [
+            "--forest",
+            "forest-i",
+            "--reference",
+            "none",
+            "--n-agents",
+            "6",
+            "--max-steps",
+            "5",
+            "--policy",
+            str(path),
+            "--quiet",
+        ]
+    )
+    assert rc == 0
+
+
+def test_policy_with_other_spaces_is_refused(env, tmp_path):
+    path = _save_ppo(
+        tmp_path / "other.zip",
+        gymnasium.spaces.Box(-1, 1, (5,), np.float32),
+        gymnasium.spaces.Box(-1, 1, (2,), np.float32),
+    )
+    with pytest.raises(ValueError, match="does not fit this environment"):
+        load_policy(path, env)
+
+
+def test_missing_or_foreign_files_are_refused(env, tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(tmp_path / "missing.zip", env)
+    text = tmp_path / "notes.zip"
+    text.write_text("not a zip")
+    with pytest.raises(ValueError, match="not a stable-baselines3 zip"):
+        load_policy(text, env)
+    import zipfile
+
+    foreign = tmp_path / "foreign.zip"
+    with zipfile.ZipFile(foreign, "w") as z:
+        z.writestr("hello.txt", "hi")
+    with pytest.raises(ValueError, match="could not be loaded"):
+        load_policy(foreign, env)
+    with pytest.raises(ValueError, match="algorithm"):
+        load_policy(foreign, env, algorithm="dqn-ish")
+
+
+def test_bad_file_through_the_harness_is_a_message(tmp_path, capsys):
+    path = _save_ppo(
+        tmp_path / "other.zip",
+        gymnasium.spaces.Box(-1, 1, (5,), np.float32),
+        gymnasium.spaces.Box(-1, 1, (2,), np.float32),
+    )
+    rc = evaluate.main(
+        [
+            "--forest",
+            "forest-i",
+            "--reference",
+            "none",
+            "--n-agents",
+            "6",
+            "--policy",
+            str(path),
+            "--quiet",
+        ]
+    )
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "does not fit" in err and "Traceback" not in err
+
+
+def test_random_policy_is_seeded_and_in_the_box(env):
+    obs, _ = env.reset(seed=0)
+    a = RandomPolicy(env, seed=4)(obs)
+    b = RandomPolicy(env, seed=4)(obs)
+    c = RandomPolicy(env, seed=5)(obs)
+    A = np.stack(list(a.values()))
+    assert np.array_equal(A, np.stack(list(b.values())))
+    assert not np.array_equal(A, np.stack(list(c.values())))
+    assert A.dtype == np.float32 and np.all(np.abs(A) <= 1)

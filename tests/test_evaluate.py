@@ -1,0 +1,80 @@
+import json
+
+import evaluate
+import numpy as np
+import pytest
+
+from planners import OccupancyMap, SkewNormalMixture
+
+TINY = ["--forest", "forest-i", "--reference", "none", "--n-agents", "12", "--max-steps", "25"]
+
+
+def test_main_writes_rows_with_the_documented_keys(tmp_path, capsys):
+    out = tmp_path / "rows.json"
+    assert (
+        evaluate.main([*TINY, "--episodes", "2", "--seed", "3", "--json", str(out), "--quiet"]) == 0
+    )
+    rows = json.loads(out.read_text())
+    assert len(rows) == 2
+    for seed, row in zip((3, 4), rows, strict=True):
+        assert set(evaluate.ROW_KEYS) <= set(row)
+        assert row["seed"] == seed
+        assert row["forest"] == "forest-i" and row["reference"] == "none"
+        assert row["policy"] == "baseline"
+        assert row["steps"] is None and row["planning_seconds"] is None
+        assert row["episode_steps"] == 25 and row["success"] is False  # far from the goal
+        assert row["length_mean"] > 0 and row["length_std"] >= 0
+        assert row["max_tree_penetration"] < 0.01
+        assert row["final_distance"] > 10  # still near the start, 22 m from the goal
+    printed = capsys.readouterr().out
+    assert "Length m" in printed and "forest-i" in printed
+
+
+def test_same_seed_same_row():
+    env = evaluate.make_env("forest-i", "none", n_agents=10, max_steps=15)
+    a, _ = evaluate.run_episode(env, "baseline", 5, verbose=False)
+    b, _ = evaluate.run_episode(env, "baseline", 5, verbose=False)
+    c, _ = evaluate.run_episode(env, "random", 5, verbose=False)
+    assert a == b
+    assert c["length_mean"] != a["length_mean"]
+
+
+def test_snapshots_at_requested_steps():
+    env = evaluate.make_env("forest-i", "none", n_agents=10, max_steps=12)
+    _, snaps = evaluate.run_episode(env, "random", 1, snapshot_steps=(0, 5), verbose=False)
+    assert [s[0] for s in snaps] == [0, 5, 12]
+    assert all(s[1].shape == (10, 2) for s in snaps)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--forest", "forest-iii"], "unknown forest 'forest-iii'"),
+        (["--forest", "random-x"], "unknown forest 'random-x'"),
+        (["--reference", "snmm-xx"], "unknown planner 'snmm-xx'"),
+        (["--policy", "no/such/policy.zip"], "does not exist"),
+        (["--episodes", "0"], "--episodes"),
+    ],
+)
+def test_bad_arguments_give_a_message_and_status_2(args, message, capsys):
+    assert evaluate.main([*TINY, *args, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert "Traceback" not in err
+
+
+def test_swarm_goal_distance_closed_form():
+    occ = OccupancyMap((), ((0.0, 0.0), (30.0, 20.0)))
+    goal = SkewNormalMixture.from_parameters(
+        [1.0], [[20.0, 10.0]], [[[1.0, 0.0], [0.0, 2.0]]], occupancy=occ
+    )
+    # four points whose sample mean and (ddof=1) covariance are exactly the goal's
+    a, b = np.sqrt(1.5), np.sqrt(3.0)
+    X = np.array([[a, 0.0], [-a, 0.0], [0.0, b], [0.0, -b]]) + np.array([20.0, 10.0])
+    assert evaluate.swarm_goal_distance(X, goal) == pytest.approx(0.0, abs=1e-6)
+    assert evaluate.swarm_goal_distance(X + np.array([3.0, 4.0]), goal) == pytest.approx(
+        5.0, rel=1e-9
+    )
+    # a point swarm: W2^2 = |m - mu|^2 + tr(Sigma)
+    P = np.full((5, 2), [20.0, 10.0])
+    assert evaluate.swarm_goal_distance(P, goal) == pytest.approx(np.sqrt(3.0), rel=1e-6)
