@@ -1,13 +1,21 @@
 """The mathematics: obstacles and skewing functions, the skew-normal mixture, planners."""
 
+from planners.apf import APFSettings, plan_gmm_apf, plan_snmm_apf
+from planners.displacement import plan_displacement_interpolation
 from planners.occupancy import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
 from planners.snmm import SkewNormalMixture
+from planners.trajectory import DensityTrajectory
 
 __all__ = [
+    "APFSettings",
     "Circle",
+    "DensityTrajectory",
     "Ellipse",
     "OccupancyMap",
     "Polygon",
     "Rectangle",
     "SkewNormalMixture",
+    "plan_displacement_interpolation",
+    "plan_gmm_apf",
+    "plan_snmm_apf",
 ]

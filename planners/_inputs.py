@@ -1,0 +1,143 @@
+"""Validation of the planners' inputs: start and goal mixtures on one occupancy map."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from planners.brfsn import log_normalizers
+from planners.gaussian import check_covariances
+from planners.occupancy import OccupancyMap
+
+__all__ = ["MixtureArrays", "check_budget", "check_positive", "planner_inputs"]
+
+
+@dataclass(frozen=True)
+class MixtureArrays:
+    """A mixture's parameters as validated arrays.
+
+    Attributes
+    ----------
+    weights : ndarray, shape (K,)
+    means : ndarray, shape (K, 2)
+    covariances : ndarray, shape (K, 2, 2)
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+
+def _arrays(mixture: Any, name: str) -> tuple[MixtureArrays, OccupancyMap, float | None]:
+    missing = [a for a in ("weights_", "means_", "covariances_") if not hasattr(mixture, a)]
+    if missing:
+        raise ValueError(
+            f"{name} must be a SkewNormalMixture with weights_, means_ and covariances_; "
+            f"got {type(mixture).__name__} without {missing}"
+        )
+    try:
+        w = np.asarray(mixture.weights_, dtype=np.float64)
+        m = np.asarray(mixture.means_, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} has non-numeric parameters: {exc}") from exc
+    if w.ndim != 1 or w.size == 0:
+        raise ValueError(f"{name}.weights_ must have shape (K,); got {w.shape}")
+    if m.ndim != 2 or m.shape[0] != w.size:
+        raise ValueError(f"{name}.means_ must have shape ({w.size}, d); got {m.shape}")
+    if not (np.isfinite(w).all() and np.isfinite(m).all()):
+        raise ValueError(
+            f"{name} has non-finite parameters: weights_={w.tolist()}, means_={m.tolist()}"
+        )
+    if (w <= 0).any() or not math.isclose(float(w.sum()), 1.0, rel_tol=0, abs_tol=1e-8):
+        raise ValueError(f"{name}.weights_ must be positive and sum to 1; got {w.tolist()}")
+    C = check_covariances(mixture.covariances_, w.size, name=f"{name}.covariances_")
+    occupancy = getattr(mixture, "occupancy", None)
+    if not isinstance(occupancy, OccupancyMap):
+        raise ValueError(f"{name}.occupancy must be an OccupancyMap; got {occupancy!r}")
+    resolution = getattr(mixture, "resolution", None)
+    return MixtureArrays(w / w.sum(), m, C), occupancy, resolution
+
+
+def _same_map(a: OccupancyMap, b: OccupancyMap) -> bool:
+    return a is b or a.to_dict() == b.to_dict()
+
+
+def check_positive(value: Any, name: str, *, allow_zero: bool = False) -> float:
+    """A finite number > 0 (or >= 0 with ``allow_zero``), else a ValueError naming it."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number; got {value!r}") from exc
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be a {kind} finite number; got {value!r}")
+    return v
+
+
+def check_budget(value: Any, name: str) -> int:
+    """An integer >= 1 (a step budget), else a ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    return int(value)
+
+
+def planner_inputs(
+    start: Any, goal: Any, resolution: Any
+) -> tuple[MixtureArrays, MixtureArrays, OccupancyMap, float]:
+    """Validate a planner's start and goal mixtures and its grid resolution.
+
+    Parameters
+    ----------
+    start, goal : SkewNormalMixture
+        Objects with ``weights_``, ``means_``, ``covariances_`` and ``occupancy``.
+    resolution : float or None
+        None takes the start's ``resolution`` (0.1 when it has none).
+
+    Returns
+    -------
+    start, goal : MixtureArrays
+    occupancy : OccupancyMap
+    resolution : float
+
+    Raises
+    ------
+    ValueError
+        On non-finite or malformed parameters, start and goal of different dimensions,
+        start and goal on different occupancy maps, a goal mean inside an obstacle or
+        outside the workspace, or a goal with (almost) no free mass.
+    """
+    s, s_occ, s_res = _arrays(start, "start")
+    g, g_occ, _ = _arrays(goal, "goal")
+    if s.means.shape[1] != g.means.shape[1]:
+        raise ValueError(
+            f"start and goal have different dimensions: {s.means.shape[1]} and {g.means.shape[1]}"
+        )
+    if s.means.shape[1] != 2:
+        raise ValueError(f"the planners work in 2-D; start and goal are {s.means.shape[1]}-D")
+    if not _same_map(s_occ, g_occ):
+        raise ValueError(
+            "start and goal are on different occupancy maps; plan both on the same OccupancyMap"
+        )
+    if resolution is None:
+        resolution = 0.1 if s_res is None else s_res
+    resolution = check_positive(resolution, "resolution")
+    q_goal = s_occ.free_probability(g.means)
+    for j in np.flatnonzero(q_goal < 0.5):
+        raise ValueError(
+            f"goal component {j} has its mean {g.means[j].tolist()} inside an obstacle or "
+            f"outside the workspace (Q = {q_goal[j]:.3g})"
+        )
+    quad = s_occ.quadrature(resolution)
+    for label, mix in (("start", s), ("goal", g)):
+        with np.errstate(divide="ignore"):
+            log_c = log_normalizers(quad, mix.means, mix.covariances)
+        for k in np.flatnonzero(~(log_c >= math.log(1e-3))):
+            raise ValueError(
+                f"{label} component {k} (mean {mix.means[k].tolist()}) has free mass "
+                f"{math.exp(log_c[k]):.3g} < 1e-3: it lies almost entirely inside obstacles "
+                "or outside the workspace"
+            )
+    return s, g, s_occ, resolution

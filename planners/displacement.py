@@ -1,0 +1,122 @@
+"""SNMM-DI: distribution path planning by displacement interpolation (Section IV-A).
+
+The start mixture's parameters, read as a Gaussian mixture, are moved along Wasserstein
+geodesics to the goal in the obstacle-free plane, and the obstacles enter only when the
+parameters are turned back into BRF-SNMM densities by the skewing function (eq. 12). For
+the paper's one-component goal each start component follows the Bures-Wasserstein geodesic
+to the goal (eq. 15). For a goal of several components the components are paired by the
+GMM-OT plan P between start and goal (Chen, Georgiou & Tannenbaum 2018; Delon & Desolneux
+2020): every pair (i, j) with P_ij > 0 becomes a component of weight P_ij that follows the
+geodesic from start component i to goal component j. With one goal component P_i1 = w_i and
+this is the paper's case.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from planners._inputs import check_positive, planner_inputs
+from planners.trajectory import DensityTrajectory
+from planners.transport import gaussian_geodesic, mixture_distances, mixture_transport_plan
+
+__all__ = ["plan_displacement_interpolation"]
+
+#: Default largest displacement of a component mean per interpolation step, metres.
+#: 22 m across the forests at 0.025 m a step gives about 880 steps (the paper: 859).
+DEFAULT_STEP_LENGTH = 0.025
+
+_TOLERANCE = 1e-6
+
+
+def plan_displacement_interpolation(
+    start: Any,
+    goal: Any,
+    *,
+    n_steps: int | None = None,
+    step_length: float = DEFAULT_STEP_LENGTH,
+    resolution: float | None = None,
+    plan_threshold: float = 1e-9,
+) -> DensityTrajectory:
+    """Plan a trajectory of densities from ``start`` to ``goal`` by displacement interpolation.
+
+    Parameters
+    ----------
+    start : SkewNormalMixture
+        The start BRF-SNMM (K components).
+    goal : SkewNormalMixture
+        The goal (the paper's one BRF-SN; several components are paired by GMM-OT).
+    n_steps : int, optional
+        Number of interpolation steps: the trajectory has ``n_steps + 1`` iterates at
+        s = 0, 1/n_steps, ..., 1. By default ``ceil(max_i |μ_goal(i) - μ_i| / step_length)``
+        (at least 1), so that no mean moves more than ``step_length`` per step.
+    step_length : float, > 0
+        Used only when ``n_steps`` is None; metres per step.
+    resolution : float, optional
+        Quadrature grid cell size stored with the trajectory for its densities; the start's
+        resolution by default.
+    plan_threshold : float
+        Entries of the GMM-OT plan below this mass are dropped (then the plan is
+        renormalised to the start weights).
+
+    Returns
+    -------
+    DensityTrajectory
+        ``planner="snmm-di"``. The last iterate is the goal by construction, so
+        ``converged`` holds unless rounding leaves it more than 1e-6 m (MW2) away.
+
+    Raises
+    ------
+    ValueError
+        On malformed or non-finite mixtures, start and goal of different dimension or on
+        different maps, a goal inside an obstacle, or ``n_steps < 1``.
+    """
+    t0 = time.perf_counter()
+    s, g, occupancy, resolution = planner_inputs(start, goal, resolution)
+    if n_steps is not None and (
+        isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1
+    ):
+        raise ValueError(f"n_steps must be an integer >= 1 or None; got {n_steps!r}")
+    step_length = check_positive(step_length, "step_length")
+
+    if g.weights.size == 1:
+        pairs = [(i, 0) for i in range(s.weights.size)]
+        weights = s.weights.copy()
+    else:
+        P = mixture_transport_plan(
+            s.weights, s.means, s.covariances, g.weights, g.means, g.covariances
+        )
+        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(P > plan_threshold), strict=True)]
+        weights = np.array([P[i, j] for i, j in pairs])
+        weights /= weights.sum()
+    src = np.array([i for i, _ in pairs])
+    dst = np.array([j for _, j in pairs])
+    m0, c0 = s.means[src], s.covariances[src]
+    m1, c1 = g.means[dst], g.covariances[dst]
+
+    if n_steps is None:
+        n_steps = max(1, math.ceil(float(np.max(np.linalg.norm(m1 - m0, axis=1))) / step_length))
+    grid = np.arange(n_steps + 1) / n_steps
+    means, covs = gaussian_geodesic(m0, c0, m1, c1, grid)
+    W = np.broadcast_to(weights, (n_steps + 1, weights.size))
+    distances = mixture_distances(W, means, covs, g.weights, g.means, g.covariances)
+    return DensityTrajectory(
+        planner="snmm-di",
+        weights=np.array(W),
+        means=means,
+        covariances=covs,
+        occupancy=occupancy,
+        resolution=resolution,
+        goal_weights=g.weights,
+        goal_means=g.means,
+        goal_covariances=g.covariances,
+        skewed=True,
+        converged=bool(distances[-1] <= _TOLERANCE),
+        planning_seconds=time.perf_counter() - t0,
+        distances=distances,
+        tolerance=_TOLERANCE,
+        diagnostics={"s": grid},
+    )

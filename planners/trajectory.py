@@ -1,0 +1,470 @@
+"""The planned trajectory of densities that every distribution path planner returns.
+
+A :class:`DensityTrajectory` stores the mixture parameters Θ_{1:N_C} at each planner step
+(the paper's time-varying BRF-SNMM, eq. 12): weights (T, K), means (T, K, 2) and
+covariances (T, K, 2, 2), with the occupancy map whose skewing function Q turns them into
+densities. Planner steps are not time; :meth:`DensityTrajectory.retime` turns them into a
+trajectory sampled every ``dt`` seconds in which no component moves faster than the agents.
+
+Distance to the goal. Every planner reports the GMM-OT distance MW2 (Delon & Desolneux
+2020, POT's ``ot.gmm``) between the trajectory's mixture parameters, read as a Gaussian
+mixture, and the goal's, in metres: ``sqrt(Σ_i w_i W2^2(N(μ_i, Σ_i), N(μ_f, Σ_f)))`` for the
+paper's one-component goal. It is zero exactly when every component has the goal's
+parameters, i.e. when the planned BRF-SNMM equals the goal BRF-SN, and it does not depend on
+the grid. A plan has ``converged`` when this distance falls to the planner's tolerance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from ot.gmm import dist_bures_squared
+
+from planners._inputs import check_positive
+from planners.gaussian import precision_cholesky
+from planners.occupancy import OccupancyMap
+from planners.potentials import grid_log_densities
+from planners.snmm import SkewNormalMixture
+from planners.transport import gaussian_geodesic, mixture_distances
+
+__all__ = ["PLANNER_NAMES", "DensityTrajectory"]
+
+PLANNER_NAMES = ("gmm-apf", "snmm-apf", "snmm-di")
+
+_FORMAT = "snmm-swarm/density-trajectory/1"
+
+
+def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """W2 between consecutive Gaussians of each component, shape (T - 1, K)."""
+    T, K = means.shape[:2]
+    out = np.zeros((T - 1, K))
+    for k in range(K):
+        d2 = dist_bures_squared(
+            means[:-1, k], means[1:, k], covariances[:-1, k], covariances[1:, k]
+        )
+        out[:, k] = np.sqrt(np.maximum(np.diagonal(d2), 0.0))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class DensityTrajectory:
+    """A planned sequence of mixtures from the start to the goal.
+
+    Attributes
+    ----------
+    planner : str
+        ``"snmm-di"``, ``"snmm-apf"`` or ``"gmm-apf"``.
+    weights : ndarray, shape (T, K)
+    means : ndarray, shape (T, K, 2)
+    covariances : ndarray, shape (T, K, 2, 2)
+        The mixture at each of the T = n_steps + 1 iterates (start included).
+    occupancy : OccupancyMap
+        The workspace and its obstacles.
+    resolution : float
+        The quadrature grid's cell size the plan was made on.
+    goal_weights : ndarray, shape (J,)
+    goal_means : ndarray, shape (J, 2)
+    goal_covariances : ndarray, shape (J, 2, 2)
+    skewed : bool
+        True when the planned densities are BRF-SNMMs (skewed by the occupancy's Q);
+        False for GMM-APF, whose densities are plain Gaussians (Q ≡ 1 on the workspace).
+    converged : bool
+        Whether the goal was reached: ``final_distance <= tolerance``.
+    planning_seconds : float
+        Wall time of the planning.
+    distances : ndarray, shape (T,)
+        MW2 distance from each iterate to the goal (see the module docstring), metres.
+    tolerance : float
+        The convergence threshold on ``distances``.
+    times : ndarray, shape (T,) or None
+        Seconds from the start, for a re-timed trajectory; None for planner iterates.
+    diagnostics : dict of str to ndarray
+        Per-iterate extras recorded by the planner (e.g. potentials ``U``, ``U_SN``,
+        ``U_CS``, obstacle mass ``U_Rep``).
+    """
+
+    planner: str
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    occupancy: OccupancyMap
+    resolution: float
+    goal_weights: np.ndarray
+    goal_means: np.ndarray
+    goal_covariances: np.ndarray
+    skewed: bool = True
+    converged: bool = False
+    planning_seconds: float = 0.0
+    distances: np.ndarray | None = None
+    tolerance: float = 0.0
+    times: np.ndarray | None = None
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNER_NAMES:
+            raise ValueError(f"planner must be one of {PLANNER_NAMES}; got {self.planner!r}")
+        w = np.asarray(self.weights, dtype=np.float64)
+        m = np.asarray(self.means, dtype=np.float64)
+        C = np.asarray(self.covariances, dtype=np.float64)
+        if m.ndim != 3 or m.shape[2] != 2 or w.shape != m.shape[:2]:
+            raise ValueError(
+                f"weights (T, K) and means (T, K, 2) disagree: {w.shape} and {m.shape}"
+            )
+        if C.shape != (*m.shape, 2):
+            raise ValueError(f"covariances must have shape {(*m.shape, 2)}; got {C.shape}")
+        if m.shape[0] < 1:
+            raise ValueError("a trajectory needs at least one iterate")
+        if not (np.isfinite(w).all() and np.isfinite(m).all() and np.isfinite(C).all()):
+            raise ValueError("trajectory parameters hold non-finite values")
+        gw = np.asarray(self.goal_weights, dtype=np.float64).reshape(-1)
+        gm = np.asarray(self.goal_means, dtype=np.float64).reshape(gw.size, 2)
+        gC = np.asarray(self.goal_covariances, dtype=np.float64).reshape(gw.size, 2, 2)
+        for name, value in (
+            ("weights", w),
+            ("means", m),
+            ("covariances", C),
+            ("goal_weights", gw),
+            ("goal_means", gm),
+            ("goal_covariances", gC),
+        ):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        if self.distances is None:
+            d = mixture_distances(w, m, C, gw, gm, gC)
+        else:
+            d = np.asarray(self.distances, dtype=np.float64)
+            if d.shape != (m.shape[0],):
+                raise ValueError(f"distances must have shape ({m.shape[0]},); got {d.shape}")
+        d.setflags(write=False)
+        object.__setattr__(self, "distances", d)
+        if self.times is not None:
+            t = np.asarray(self.times, dtype=np.float64)
+            if t.shape != (m.shape[0],) or (np.diff(t) < 0).any():
+                raise ValueError(f"times must be non-decreasing of shape ({m.shape[0]},)")
+            t.setflags(write=False)
+            object.__setattr__(self, "times", t)
+        object.__setattr__(self, "resolution", float(self.resolution))
+        object.__setattr__(self, "skewed", bool(self.skewed))
+        object.__setattr__(self, "converged", bool(self.converged))
+
+    # -- summary ---------------------------------------------------------------------------
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps: iterates minus one (the paper's "Step" for a planner)."""
+        return int(self.means.shape[0] - 1)
+
+    @property
+    def n_components(self) -> int:
+        """K, the number of components of each iterate."""
+        return int(self.means.shape[1])
+
+    @property
+    def final_distance(self) -> float:
+        """MW2 distance from the last iterate to the goal, metres."""
+        return float(self.distances[-1])
+
+    @property
+    def dt(self) -> float | None:
+        """The time step of a re-timed trajectory (None for planner iterates)."""
+        if self.times is None or self.times.size < 2:
+            return None
+        return float(self.times[1] - self.times[0])
+
+    @property
+    def duration(self) -> float | None:
+        """Seconds from the first to the last iterate of a re-timed trajectory."""
+        return None if self.times is None else float(self.times[-1])
+
+    @property
+    def density_occupancy(self) -> OccupancyMap:
+        """The map whose Q skews the planned densities: the obstacles, or none for GMM-APF."""
+        if self.skewed:
+            return self.occupancy
+        return OccupancyMap((), bounds=self.occupancy.bounds)
+
+    # -- densities -------------------------------------------------------------------------
+
+    def _mixture(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray):
+        return SkewNormalMixture.from_parameters(
+            weights,
+            means,
+            covariances,
+            occupancy=self.density_occupancy,
+            resolution=self.resolution,
+        )
+
+    def at(self, k: int):
+        """The planned density at iterate ``k`` as a :class:`planners.SkewNormalMixture`.
+
+        Parameters
+        ----------
+        k : int
+            Iterate index, ``-n_steps - 1 <= k <= n_steps``.
+
+        Returns
+        -------
+        SkewNormalMixture
+            On the occupancy map (GMM-APF: on the obstacle-free map with the same bounds).
+        """
+        T = self.means.shape[0]
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
+            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
+        return self._mixture(self.weights[k], self.means[k], self.covariances[k])
+
+    @property
+    def goal(self):
+        """The goal as a :class:`planners.SkewNormalMixture` on the occupancy map."""
+        return SkewNormalMixture.from_parameters(
+            self.goal_weights,
+            self.goal_means,
+            self.goal_covariances,
+            occupancy=self.occupancy,
+            resolution=self.resolution,
+        )
+
+    def density_grid(self, k: int, resolution: float | None = None) -> np.ndarray:
+        """The planned density p(x) at iterate ``k`` on the occupancy's quadrature grid.
+
+        Parameters
+        ----------
+        k : int
+        resolution : float, optional
+            Grid cell size; the plan's resolution by default.
+
+        Returns
+        -------
+        ndarray, shape (ny, nx)
+            Density values at the cell centres, y along rows (row 0 at y_min); zero inside
+            obstacles for the SNMM planners.
+        """
+        T = self.means.shape[0]
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
+            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
+        quad = self.density_occupancy.quadrature(resolution or self.resolution)
+        keep = quad.free > 0
+        _, f, _ = grid_log_densities(
+            quad.points[keep],
+            np.log(quad.free[keep]),
+            quad.cell_area,
+            self.means[k],
+            precision_cholesky(self.covariances[k]),
+        )
+        out = np.zeros(quad.free.shape)
+        out[keep] = self.weights[k] @ f
+        return out.reshape(quad.shape)
+
+    def obstacle_mass(self, resolution: float | None = None) -> np.ndarray:
+        """Mass the planned density puts inside obstacles at each iterate, ∫ p (1 - Q).
+
+        For the SNMM planners the density is a BRF-SNMM, zero where Q = 0, so with a binary
+        Q this is zero up to rounding; for GMM-APF the density is the Gaussian mixture
+        normalised over the workspace (the paper's U_Rep, eq. 20).
+
+        Parameters
+        ----------
+        resolution : float, optional
+            Grid cell size; the plan's resolution by default.
+
+        Returns
+        -------
+        ndarray, shape (T,)
+        """
+        quad_true = self.occupancy.quadrature(resolution or self.resolution)
+        quad = self.density_occupancy.quadrature(resolution or self.resolution)
+        keep = quad.free > 0
+        points, log_q = quad.points[keep], np.log(quad.free[keep])
+        blocked = 1.0 - quad_true.free[keep]
+        out = np.empty(self.means.shape[0])
+        for t in range(self.means.shape[0]):
+            _, f, _ = grid_log_densities(
+                points,
+                log_q,
+                quad.cell_area,
+                self.means[t],
+                precision_cholesky(self.covariances[t]),
+            )
+            out[t] = float((self.weights[t] @ f) @ blocked) * quad.cell_area
+        return out
+
+    # -- time ------------------------------------------------------------------------------
+
+    def retime(self, max_speed: float, dt: float) -> DensityTrajectory:
+        """The same path sampled in time, with no component moving faster than ``max_speed``.
+
+        Each planner step k -> k+1 gets the duration ``τ_k = max_i W2(N_i(k), N_i(k+1)) /
+        max_speed``, the W2 step of the fastest component (W2 bounds the mean's displacement,
+        so no mean moves faster than ``max_speed``; it also bounds the covariance's change,
+        which agents must follow too). The path is then sampled every ``dt`` seconds: a time
+        t inside step k at fraction s = (t - t_k) / τ_k gets, per component, the point at s
+        on the Bures-Wasserstein geodesic between the two iterates (means linear in s,
+        covariances by eq. 15), whose W2 speed is constant over the step. The last sample is
+        the last iterate, reached at ``ceil(Σ τ_k / dt) dt``.
+
+        Parameters
+        ----------
+        max_speed : float, > 0
+            Largest speed of a component, m/s (the agents' top speed or less).
+        dt : float, > 0
+            Sampling period, s (the control period).
+
+        Returns
+        -------
+        DensityTrajectory
+            With ``times = dt * arange(T')``; ``n_steps`` then counts time steps.
+        """
+        max_speed = check_positive(max_speed, "max_speed")
+        dt = check_positive(dt, "dt")
+        T = self.means.shape[0]
+        if T == 1:
+            steps = np.zeros(0)
+        else:
+            steps = _bures_step_lengths(self.means, self.covariances).max(axis=1) / max_speed
+        knots = np.concatenate([[0.0], np.cumsum(steps)])
+        total = float(knots[-1])
+        n = max(1, math.ceil(total / dt - 1e-9)) if total > 0 else 0
+        if n > 5_000_000:
+            raise ValueError(f"retime would give {n} samples; use a larger dt or max_speed")
+        times = dt * np.arange(n + 1)
+        query = np.minimum(times, total)
+        seg = np.clip(np.searchsorted(knots, query, side="right") - 1, 0, max(T - 2, 0))
+        if T == 1:
+            means = np.repeat(self.means, n + 1, axis=0)
+            covs = np.repeat(self.covariances, n + 1, axis=0)
+            weights = np.repeat(self.weights, n + 1, axis=0)
+        else:
+            span = steps[seg]
+            s = np.where(span > 0, (query - knots[seg]) / np.where(span > 0, span, 1.0), 1.0)
+            s = np.clip(s, 0.0, 1.0)
+            s[-1] = 1.0
+            seg[-1] = T - 2
+            K = self.means.shape[1]
+            means = np.empty((n + 1, K, 2))
+            covs = np.empty((n + 1, K, 2, 2))
+            for j in np.unique(seg):
+                rows = np.flatnonzero(seg == j)
+                m_j, c_j = gaussian_geodesic(
+                    self.means[j],
+                    self.covariances[j],
+                    self.means[j + 1],
+                    self.covariances[j + 1],
+                    s[rows],
+                )
+                means[rows], covs[rows] = m_j, c_j
+            weights = self.weights[seg + 1]
+        diagnostics = {"planner_segment": seg.astype(np.int64)} if T > 1 else {}
+        return replace(
+            self,
+            weights=weights,
+            means=means,
+            covariances=covs,
+            distances=None,
+            times=times,
+            diagnostics=diagnostics,
+        )
+
+    # -- serialisation -----------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description; :meth:`from_dict` reads it back."""
+        return {
+            "format": _FORMAT,
+            "planner": self.planner,
+            "weights": self.weights.tolist(),
+            "means": self.means.tolist(),
+            "covariances": self.covariances.tolist(),
+            "occupancy": self.occupancy.to_dict(),
+            "resolution": self.resolution,
+            "goal_weights": self.goal_weights.tolist(),
+            "goal_means": self.goal_means.tolist(),
+            "goal_covariances": self.goal_covariances.tolist(),
+            "skewed": self.skewed,
+            "converged": self.converged,
+            "planning_seconds": self.planning_seconds,
+            "distances": self.distances.tolist(),
+            "tolerance": self.tolerance,
+            "times": None if self.times is None else self.times.tolist(),
+            "diagnostics": {k: np.asarray(v).tolist() for k, v in self.diagnostics.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any) -> DensityTrajectory:
+        """Read the dictionary written by :meth:`to_dict`.
+
+        Raises
+        ------
+        ValueError
+            If the dictionary is not a trajectory of this format or has missing or unknown
+            keys.
+        """
+        if not isinstance(data, dict) or data.get("format") != _FORMAT:
+            raise ValueError(f"not a density trajectory (expected format {_FORMAT!r})")
+        known = {
+            "format",
+            "planner",
+            "weights",
+            "means",
+            "covariances",
+            "occupancy",
+            "resolution",
+            "goal_weights",
+            "goal_means",
+            "goal_covariances",
+            "skewed",
+            "converged",
+            "planning_seconds",
+            "distances",
+            "tolerance",
+            "times",
+            "diagnostics",
+        }
+        unknown, missing = set(data) - known, known - set(data)
+        if unknown or missing:
+            raise ValueError(
+                f"bad density trajectory keys: unknown {sorted(unknown)}, missing {sorted(missing)}"
+            )
+        try:
+            return cls(
+                planner=data["planner"],
+                weights=np.asarray(data["weights"], dtype=np.float64),
+                means=np.asarray(data["means"], dtype=np.float64),
+                covariances=np.asarray(data["covariances"], dtype=np.float64),
+                occupancy=OccupancyMap.from_dict(data["occupancy"]),
+                resolution=float(data["resolution"]),
+                goal_weights=np.asarray(data["goal_weights"], dtype=np.float64),
+                goal_means=np.asarray(data["goal_means"], dtype=np.float64),
+                goal_covariances=np.asarray(data["goal_covariances"], dtype=np.float64),
+                skewed=bool(data["skewed"]),
+                converged=bool(data["converged"]),
+                planning_seconds=float(data["planning_seconds"]),
+                distances=np.asarray(data["distances"], dtype=np.float64),
+                tolerance=float(data["tolerance"]),
+                times=None if data["times"] is None else np.asarray(data["times"], dtype=float),
+                diagnostics={k: np.asarray(v) for k, v in dict(data["diagnostics"]).items()},
+            )
+        except (TypeError, KeyError) as exc:
+            raise ValueError(f"malformed density trajectory: {exc}") from exc
+
+    def save(self, path: str | Path) -> None:
+        """Write the trajectory to a JSON file."""
+        Path(path).write_text(json.dumps(self.to_dict()))
+
+    @classmethod
+    def load(cls, path: str | Path) -> DensityTrajectory:
+        """Read a trajectory written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            If the file is not valid JSON or not a density trajectory.
+        """
+        try:
+            data = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not valid JSON: {exc}") from exc
+        return cls.from_dict(data)
