@@ -193,3 +193,55 @@ def test_safety_filter_cuts_only_the_inward_speed():
     np.testing.assert_allclose(out[1], [0.3, 1.0], atol=1e-12)
     np.testing.assert_allclose(out[2], v[2])  # far away: unchanged
     assert np.all(np.linalg.norm(out, axis=1) <= np.linalg.norm(v, axis=1) + 1e-12)
+
+
+# -- the controller in the environment -------------------------------------------------------
+
+
+def _run(env, seed=0):
+    """Run the baseline to the end; return (terminated, deepest tree penetration in m)."""
+    from agents import PotentialFieldPolicy
+    from swarm_env.world import tree_gaps
+
+    obs, _ = env.reset(seed=seed)
+    policy = PotentialFieldPolicy(env)
+    forest = env.forest
+    deepest, terminated = 0.0, False
+    while env.agents:
+        obs, _, term, _, _ = env.step(policy(obs))
+        terminated = terminated or any(term.values())
+        if len(forest.trees):
+            gap = tree_gaps(env.positions, forest.tree_centers, forest.tree_radii).min()
+            deepest = max(deepest, env.config.agent_radius - float(gap))
+    return terminated, deepest
+
+
+def _env(**kwargs):
+    from swarm_env import forest_v0
+
+    return forest_v0.parallel_env(**kwargs)
+
+
+def test_policy_answers_the_live_agents_in_the_action_box():
+    from agents import PotentialFieldPolicy
+
+    env = _env(n_agents=20, forest="forest-i", max_steps=5)
+    obs, _ = env.reset(seed=0)
+    policy = PotentialFieldPolicy(env)
+    actions = policy(obs)
+    assert list(actions) == env.agents
+    space = env.action_space(env.agents[0])
+    assert all(space.contains(a) for a in actions.values())
+    assert all(np.linalg.norm(a) <= 1 + 1e-6 for a in actions.values())
+    with pytest.raises(ValueError, match="unknown agents"):
+        policy({"agent_999": obs["agent_0"]})
+    with pytest.raises(ValueError, match="dict"):
+        policy([obs["agent_0"]])
+
+
+def test_no_tree_world_reaches_the_goal():
+    from swarm_env.forests import Forest
+
+    env = _env(n_agents=100, forest=Forest.from_parameters(trees=[], name="empty"), max_steps=500)
+    terminated, _ = _run(env)
+    assert terminated  # the env's success test: 95% within 3 sigma of the goal
