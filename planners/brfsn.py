@@ -77,34 +77,65 @@ def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
     return top + np.log(np.sum(np.exp(a - top[:, None]), axis=1))
 
 
-_NODE_CACHE: dict[int, tuple[weakref.ref, np.ndarray, np.ndarray]] = {}
+_NODE_CACHE: dict[int, tuple] = {}
+
+
+def _node_cache(quadrature: Quadrature) -> tuple:
+    """Per-grid constants, cached while the grid lives.
+
+    Returns ``(nodes (m, 2), log_qa (m,), centre (2,), F (7, m))``: the nodes with Q > 0,
+    log(Q ΔxΔy) there, the grid's centre, and the features
+    ``F = [x'^2, x'y', y'^2, x', y', 1, log(Q ΔxΔy)]`` of the centred nodes x' = ξ - centre,
+    so that a Gaussian's log weight on the grid is one product ``coef @ F``.
+    """
+    key = id(quadrature)
+    hit = _NODE_CACHE.get(key)
+    if hit is not None and hit[0]() is quadrature:
+        return hit[1:]
+    keep = quadrature.free > 0.0
+    nodes = np.ascontiguousarray(quadrature.points[keep])
+    log_qa = np.log(quadrature.free[keep] * quadrature.cell_area)
+    centre = 0.5 * (quadrature.points.min(axis=0) + quadrature.points.max(axis=0))
+    xc, yc = (nodes - centre).T
+    F = np.stack([xc * xc, xc * yc, yc * yc, xc, yc, np.ones_like(xc), log_qa])
+    if len(_NODE_CACHE) > 64:
+        for k in [k for k, v in _NODE_CACHE.items() if v[0]() is None]:
+            del _NODE_CACHE[k]
+    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_qa, centre, F)
+    return nodes, log_qa, centre, F
 
 
 def _free_nodes(quadrature: Quadrature) -> tuple[np.ndarray, np.ndarray]:
     """The grid nodes with Q > 0 and log(Q ΔxΔy) there: shapes (m, 2) and (m,); cached."""
-    key = id(quadrature)
-    hit = _NODE_CACHE.get(key)
-    if hit is not None and hit[0]() is quadrature:
-        return hit[1], hit[2]
-    keep = quadrature.free > 0.0
-    nodes = np.ascontiguousarray(quadrature.points[keep])
-    log_qa = np.log(quadrature.free[keep] * quadrature.cell_area)
-    if len(_NODE_CACHE) > 64:
-        for k in [k for k, v in _NODE_CACHE.items() if v[0]() is None]:
-            del _NODE_CACHE[k]
-    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_qa)
-    return nodes, log_qa
+    return _node_cache(quadrature)[:2]
 
 
 def _grid_log_weights(
     quadrature: Quadrature, means: np.ndarray, prec_chol: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Free nodes (m, 2), log(φ_i(ξ_j) Q(ξ_j) ΔxΔy) of shape (K, m), and log c_i (K,)."""
-    nodes, log_qa = _free_nodes(quadrature)
+    """Centre (2,), log(φ_i(ξ_j) Q(ξ_j) ΔxΔy) of shape (K, m), and log c_i of shape (K,).
+
+    With x' = ξ - centre, μ' = μ - centre and P = L L^T,
+    ``log φ(ξ) = -1/2 x'^T P x' + (P μ')^T x' - 1/2 μ'^T P μ' + log|L| - log 2π``,
+    a linear function of the node features.
+    """
+    nodes, _, centre, F = _node_cache(quadrature)
     if nodes.shape[0] == 0:
         raise ValueError("the workspace has no free cell (Q = 0 on every grid node)")
-    log_w = _log_gaussian_kn(nodes, means, prec_chol) + log_qa[None, :]
-    return nodes, log_w, _logsumexp_rows(log_w)
+    if means.shape[1] != 2:
+        raise ValueError(f"means must have shape (K, 2); got {means.shape}")
+    P = prec_chol @ np.swapaxes(prec_chol, 1, 2)
+    mu_c = means - centre
+    Pmu = np.einsum("kij,kj->ki", P, mu_c)
+    log_det = np.sum(np.log(np.abs(np.diagonal(prec_chol, axis1=1, axis2=2))), axis=1)
+    const = -0.5 * np.sum(mu_c * Pmu, axis=1) + log_det - _LOG_2PI
+    ones = np.ones_like(const)
+    coef = np.stack(
+        [-0.5 * P[:, 0, 0], -P[:, 0, 1], -0.5 * P[:, 1, 1], Pmu[:, 0], Pmu[:, 1], const, ones],
+        axis=1,
+    )
+    log_w = coef @ F  # (K, m)
+    return centre, log_w, _logsumexp_rows(log_w)
 
 
 def log_normalizers(
@@ -159,12 +190,21 @@ def truncated_moments(
     """
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
-    nodes, log_w, log_c = _grid_log_weights(quadrature, means, prec_chol)
+    centre, log_w, log_c = _grid_log_weights(quadrature, means, prec_chol)
     w = np.exp(log_w - log_c[:, None])  # (K, m), rows sum to 1
-    mean = w @ nodes  # (K, 2)
-    diff = nodes[None, :, :] - means[:, None, :]  # (K, m, 2)
-    scatter = np.matmul(np.swapaxes(diff * w[:, :, None], 1, 2), diff)  # (K, 2, 2)
-    return log_c, mean, scatter
+    F = _node_cache(quadrature)[3]
+    M = w @ F[:5].T  # (K, 5): E[x'^2], E[x'y'], E[y'^2], E[x'], E[y'] with x' = X - centre
+    m1 = M[:, 3:5]
+    second = np.stack([M[:, 0], M[:, 1], M[:, 1], M[:, 2]], axis=1).reshape(-1, 2, 2)
+    d = means - centre
+    # E[(X - μ)(X - μ)^T] = E[x'x'^T] - μ' E[x']^T - E[x'] μ'^T + μ'μ'^T
+    scatter = (
+        second
+        - d[:, :, None] * m1[:, None, :]
+        - m1[:, :, None] * d[:, None, :]
+        + d[:, :, None] * d[:, None, :]
+    )
+    return log_c, m1 + centre, scatter
 
 
 def component_log_densities(

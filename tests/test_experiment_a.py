@@ -1,0 +1,47 @@
+"""Experiment A runs end to end with tiny settings and supports the paper's claim at N_C = 2."""
+
+import json
+
+import experiment_a
+import numpy as np
+
+
+def test_experiment_a_writes_json_and_figure(tmp_path):
+    out, fig = tmp_path / "a.json", tmp_path / "a.png"
+    status = experiment_a.main(
+        [
+            "--seed",
+            "1",
+            "--max-components",
+            "2",
+            "--json",
+            str(out),
+            "--figure",
+            str(fig),
+            "--quiet",
+            "--no-em",
+            "--dpi",
+            "40",
+        ]
+    )
+    assert status == 0
+    assert fig.stat().st_size > 1000
+    result = json.loads(out.read_text())
+    assert result["n_components"] == [1, 2]
+    assert set(result["nll"]) == {"gmm", "snmm_gmm", "snmm"}
+    assert all(len(v) == 2 for v in result["nll"].values())
+    assert set(result["fit_seconds"]) == {"gmm", "snmm"}
+    assert np.isfinite(result["truth_nll"])
+    nll = result["nll"]
+    # The paper's claim at N_C = 2: the SNMM describes the skewed data far better than the
+    # GMM (and than the GMM's parameters in SNMM form), and about as well as the truth.
+    assert nll["snmm"][1] < nll["gmm"][1] - 20
+    assert nll["snmm"][1] < nll["snmm_gmm"][1]
+    assert nll["snmm"][1] <= result["truth_nll"] + 1e-6
+
+
+def test_ground_truth_cuts_both_components():
+    occ = experiment_a.occupancy_map()
+    truth = experiment_a.ground_truth(occ)
+    masses = np.exp(truth.log_normalizers_)
+    assert np.all((masses > 0.5) & (masses < 0.9))
