@@ -24,6 +24,7 @@ iteration. Near the goal U_SN = 1/2 ln ∫(p - f_goal)^2 has a gradient that gro
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,7 +37,11 @@ from planners.potentials import GridPotential, cholesky_to_covariance
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
 
-__all__ = ["APFSettings", "plan_gmm_apf", "plan_snmm_apf"]
+__all__ = ["APFSettings", "PlannerDivergenceWarning", "plan_gmm_apf", "plan_snmm_apf"]
+
+
+class PlannerDivergenceWarning(UserWarning):
+    """The descent left the workspace (a mean far outside it or a covariance wider than it)."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +117,9 @@ def _descend(
     distances = [dist]
     history: dict[str, list[float]] = {"U": [], "U_SN": [], "U_CS": [], "U_Rep": []}
     converged = dist <= settings.tol
+    (x0, y0), (x1, y1) = potential.bounds
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+    diagonal = float(np.hypot(x1 - x0, y1 - y0))
     bar = tqdm(total=settings.max_steps, desc=label, disable=not verbose, leave=False, unit="step")
     try:
         for _ in range(settings.max_steps):
@@ -145,6 +153,18 @@ def _descend(
                 )
             traj_means.append(mu.copy())
             traj_covs.append(cov)
+            far = np.abs(mu - centre).max() > diagonal
+            wide = np.linalg.eigvalsh(cov).max() > diagonal**2
+            if far or wide:
+                warnings.warn(
+                    f"{label} diverged at step {len(traj_means) - 1}: a component "
+                    + ("mean left the workspace" if far else "grew wider than the workspace")
+                    + "; the plan stops there unconverged. Lower the learning rates or gamma_rep.",
+                    PlannerDivergenceWarning,
+                    stacklevel=4,
+                )
+                distances.append(mixture_distance(weights, mu, cov, *goal))
+                break
             dist = mixture_distance(weights, mu, cov, *goal)
             distances.append(dist)
             converged = dist <= settings.tol

@@ -226,6 +226,10 @@ class GridPotential:
         eta: float = 0.05,
     ) -> None:
         q = np.asarray(quadrature.free, dtype=np.float64)
+        lo, hi = quadrature.points.min(axis=0), quadrature.points.max(axis=0)
+        half = np.asarray(quadrature.spacing) / 2
+        #: The workspace ((x_min, y_min), (x_max, y_max)) covered by the grid.
+        self.bounds = (tuple(lo - half), tuple(hi + half))
         plan_q = q if skewed else np.ones_like(q)
         keep = plan_q > 0.0
         self.origin = quadrature.points.mean(axis=0)

@@ -1,0 +1,160 @@
+"""DensityTrajectory: re-timing bounds the speed, densities, obstacle mass, JSON round trip."""
+
+import numpy as np
+import pytest
+from ot.gaussian import bures_wasserstein_distance
+from scipy.stats import multivariate_normal
+
+from planners import (
+    Circle,
+    DensityTrajectory,
+    OccupancyMap,
+    SkewNormalMixture,
+    plan_displacement_interpolation,
+)
+
+OCC = OccupancyMap([Circle((6.0, 4.0), 0.8)], bounds=((0.0, 0.0), (12.0, 8.0)))
+START = SkewNormalMixture.from_parameters(
+    [0.4, 0.6],
+    [[2.0, 2.5], [2.0, 5.5]],
+    [[[0.3, 0.05], [0.05, 0.4]], [[0.4, 0.0], [0.0, 0.3]]],
+    occupancy=OCC,
+    resolution=0.2,
+)
+GOAL = SkewNormalMixture.from_parameters(
+    [1.0], [[10.0, 4.0]], [[[0.6, 0.0], [0.0, 1.0]]], occupancy=OCC, resolution=0.2
+)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_displacement_interpolation(START, GOAL, n_steps=25)
+
+
+@pytest.mark.parametrize(("max_speed", "dt"), [(1.0, 0.1), (0.3, 0.25), (5.0, 1.0)])
+def test_retime_bounds_the_speed_and_keeps_the_path(plan, max_speed, dt):
+    timed = plan.retime(max_speed, dt)
+    assert timed.dt == pytest.approx(dt)
+    np.testing.assert_allclose(np.diff(timed.times), dt)
+    steps = np.linalg.norm(np.diff(timed.means, axis=0), axis=2)
+    assert steps.max() <= max_speed * dt * (1 + 1e-9)
+    # W2 (means and covariances together) per component per sample is bounded as well.
+    for t in range(0, timed.n_steps, max(1, timed.n_steps // 20)):
+        for k in range(2):
+            w2 = float(
+                bures_wasserstein_distance(
+                    timed.means[t, k],
+                    timed.means[t + 1, k],
+                    timed.covariances[t, k],
+                    timed.covariances[t + 1, k],
+                )
+            )
+            assert w2 <= max_speed * dt * (1 + 1e-6) + 1e-9
+    np.testing.assert_array_equal(timed.means[0], plan.means[0])
+    np.testing.assert_allclose(timed.means[-1], plan.means[-1], atol=1e-12)
+    np.testing.assert_allclose(timed.covariances[-1], plan.covariances[-1], atol=1e-12)
+    # The fastest component needs W2 / max_speed seconds: the duration is tight.
+    w2_total = max(
+        float(
+            bures_wasserstein_distance(
+                START.means_[k], GOAL.means_[0], START.covariances_[k], GOAL.covariances_[0]
+            )
+        )
+        for k in range(2)
+    )
+    assert w2_total / max_speed <= timed.duration < w2_total / max_speed + dt + 1e-9
+
+
+def test_retime_bad_arguments(plan):
+    with pytest.raises(ValueError, match="max_speed"):
+        plan.retime(0.0, 0.1)
+    with pytest.raises(ValueError, match="dt"):
+        plan.retime(1.0, float("nan"))
+
+
+def test_density_grid_integrates_to_one_and_matches_scipy(plan):
+    k = 12
+    grid = plan.density_grid(k)
+    quad = OCC.quadrature(plan.resolution)
+    assert grid.sum() * quad.cell_area == pytest.approx(1.0, rel=1e-12)
+    assert (grid.ravel()[quad.free == 0] == 0).all()
+    # Independent: scipy Gaussians times Q, normalised on the same grid.
+    dens = np.zeros(quad.points.shape[0])
+    for w, m, C in zip(plan.weights[k], plan.means[k], plan.covariances[k], strict=True):
+        g = multivariate_normal(m, C).pdf(quad.points) * quad.free
+        dens += w * g / (g.sum() * quad.cell_area)
+    np.testing.assert_allclose(grid.ravel(), dens, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(
+        np.exp(plan.at(k).score_samples(quad.points[quad.free > 0])),
+        dens[quad.free > 0],
+        rtol=1e-6,
+    )
+
+
+def test_gmm_obstacle_mass_matches_brute_force(plan):
+    gmm = DensityTrajectory(
+        planner="gmm-apf",
+        weights=plan.weights,
+        means=plan.means,
+        covariances=plan.covariances,
+        occupancy=OCC,
+        resolution=0.2,
+        goal_weights=plan.goal_weights,
+        goal_means=plan.goal_means,
+        goal_covariances=plan.goal_covariances,
+        skewed=False,
+    )
+    mass = gmm.obstacle_mass()
+    quad = OCC.quadrature(0.2)
+    k = 12
+    p = sum(
+        w
+        * multivariate_normal(m, C).pdf(quad.points)
+        / (multivariate_normal(m, C).pdf(quad.points).sum() * quad.cell_area)
+        for w, m, C in zip(plan.weights[k], plan.means[k], plan.covariances[k], strict=True)
+    )
+    assert mass[k] == pytest.approx(np.sum(p * (1 - quad.free)) * quad.cell_area, rel=1e-10)
+    assert mass[k] > 0.05  # the Gaussians cross the tree at mid-way
+    assert plan.obstacle_mass().max() == 0.0  # the BRF-SNMM puts none there
+    assert gmm.at(k).occupancy.obstacles == ()
+
+
+def test_json_round_trip(plan, tmp_path):
+    timed = plan.retime(1.0, 0.5)
+    path = tmp_path / "plan.json"
+    timed.save(path)
+    back = DensityTrajectory.load(path)
+    for name in ("weights", "means", "covariances", "distances", "times", "goal_means"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(timed, name))
+    assert back.planner == "snmm-di" and back.converged == timed.converged
+    assert back.occupancy.to_dict() == OCC.to_dict()
+    path.write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        DensityTrajectory.load(path)
+    path.write_text('{"format": "something else"}')
+    with pytest.raises(ValueError, match="not a density trajectory"):
+        DensityTrajectory.load(path)
+    data = timed.to_dict()
+    data["extra"] = 1
+    with pytest.raises(ValueError, match="unknown \\['extra'\\]"):
+        DensityTrajectory.from_dict(data)
+
+
+def test_at_checks_its_index_and_fields_are_read_only(plan):
+    assert plan.at(-1).means_.shape == (2, 2)
+    with pytest.raises(ValueError, match="k must be an integer"):
+        plan.at(plan.n_steps + 1)
+    with pytest.raises(ValueError):
+        plan.means[0, 0, 0] = 1.0
+    with pytest.raises(ValueError, match="planner must be one of"):
+        DensityTrajectory(
+            planner="rrt",
+            weights=plan.weights,
+            means=plan.means,
+            covariances=plan.covariances,
+            occupancy=OCC,
+            resolution=0.2,
+            goal_weights=plan.goal_weights,
+            goal_means=plan.goal_means,
+            goal_covariances=plan.goal_covariances,
+        )
