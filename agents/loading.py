@@ -61,9 +61,11 @@ def _check_spaces(model: Any, env: Any, path: Path) -> None:
     for what, theirs, ours in pairs:
         if type(theirs) is not type(ours) or getattr(theirs, "shape", None) != ours.shape:
             raise ValueError(
-                f"policy file {str(path)!r} does not fit this environment: its {what} space is "
-                f"{theirs}, the environment's is {ours} (train it on the same forest_v0 "
-                "settings: n_tree_obs, n_neighbour_obs)"
+                f"policy file {str(path)!r} does not fit this environment: its {what} space "
+                f"is {type(theirs).__name__}{getattr(theirs, 'shape', '')}, the environment's "
+                f"is {type(ours).__name__}{ours.shape} (train it with the same forest_v0 "
+                "observation settings: n_tree_obs, n_neighbour_obs, and n_agents > "
+                "n_neighbour_obs)"
             )
 
 

@@ -129,3 +129,28 @@ def test_random_policy_is_seeded_and_in_the_box(env):
     assert np.array_equal(A, np.stack(list(b.values())))
     assert not np.array_equal(A, np.stack(list(c.values())))
     assert A.dtype == np.float32 and np.all(np.abs(A) <= 1)
+
+
+def test_train_ppo_writes_a_policy_the_harness_loads(tmp_path):
+    import train_ppo
+
+    out, fig = tmp_path / "ppo.zip", tmp_path / "curve.png"
+    args = ["--n-agents", "6", "--max-steps", "16", "--timesteps", "192", "--n-steps", "32"]
+    assert train_ppo.main([*args, "--out", str(out), "--figure", str(fig), "--quiet"]) == 0
+    assert out.is_file() and fig.is_file()
+    rc = evaluate.main(
+        [
+            "--forest",
+            "forest-i",
+            "--reference",
+            "none",
+            "--n-agents",
+            "6",
+            "--max-steps",
+            "4",
+            "--policy",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert rc == 0
