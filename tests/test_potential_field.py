@@ -245,3 +245,30 @@ def test_no_tree_world_reaches_the_goal():
     env = _env(n_agents=100, forest=Forest.from_parameters(trees=[], name="empty"), max_steps=500)
     terminated, _ = _run(env)
     assert terminated  # the env's success test: 95% within 3 sigma of the goal
+
+
+def test_forest_i_snmm_di_small_swarm_succeeds_without_entering_trees():
+    env = _env(n_agents=60, forest="forest-i", reference="snmm-di", max_steps=600)
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("forest", ["forest-i", "forest-ii"])
+def test_table_i_swarm_of_300_with_snmm_di(forest):
+    env = _env(n_agents=300, forest=forest, reference="snmm-di")
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [7301, 7302, 7303])
+def test_random_forests_with_snmm_di(seed):
+    from swarm_env.forests import random_forest
+
+    env = _env(n_agents=300, forest=random_forest(40, 0.5, seed), reference="snmm-di")
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
