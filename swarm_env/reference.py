@@ -29,6 +29,8 @@ PLANNERS = {
 _CACHE: dict[str, tuple[Any, Any, PullField]] = {}
 #: Components whose normalisers are integrated at once (bounds memory: chunk x grid).
 _CHUNK = 64
+#: Times whose normalisers are computed together, when the first of them is needed.
+_BLOCK = 32
 
 
 class Regions:
@@ -92,11 +94,30 @@ class PullField:
         self.covariances = np.asarray(trajectory.covariances, dtype=np.float64)
         self.precisions = np.linalg.inv(self.covariances)
         self.sigmas = sigmas
-        self.log_normalizers = _log_normalizers(
-            trajectory.density_occupancy, trajectory.resolution, self.means, self.covariances
-        )
+        self._occupancy = trajectory.density_occupancy
+        self._resolution = trajectory.resolution
         with np.errstate(divide="ignore"):
-            self._log_mix = np.log(self.weights) - self.log_normalizers  # (T, K)
+            self._log_weights = np.log(self.weights)
+        # log ω_i - log c_i per time, filled a block of times at a time when first needed.
+        self._log_mix = np.full(self.weights.shape, np.nan)
+        self._done = np.zeros(self.n_times, dtype=bool)
+
+    def log_normalizers(self, k: int) -> np.ndarray:
+        """The normalisers log c_i at time index k on the plan's quadrature grid, shape (K,)."""
+        return self._log_weights[k] - self._mix(k)
+
+    def _mix(self, k: int) -> np.ndarray:
+        if not self._done[k]:
+            block = slice((k // _BLOCK) * _BLOCK, min((k // _BLOCK + 1) * _BLOCK, self.n_times))
+            log_c = _log_normalizers(
+                self._occupancy,
+                self._resolution,
+                self.means[block],
+                self.covariances[block],
+            )
+            self._log_mix[block] = self._log_weights[block] - log_c
+            self._done[block] = True
+        return self._log_mix[k]
 
     @property
     def n_times(self) -> int:
@@ -105,7 +126,7 @@ class PullField:
 
     def log_responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
         """The log responsibilities log γ_i(x) at time index k, shape (n, K)."""
-        joint = log_gaussian(X, self.means[k], self.covariances[k]) + self._log_mix[k][None, :]
+        joint = log_gaussian(X, self.means[k], self.covariances[k]) + self._mix(k)[None, :]
         return joint - logsumexp(joint, axis=1, keepdims=True)
 
     def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
@@ -137,11 +158,17 @@ def _log_normalizers(occupancy, resolution, means, covariances) -> np.ndarray:
     log_qa = np.log(quad.free[keep] * quad.cell_area)
     T, K = means.shape[:2]
     flat_m = means.reshape(T * K, 2)
-    flat_c = covariances.reshape(T * K, 2, 2)
+    flat_p = np.linalg.inv(covariances.reshape(T * K, 2, 2))
+    log_det = np.log(np.linalg.det(covariances.reshape(T * K, 2, 2)))
     out = np.empty(T * K)
     for s in range(0, T * K, _CHUNK):
-        logp = log_gaussian(nodes, flat_m[s : s + _CHUNK], flat_c[s : s + _CHUNK])  # (m, c)
-        out[s : s + _CHUNK] = logsumexp(logp + log_qa[:, None], axis=0)
+        m, P = flat_m[s : s + _CHUNK], flat_p[s : s + _CHUNK]
+        dx = nodes[None, :, 0] - m[:, 0, None]  # (c, M)
+        dy = nodes[None, :, 1] - m[:, 1, None]
+        q = P[:, 0, 0, None] * dx * dx + 2.0 * P[:, 0, 1, None] * dx * dy
+        q += P[:, 1, 1, None] * dy * dy
+        log_phi = -np.log(2.0 * np.pi) - 0.5 * log_det[s : s + _CHUNK, None] - 0.5 * q
+        out[s : s + _CHUNK] = logsumexp(log_phi + log_qa[None, :], axis=1)
     return out.reshape(T, K)
 
 

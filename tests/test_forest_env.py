@@ -68,27 +68,32 @@ def test_same_seed_identical_over_500_steps_and_different_seed_differs():
     assert not np.array_equal(a[2][:21], c[2])
 
 
+_HASH_CODE = textwrap.dedent(
+    """
+    import hashlib, numpy as np
+    from swarm_env import forest_v0
+    env = forest_v0.parallel_env(n_agents=25, forest="forest-ii", max_steps=100)
+    env.reset(seed=9)
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        A = rng.uniform(-1, 1, (25, 2)).astype(np.float32)
+        env.step(dict(zip(env.agents, A)))
+    digest = hashlib.sha256(env.positions.tobytes()).hexdigest()
+    """
+)
+
+
 def test_bit_identical_across_processes():
-    code = textwrap.dedent(
-        """
-        import hashlib, numpy as np
-        from swarm_env import forest_v0
-        env = forest_v0.parallel_env(n_agents=25, forest="forest-ii", max_steps=100)
-        env.reset(seed=9)
-        rng = np.random.default_rng(1)
-        for _ in range(60):
-            A = rng.uniform(-1, 1, (25, 2)).astype(np.float32)
-            env.step(dict(zip(env.agents, A)))
-        print(hashlib.sha256(env.positions.tobytes()).hexdigest())
-        """
-    )
-    out = [
-        subprocess.run(
-            [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True
-        ).stdout.strip()
-        for _ in range(2)
-    ]
-    assert out[0] == out[1] and len(out[0]) == 64
+    here: dict = {}
+    exec(_HASH_CODE, here)
+    there = subprocess.run(
+        [sys.executable, "-c", _HASH_CODE + "print(digest)"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=True,
+    ).stdout.strip()
+    assert there == here["digest"] and len(there) == 64
 
 
 def test_spaces_are_shared_objects():
@@ -297,3 +302,70 @@ def test_forest_object_accepted():
     env = ForestEnv(n_agents=3, forest=forest)
     env.reset(seed=0)
     assert env.forest is forest and env.k_trees == 1
+
+
+@pytest.fixture(scope="module")
+def di_env():
+    env = forest_v0.parallel_env(n_agents=30, forest="forest-i", reference="snmm-di")
+    env.reset(seed=0)
+    return env
+
+
+def test_reference_is_the_retimed_plan(di_env):
+    env = di_env
+    ref = env.reference
+    np.testing.assert_array_equal(ref.means_, env.trajectory.means[env.t])
+    assert env.planned_trajectory.planner == "snmm-di"
+    assert env.planned_trajectory.n_steps >= 1
+    # No component mean moves faster than the agents' top speed.
+    step = np.linalg.norm(np.diff(env.trajectory.means, axis=0), axis=2)
+    assert step.max() <= 1.0 * 0.1 + 1e-9
+    # Both start components end on the single goal component.
+    np.testing.assert_allclose(env.trajectory.means[-1], [[26.0, 10.0]] * 2, atol=1e-6)
+
+
+def test_reference_plans_are_cached(di_env):
+    other = forest_v0.parallel_env(n_agents=5, forest="forest-i", reference="snmm-di")
+    other.reset(seed=3)
+    assert other.trajectory is di_env.trajectory
+
+
+def test_pull_matches_finite_differences_of_the_reference_density(di_env):
+    env = di_env
+    obs, _ = env.reset(seed=1)
+    for _ in range(30):
+        obs, *_ = env.step({a: o[4:6] for a, o in obs.items()})
+    ref = env.reference
+    P = env.positions
+    far = tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min(axis=1) > 0.01
+    h = 1e-5
+    dx, dy = np.array([h, 0.0]), np.array([0.0, h])
+    g = np.stack(
+        [
+            (ref.score_samples(P + dx) - ref.score_samples(P - dx)) / (2 * h),
+            (ref.score_samples(P + dy) - ref.score_samples(P - dy)) / (2 * h),
+        ],
+        axis=1,
+    )
+    expect = g / np.maximum(1.0, np.linalg.norm(g, axis=1, keepdims=True))
+    got = np.stack([obs[a][4:6] for a in env.possible_agents])
+    np.testing.assert_allclose(got[far], expect[far], atol=2e-4)
+
+
+def test_pull_normalisers_match_the_mixture(di_env):
+    field = di_env._pull_field
+    for k in (0, field.n_times // 2, field.n_times - 1):
+        np.testing.assert_allclose(
+            field.log_normalizers(k), di_env.trajectory.at(k).log_normalizers_, atol=1e-10
+        )
+
+
+def test_following_the_pull_makes_progress(di_env):
+    env = di_env
+    obs, _ = env.reset(seed=2)
+    total = 0.0
+    start = env.positions[:, 0].mean()
+    for _ in range(60):
+        obs, rew, *_ = env.step({a: o[4:6] for a, o in obs.items()})
+        total += np.mean(list(rew.values()))
+    assert env.positions[:, 0].mean() > start + 3.0
