@@ -89,6 +89,7 @@ def run(
     ks = list(range(1, max_components + 1))
     nll: dict[str, list[float]] = {"gmm": [], "snmm_gmm": [], "snmm": []}
     seconds: dict[str, list[float]] = {"gmm": [], "snmm": []}
+    bic: dict[str, list[float]] = {"gmm": [], "snmm": []}
     if algorithm_1:
         nll["snmm_em"], seconds["snmm_em"] = [], []
     notes: list[str] = []
@@ -98,6 +99,7 @@ def run(
         gmm = GaussianMixture(k, covariance_type="full", random_state=seed).fit(X)
         seconds["gmm"].append(time.perf_counter() - t0)
         nll["gmm"].append(-float(gmm.score(X)) * N_SAMPLES)
+        bic["gmm"].append(float(gmm.bic(X)))
         snmm_gmm = SkewNormalMixture.from_parameters(
             gmm.weights_, gmm.means_, gmm.covariances_, occupancy=occ, resolution=RESOLUTION
         )
@@ -115,6 +117,8 @@ def run(
             for w in caught:
                 notes.append(f"{key} N_C={k}: {w.category.__name__}: {w.message}")
             nll[key].append(-model.score(X) * N_SAMPLES)
+            if key == "snmm":
+                bic["snmm"].append(model.bic(X))
             models[(key, k)] = model
         if verbose:
             row = "  ".join(f"{key}={nll[key][-1]:8.2f}" for key in nll)
@@ -129,6 +133,8 @@ def run(
         "nll": nll,
         "truth_nll": -truth.score(X) * N_SAMPLES,
         "fit_seconds": seconds,
+        "bic": bic,
+        "bic_choice": {key: ks[int(np.argmin(v))] for key, v in bic.items()},
         "notes": notes,
         "samples": X,
         "models": models,
@@ -143,6 +149,8 @@ def format_table(result: dict) -> str:
     for i, k in enumerate(result["n_components"]):
         lines.append(f"{k:<5}" + "".join(f"{result['nll'][key][i]:15.2f}" for key in keys))
     lines.append(f"ground truth NLL: {result['truth_nll']:.2f}  (seed {result['seed']})")
+    choice = result["bic_choice"]
+    lines.append(f"N_C chosen by BIC: GMM {choice['gmm']}, SNMM {choice['snmm']}")
     return "\n".join(lines)
 
 

@@ -154,6 +154,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
     learning_rate_precision : float, default 0.1
         λ_L for ``"em"``, applied likewise: L_i <- L_i + λ_L ω_i (E_fi[(X-μ_i)(X-μ_i)^T] -
         Σ̂_i(μ_i)) L_i.
+    weights_init, means_init, covariances_init : array-like, optional
+        A start of shapes (K,), (K, 2), (K, 2, 2) instead of scikit-learn's GaussianMixture
+        (give all three or none).
     random_state : None, int or numpy.random.Generator
         Seeds the initial Gaussian mixtures.
     verbose : bool, default False
@@ -204,6 +207,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         inner_iter: int = 10,
         learning_rate_mean: float = 0.2,
         learning_rate_precision: float = 0.1,
+        weights_init: Any = None,
+        means_init: Any = None,
+        covariances_init: Any = None,
         random_state: Any = None,
         verbose: bool = False,
     ) -> None:
@@ -218,6 +224,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         self.inner_iter = inner_iter
         self.learning_rate_mean = learning_rate_mean
         self.learning_rate_precision = learning_rate_precision
+        self.weights_init = weights_init
+        self.means_init = means_init
+        self.covariances_init = covariances_init
         self.random_state = random_state
         self.verbose = verbose
 
@@ -380,15 +389,19 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         rng = np.random.default_rng(self.random_state)
         quad = self._quadrature()
         best = None
+        given = self._check_init()
         for _ in range(self.n_init):
             seed = int(rng.integers(2**31 - 1))
-            gmm = GaussianMixture(
-                self.n_components,
-                covariance_type="full",
-                reg_covar=self.reg_covar,
-                random_state=seed,
-            ).fit(X)
-            start = (gmm.weights_, gmm.means_, gmm.covariances_)
+            if given is not None:
+                start = given
+            else:
+                gmm = GaussianMixture(
+                    self.n_components,
+                    covariance_type="full",
+                    reg_covar=self.reg_covar,
+                    random_state=seed,
+                ).fit(X)
+                start = (gmm.weights_, gmm.means_, gmm.covariances_)
             if self.solver == "lbfgs":
                 result = self._fit_lbfgs(X, log_q, quad, *start)
             else:
@@ -415,6 +428,25 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
                 stacklevel=2,
             )
         return self
+
+    def _check_init(self):
+        """The user's start (weights, means, covariances), validated, or None."""
+        init = (self.weights_init, self.means_init, self.covariances_init)
+        if all(v is None for v in init):
+            return None
+        if any(v is None for v in init):
+            raise ValueError(
+                "give all of weights_init, means_init and covariances_init, or none of them"
+            )
+        K = self.n_components
+        w = _check_weights(self.weights_init, "weights_init")
+        if w.shape[0] != K:
+            raise ValueError(f"weights_init must have shape ({K},); got {w.shape}")
+        m = _check_means(self.means_init, K, "means_init")
+        C = check_covariances(self.covariances_init, K, "covariances_init")
+        if C.shape[1] != 2:
+            raise ValueError(f"covariances_init must have shape ({K}, 2, 2); got {C.shape}")
+        return w, m, C
 
     def _fit_lbfgs(self, X, log_q, quad, weights, means, covariances):
         """Minimise the mean NLL with L-BFGS-B on the analytic gradient."""
@@ -671,6 +703,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         params.pop("n_components")
         if not (params["random_state"] is None or isinstance(params["random_state"], int)):
             params["random_state"] = None  # a Generator is not serialisable
+        for key in ("weights_init", "means_init", "covariances_init"):
+            if params[key] is not None:
+                params[key] = np.asarray(params[key], dtype=np.float64).tolist()
         return {
             "format": JSON_FORMAT,
             "version": JSON_VERSION,

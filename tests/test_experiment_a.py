@@ -31,6 +31,7 @@ def test_experiment_a_writes_json_and_figure(tmp_path):
     assert set(result["nll"]) == {"gmm", "snmm_gmm", "snmm"}
     assert all(len(v) == 2 for v in result["nll"].values())
     assert set(result["fit_seconds"]) == {"gmm", "snmm"}
+    assert set(result["bic_choice"]) == {"gmm", "snmm"}
     assert np.isfinite(result["truth_nll"])
     nll = result["nll"]
     # The paper's claim at N_C = 2: the SNMM describes the skewed data far better than the

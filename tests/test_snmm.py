@@ -245,6 +245,56 @@ def test_algorithm_1_decreases_the_nll_from_the_gmm_start(occ, data):
     assert em.score(data) > start.score(data) + 0.05
 
 
+def test_one_step_of_algorithm_1_is_the_papers_update(occ, data):
+    from planners import brfsn
+    from planners.gaussian import precision_cholesky
+
+    w0 = np.array([0.4, 0.6])
+    m0 = np.array([[8.6, 11.8], [8.5, 7.3]])
+    C0 = np.array([[[0.6, 0.1], [0.1, 0.8]], [[0.5, -0.1], [-0.1, 0.6]]])
+    model = SkewNormalMixture(
+        2,
+        occupancy=occ,
+        solver="em",
+        max_iter=1,
+        inner_iter=1,
+        weights_init=w0,
+        means_init=m0,
+        covariances_init=C0,
+        learning_rate_mean=0.3,
+        learning_rate_precision=0.05,
+    )
+    with pytest.warns(ConvergenceWarning):
+        model.fit(data)
+    # E-step with scipy (eq. gamma_n_i), weights as mean responsibilities (eq. cal_omega_k),
+    # then one gradient step on μ and L (eqs. update_mu .. update_Sigma).
+    quad = occ.quadrature(0.1)
+    f = np.stack(
+        [
+            w0[k]
+            * mvn(m0[k], C0[k]).pdf(data)
+            / (np.sum(mvn(m0[k], C0[k]).pdf(quad.points) * quad.free) * quad.cell_area)
+            for k in range(2)
+        ],
+        axis=1,
+    )
+    resp = f / f.sum(axis=1, keepdims=True)
+    L0 = precision_cholesky(C0)
+    _, g_mu, g_L = brfsn.m_step_gradients(data, resp, quad, m0, L0)
+    L1 = L0 - 0.05 * g_L / 300
+    np.testing.assert_allclose(model.weights_, resp.mean(axis=0), rtol=1e-10)
+    np.testing.assert_allclose(model.means_, m0 - 0.3 * g_mu / 300, rtol=1e-10)
+    np.testing.assert_allclose(
+        model.covariances_, np.linalg.inv(L1 @ np.swapaxes(L1, 1, 2)), rtol=1e-9
+    )
+    assert model.n_iter_ == 1 and not model.converged_
+
+
+def test_partial_start_is_an_error(occ, data):
+    with pytest.raises(ValueError, match="all of weights_init"):
+        SkewNormalMixture(2, occupancy=occ, means_init=[[9, 12], [9, 7]]).fit(data)
+
+
 def test_fit_is_deterministic_for_a_seed(occ, data):
     a = SkewNormalMixture(2, occupancy=occ, random_state=3, n_init=2).fit(data)
     b = SkewNormalMixture(2, occupancy=occ, random_state=3, n_init=2).fit(data)
@@ -360,7 +410,14 @@ def test_diverging_algorithm_1_says_to_lower_the_learning_rates(occ, data):
 
 
 def test_json_round_trip_is_exact(occ, data, tmp_path):
-    model = SkewNormalMixture(2, occupancy=occ, random_state=0).fit(data)
+    model = SkewNormalMixture(
+        2,
+        occupancy=occ,
+        random_state=0,
+        weights_init=np.array([0.5, 0.5]),
+        means_init=np.array(MEANS),
+        covariances_init=np.array(COVS),
+    ).fit(data)
     path = tmp_path / "model.json"
     model.save(path)
     back = SkewNormalMixture.load(path)
