@@ -1,0 +1,54 @@
+import json
+
+import experiment_b
+import numpy as np
+
+
+def test_quick_run_writes_table_json_and_snapshots(tmp_path, capsys):
+    out, figs = tmp_path / "b.json", tmp_path / "figs"
+    rc = experiment_b.main(
+        ["--quick", "--n-agents", "40", "--json", str(out), "--figures", str(figs), "--quiet"]
+    )
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["n_agents"] == 40 and len(data["rows"]) == 1
+    row = data["rows"][0]
+    assert (row["forest"], row["reference"], row["policy"]) == ("forest-i", "snmm-di", "baseline")
+    assert row["success"] is True
+    assert row["max_tree_penetration"] < 0.01
+    assert row["steps"] >= 1 and row["planning_seconds"] >= 0
+    assert row["paper"] == {
+        "steps": 859,
+        "minutes": 1.55,
+        "length_mean": 19.75,
+        "length_std": 0.92,
+        "success": True,
+    }
+    assert (figs / "forest-i_snmm-di.png").stat().st_size > 1000
+    printed = capsys.readouterr().out
+    assert "paper (MATLAB)" in printed and "859" in printed
+
+
+def test_table_has_every_cell_of_the_paper():
+    assert set(experiment_b.PAPER) == {
+        (f, p) for f in experiment_b.FORESTS for p in experiment_b.PLANNERS
+    }
+    assert experiment_b.PAPER[("forest-ii", "gmm-apf")][4] is False  # the paper's failure
+
+
+def test_snapshot_figure_from_positions(tmp_path):
+    from agents import PlannedMixture
+    from swarm_env.forests import forest_ii
+
+    forest = forest_ii()
+    planned = PlannedMixture.from_mixture(forest.goal)
+    X = np.random.default_rng(0).uniform([1, 1], [29, 19], size=(30, 2))
+    snaps = [(t, X, planned if t else None) for t in (0, 10, 20, 30, 40)]
+    path = tmp_path / "snap.png"
+    experiment_b.snapshot_figure(forest, snaps, "test", path, 0.1)
+    assert path.stat().st_size > 1000
+
+
+def test_bad_agent_count_is_a_message(capsys):
+    assert experiment_b.main(["--quick", "--n-agents", "1", "--quiet"]) == 2
+    assert "--n-agents" in capsys.readouterr().err
