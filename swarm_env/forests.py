@@ -122,21 +122,33 @@ def component_region(mean: Any, covariance: Any, sigmas: float = REGION_SIGMAS) 
     )
 
 
-def _clearance_grid(
-    trees: tuple[Circle, ...], bounds: Bounds, resolution: float
+def _passable_grid(
+    trees: tuple[Circle, ...], bounds: Bounds, resolution: float, agent_radius: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distance from grid cell centres to the nearest tree surface or wall, (ny, nx)."""
+    """Cells whose centre is farther than ``agent_radius + cell / 2`` from trees and walls.
+
+    Returns the (ny, nx) boolean grid and the cell centres' xs (nx,) and ys (ny,). Each tree
+    only touches the window of cells around it, so the cost grows with the number of trees
+    times their area, not with the grid size times the number of trees.
+    """
     (x0, y0), (x1, y1) = bounds
     nx = max(2, math.ceil((x1 - x0) / resolution))
     ny = max(2, math.ceil((y1 - y0) / resolution))
-    xs = x0 + (x1 - x0) / nx * (np.arange(nx) + 0.5)
-    ys = y0 + (y1 - y0) / ny * (np.arange(ny) + 0.5)
-    gx, gy = np.meshgrid(xs, ys)
-    clearance = np.minimum.reduce([gx - x0, x1 - gx, gy - y0, y1 - gy])
+    dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
+    xs = x0 + dx * (np.arange(nx) + 0.5)
+    ys = y0 + dy * (np.arange(ny) + 0.5)
+    keep = agent_radius + 0.5 * max(dx, dy)
+    passable = np.ones((ny, nx), dtype=bool)
+    passable[:, (xs - x0 <= keep) | (x1 - xs <= keep)] = False
+    passable[(ys - y0 <= keep) | (y1 - ys <= keep), :] = False
     for tree in trees:
-        d = np.hypot(gx - tree.center[0], gy - tree.center[1]) - tree.radius
-        np.minimum(clearance, d, out=clearance)
-    return clearance, xs, ys
+        (cx, cy), reach = tree.center, tree.radius + keep
+        j0, j1 = np.searchsorted(xs, [cx - reach, cx + reach])
+        i0, i1 = np.searchsorted(ys, [cy - reach, cy + reach])
+        wx, wy = xs[j0:j1] - cx, ys[i0:i1] - cy
+        inside = wx[None, :] ** 2 + wy[:, None] ** 2 <= reach**2
+        passable[i0:i1, j0:j1] &= ~inside
+    return passable, xs, ys
 
 
 def passage_exists(
@@ -170,8 +182,7 @@ def passage_exists(
     -------
     bool
     """
-    clearance, xs, ys = _clearance_grid(trees, bounds, resolution)
-    passable = clearance > agent_radius + 0.5 * max(xs[1] - xs[0], ys[1] - ys[0])
+    passable, xs, ys = _passable_grid(trees, bounds, resolution, agent_radius)
     labels, _ = ndimage.label(passable)  # 4-connectivity
 
     (x0, y0), _ = bounds
@@ -555,6 +566,7 @@ def random_forest(
     bounds: Any = WORKSPACE,
     name: str | None = None,
     agent_radius: float = AGENT_RADIUS,
+    scale: float = 1.0,
 ) -> Forest:
     """A forest of ``n_trees`` trees of one radius placed at random from ``seed``.
 
@@ -578,6 +590,11 @@ def random_forest(
     name : str, optional
         Defaults to ``"random-{seed}"``.
     agent_radius : float
+    scale : float, > 0
+        Stretches the workspace, ``x_range`` and the start and goal means by ``scale`` and
+        their covariances by ``scale**2``, keeping tree and agent sizes: with
+        ``scale**2`` times the trees (and agents) the densities stay those of the unscaled
+        layout (the benchmarks' large swarms).
 
     Returns
     -------
@@ -602,15 +619,27 @@ def random_forest(
         raise ValueError(f"x_range must be two numbers (low, high); got {x_range!r}") from exc
     if len(xr) != 2 or not xr[0] < xr[1]:
         raise ValueError(f"x_range must be two numbers with low < high; got {x_range!r}")
-    occupancy = OccupancyMap((), bounds)
-    keep_out = [component_region(m, c) for m, c in zip(START_MEANS, START_COVARIANCES, strict=True)]
-    keep_out.append(component_region(GOAL_MEAN, GOAL_COVARIANCE))
+    if not _is_number(scale) or not (math.isfinite(float(scale)) and float(scale) > 0):
+        raise ValueError(f"scale must be a positive number; got {scale!r}")
+    k = float(scale)
+    occupancy = OccupancyMap((), np.asarray(bounds, dtype=np.float64) * k)
+    start_means = np.asarray(START_MEANS) * k
+    start_covs = np.asarray(START_COVARIANCES) * k**2
+    goal_means = np.asarray([GOAL_MEAN]) * k
+    goal_covs = np.asarray([GOAL_COVARIANCE]) * k**2
+    keep_out = [component_region(m, c) for m, c in zip(start_means, start_covs, strict=True)]
+    keep_out.append(component_region(goal_means[0], goal_covs[0]))
     rng = np.random.default_rng(int(seed))
+    xr = (xr[0] * k, xr[1] * k)
     trees = _place_trees(
         rng, int(n_trees), float(radius), xr, occupancy.bounds, float(min_gap), keep_out
     )
     return Forest.from_parameters(
         trees=trees,
+        start_means=start_means,
+        start_covariances=start_covs,
+        goal_means=goal_means,
+        goal_covariances=goal_covs,
         bounds=occupancy.bounds,
         name=name if name is not None else f"random-{seed}",
         agent_radius=agent_radius,

@@ -193,3 +193,14 @@ def test_forest_checks_mixture_map():
     f = forest_i()
     with pytest.raises(ValueError, match="this forest's occupancy map"):
         Forest(bounds=f.bounds, trees=f.trees[:-1], start=f.start, goal=f.goal)
+
+
+def test_random_forest_scale_keeps_densities():
+    f = random_forest(40, 0.4, seed=3, scale=2.0)
+    assert f.bounds == ((0.0, 0.0), (60.0, 40.0))
+    np.testing.assert_allclose(f.start.means_, np.asarray(START_MEANS) * 2.0)
+    np.testing.assert_allclose(f.goal.covariances_[0], np.diag([4.0, 8.0]))
+    x = f.tree_centers[:, 0]
+    assert x.min() >= 18.0 and x.max() <= 42.0
+    with pytest.raises(ValueError, match="scale"):
+        random_forest(5, 0.4, seed=0, scale=0.0)
