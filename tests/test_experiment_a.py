@@ -4,6 +4,7 @@ import json
 
 import experiment_a
 import numpy as np
+import pytest
 
 
 def test_experiment_a_writes_json_and_figure(tmp_path):
@@ -46,3 +47,13 @@ def test_ground_truth_cuts_both_components():
     truth = experiment_a.ground_truth(occ)
     masses = np.exp(truth.log_normalizers_)
     assert np.all((masses > 0.5) & (masses < 0.9))
+
+
+@pytest.mark.slow
+def test_default_solver_is_no_worse_than_algorithm_1_on_the_full_experiment():
+    result = experiment_a.run(seed=0, max_components=5, algorithm_1=True, verbose=False)
+    nll = result["nll"]
+    for k, lbfgs, em in zip(result["n_components"], nll["snmm"], nll["snmm_em"], strict=True):
+        assert lbfgs <= em + 1e-6, f"N_C={k}: L-BFGS {lbfgs:.4f} > Algorithm 1 {em:.4f}"
+    # The paper's claim: 2 SNMM components describe the data better than 5 GMM components.
+    assert nll["snmm"][1] < min(nll["gmm"])
