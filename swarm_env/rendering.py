@@ -84,7 +84,7 @@ class ForestRenderer:
             np.zeros((2, 2)),
             extent=self.extent,
             origin="lower",
-            cmap=DENSITY_CMAP,
+            cmap=matplotlib.colormaps[DENSITY_CMAP].with_extremes(bad=(0, 0, 0, 0)),
             alpha=0.8,
             vmin=0.0,
             vmax=1.0,
@@ -140,7 +140,9 @@ class ForestRenderer:
         self._agents.set_offsets(np.asarray(positions))
         if reference is not None:
             top = float(np.max(reference))
-            self._image.set_data(np.asarray(reference) / (top if top > 0 else 1.0))
+            scaled = np.asarray(reference) / (top if top > 0 else 1.0)
+            # Below 1% of the peak is left transparent, so the background stays white.
+            self._image.set_data(np.ma.masked_less(scaled, 0.01))
             self._image.set_visible(True)
         else:
             self._image.set_visible(False)
