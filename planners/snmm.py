@@ -272,6 +272,12 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
 
     @classmethod
     def _from_checked(cls, w, means, covariances, occupancy, resolution, kwargs):
+        unknown = set(kwargs) - (set(cls._get_param_names()) - {"n_components", "occupancy"})
+        if unknown:
+            raise ValueError(
+                f"unknown SkewNormalMixture arguments {sorted(unknown)}; expected some of "
+                f"{sorted(set(cls._get_param_names()) - {'n_components', 'occupancy'})}"
+            )
         model = cls(n_components=w.shape[0], occupancy=occupancy, resolution=resolution, **kwargs)
         model._check_hyperparameters()
         m = _check_means(means, w.shape[0])

@@ -385,6 +385,11 @@ def test_bad_parameters(occ, weights, means, covs, match):
         SkewNormalMixture.from_parameters(weights, means, covs, occupancy=occ)
 
 
+def test_unknown_constructor_arguments_in_from_parameters(occ):
+    with pytest.raises(ValueError, match=r"unknown SkewNormalMixture arguments \['colour'\]"):
+        SkewNormalMixture.from_parameters(WEIGHTS, MEANS, COVS, occupancy=occ, colour="red")
+
+
 def test_component_buried_in_the_obstacle_is_an_error_not_nan(occ):
     with pytest.raises(ValueError, match=r"component 1 .* free mass"):
         SkewNormalMixture.from_parameters(
