@@ -386,7 +386,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         Warns
         -----
         ConvergenceWarning
-            When no start converged within ``max_iter``.
+            When the best start did not converge within ``max_iter``.
         CoarseGridWarning
             When the grid is too coarse for a fitted component.
         """
