@@ -46,18 +46,28 @@ def test_density_integrates_to_one_on_a_much_finer_grid(truth, occ):
     assert total == pytest.approx(1.0, abs=1e-4)
 
 
+@pytest.fixture(scope="module")
+def fine_normalisers(occ):
+    """c_i = ∫ φ_i Q dx by scipy's pdf summed over a 0.01 grid (1.65 million cells)."""
+    fine = occ.quadrature(0.01)
+    return [
+        np.sum(mvn(m, c).pdf(fine.points) * fine.free) * fine.cell_area
+        for m, c in zip(MEANS, COVS, strict=True)
+    ]
+
+
 @pytest.mark.parametrize(("resolution", "atol"), [(0.1, 2e-4), (0.025, 1e-5)])
-def test_score_samples_matches_scipy_times_q_over_a_fine_grid_normaliser(occ, resolution, atol):
+def test_score_samples_matches_scipy_times_q_over_a_fine_grid_normaliser(
+    occ, fine_normalisers, resolution, atol
+):
     model = SkewNormalMixture.from_parameters(
         WEIGHTS, MEANS, COVS, occupancy=occ, resolution=resolution
     )
-    fine = occ.quadrature(0.01)
     X = np.array([[8.0, 10.0], [9.0, 12.0], [9.4, 6.0], [12.5, 9.0], [5.0, 16.0]])
-    dens = 0.0
-    for w, m, c in zip(WEIGHTS, MEANS, COVS, strict=True):
-        d = mvn(m, c)
-        norm = np.sum(d.pdf(fine.points) * fine.free) * fine.cell_area
-        dens = dens + w * d.pdf(X) / norm
+    dens = sum(
+        w * mvn(m, c).pdf(X) / norm
+        for w, m, c, norm in zip(WEIGHTS, MEANS, COVS, fine_normalisers, strict=True)
+    )
     np.testing.assert_allclose(model.score_samples(X), np.log(dens), atol=atol)
 
 
