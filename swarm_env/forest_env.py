@@ -87,6 +87,7 @@ class EnvConfig:
     n_neighbour_obs: int = 4
     success_fraction: float = 0.95
     planner_kwargs: Any = None
+    verbose: bool = False
 
     def __post_init__(self) -> None:
         _check_int(self.n_agents, "n_agents", 1)
@@ -123,6 +124,8 @@ class EnvConfig:
         _check_float(self.success_fraction, "success_fraction", upper=1.0)
         if self.planner_kwargs is not None and not isinstance(self.planner_kwargs, dict):
             raise ValueError(f"planner_kwargs must be a dict or None; got {self.planner_kwargs!r}")
+        if not isinstance(self.verbose, bool | np.bool_):
+            raise ValueError(f"verbose must be True or False; got {self.verbose!r}")
         if self.planner_kwargs and self.reference is None:
             raise ValueError("planner_kwargs given but reference is None")
         step = self.max_speed * self.control_period / self.substeps
@@ -238,11 +241,17 @@ class ForestEnv(ParallelEnv):
     ``forest_v0.parallel_env(n_agents=300, forest="forest-i", reference=None,
     max_steps=1500, render_mode=None, agent_radius=0.05, agent_collisions=True,
     max_speed=1.0, control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
-    success_fraction=0.95, planner_kwargs=None)``. ``forest`` is ``"forest-i"``,
-    ``"forest-ii"`` or a :class:`~swarm_env.forests.Forest`; ``reference`` is ``None``,
-    ``"snmm-di"``, ``"snmm-apf"`` or ``"gmm-apf"``; ``planner_kwargs`` are passed to the
-    planner. ``render_mode`` is ``None``, ``"rgb_array"`` or ``"human"``. Unknown or invalid
-    arguments raise a ``ValueError`` naming them.
+    success_fraction=0.95, planner_kwargs=None, verbose=False)``.
+
+    - ``forest``: ``"forest-i"``, ``"forest-ii"`` or a :class:`~swarm_env.forests.Forest`.
+    - ``reference``: ``None``, ``"snmm-di"``, ``"snmm-apf"`` or ``"gmm-apf"``. The planner
+      runs at the first reset with ``planner_kwargs``; plans are cached per process by
+      layout and parameters. ``verbose`` shows the planner's progress bar.
+    - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+    - ``agent_radius`` must not exceed the radius the forest's passages were checked for;
+      ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
+
+    Unknown or invalid arguments raise a ``ValueError`` naming them.
 
     Attributes exposed for controllers: ``positions`` (n_agents, 2), ``velocities``
     (n_agents, 2), ``forest``, ``reference`` (the planned density now, a
@@ -408,6 +417,7 @@ class ForestEnv(ParallelEnv):
                 dt=cfg.control_period,
                 planner_kwargs=cfg.planner_kwargs or {},
                 sigmas=GOAL_REGION_SIGMAS,
+                verbose=cfg.verbose,
             )
         positions = self._start_positions()
         self.world = SwarmWorld(

@@ -9,6 +9,7 @@ at given positions, the direction in which the planned density grows fastest.
 
 from __future__ import annotations
 
+import inspect
 import json
 from typing import Any
 
@@ -192,6 +193,7 @@ def plan(
     dt: float,
     planner_kwargs: dict[str, Any],
     sigmas: float,
+    verbose: bool = False,
 ) -> tuple[Any, Any, PullField]:
     """Plan from the forest's start to its goal, re-time, and cache.
 
@@ -208,6 +210,8 @@ def plan(
         Passed to the planner.
     sigmas : float
         Mahalanobis radius of the planned components' regions (used for rewards).
+    verbose : bool
+        Passed to planners that show a progress bar (unless ``planner_kwargs`` sets it).
 
     Returns
     -------
@@ -225,7 +229,7 @@ def plan(
             "planner": name,
             "max_speed": max_speed,
             "dt": dt,
-            "kwargs": planner_kwargs,
+            "kwargs": {k: v for k, v in planner_kwargs.items() if k != "verbose"},
             "sigmas": sigmas,
         },
         sort_keys=True,
@@ -233,7 +237,10 @@ def plan(
     )
     if key not in _CACHE:
         func = _planner(name)
-        planned = func(forest.start, forest.goal, **planner_kwargs)
+        kwargs = dict(planner_kwargs)
+        if "verbose" in inspect.signature(func).parameters:
+            kwargs.setdefault("verbose", verbose)
+        planned = func(forest.start, forest.goal, **kwargs)
         timed = planned.retime(max_speed, dt)
         _CACHE[key] = (planned, timed, PullField(timed, sigmas))
     return _CACHE[key]
