@@ -44,6 +44,17 @@ Our readings and choices where the paper is silent (documented in :class:`Potent
   ``flow_gain=0`` for the paper's controller alone.
 - The descent direction is a velocity in m/s; it is divided by the top speed and saturated
   to the unit disc keeping its direction, which is the env's action space [-1, 1]^2.
+- Beyond the paper, two discrete-time safeguards (the paper's control is continuous):
+  the repulsion may carry an agent at most back to ρ_0 within one control period (a step
+  limit, so the descent does not overshoot and oscillate), and a safety filter
+  (:func:`safety_filter`) cuts the velocity toward the nearest tree or wall so that one
+  period keeps ``safety_margin`` of clearance, leaving the tangential part: agents slide
+  around trees.
+
+Tuning (pymunk physics, 300 agents, Forest-I/II and random forests, SNMM-DI): the defaults of
+:class:`PotentialFieldConfig` reach the env's success test with no agent more than a few
+millimetres inside a tree. A larger ρ_0 or g_CA makes the packed swarm jitter at the goal
+(agents bounce between repulsion and attraction every period), which lengthens paths.
 """
 
 from __future__ import annotations
@@ -83,9 +94,10 @@ class PotentialFieldConfig:
     ----------
     attraction_gain : float, >= 0
         g_Att, the weight of the KDE attraction (per agent, after scaling U_Att by N);
-        units m^5/s, so that ``attraction_gain * N * ∂U_Att/∂x_n`` is a velocity in m/s.
+        units m^4/s, so that ``attraction_gain * N * ∂U_Att/∂x_n`` is a velocity in m/s.
     avoidance_gain : float, >= 0
-        g_CA, the weight of the collision-avoidance potential; units m^3/s.
+        g_CA, the weight of the collision-avoidance potential; units m^4/s (U_CA is in
+        1/m^2, its gradient in 1/m^3).
     bandwidth : float, > 0
         h, the KDE bandwidth in metres.
     rho_0 : float, > 0
