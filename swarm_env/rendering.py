@@ -23,7 +23,7 @@ from matplotlib.patches import Ellipse as EllipsePatch
 
 from swarm_env.forests import Forest
 
-__all__ = ["ForestRenderer", "record_episode", "write_gif"]
+__all__ = ["ForestRenderer", "forest_figure", "record_episode", "write_gif"]
 
 #: Colours of the pictures.
 TREE_COLOUR = "#3b7a3b"
@@ -241,3 +241,61 @@ def record_episode(
         if step % every == 0 or not env.agents:
             frames.append(env.render())
     return write_gif(frames, path, fps=fps)
+
+
+def forest_figure(
+    forests: Sequence[Forest],
+    path: str | Path,
+    *,
+    n_samples: int = 300,
+    seed: int = 0,
+    dpi: int = 100,
+) -> Path:
+    """Draw forests side by side with start samples and goal regions; write a PNG.
+
+    Each panel shows the trees, ``n_samples`` points drawn from the start mixture (the
+    swarm's initial distribution) and the goal component's 2- and 3-sigma ellipses.
+
+    Parameters
+    ----------
+    forests : sequence of Forest
+    path : str or Path
+    n_samples : int
+    seed : int
+    dpi : int
+
+    Returns
+    -------
+    Path
+    """
+    if not forests:
+        raise ValueError("forest_figure needs at least one forest")
+    figure = Figure(figsize=(4.2 * len(forests), 3.1), dpi=dpi)
+    FigureCanvasAgg(figure)
+    for i, forest in enumerate(forests):
+        ax = figure.add_subplot(1, len(forests), i + 1)
+        (x0, y0), (x1, y1) = forest.bounds
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_title(f"{forest.name}: {len(forest.trees)} trees", fontsize=9)
+        ax.tick_params(labelsize=7)
+        for tree in forest.trees:
+            ax.add_patch(CirclePatch(tree.center, tree.radius, color=TREE_COLOUR))
+        X, _ = forest.start.sample(n_samples, random_state=seed)
+        ax.scatter(X[:, 0], X[:, 1], s=1.5, c=AGENT_COLOUR, edgecolors="none")
+        for mean, cov in zip(forest.goal.means_, forest.goal.covariances_, strict=True):
+            vals, vecs = np.linalg.eigh(cov)
+            angle = np.degrees(np.arctan2(vecs[1, 0], vecs[0, 0]))
+            for sigmas in (2.0, 3.0):
+                w, h = 2 * sigmas * np.sqrt(vals)
+                ax.add_patch(
+                    EllipsePatch(
+                        mean, w, h, angle=angle, fill=False, ls="--", lw=0.8, color=GOAL_COLOUR
+                    )
+                )
+    figure.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    return path

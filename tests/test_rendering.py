@@ -51,3 +51,13 @@ def test_reference_density_is_drawn():
     cols = np.flatnonzero(changed.any(axis=0))
     # The block spans x in [2.5, 7.5] m of 30 m: the changed pixels lie in the left quarter.
     assert changed.sum() > 100 and cols.max() < empty.shape[1] * 0.3
+
+
+def test_forest_figure_writes_png(tmp_path):
+    from swarm_env.rendering import forest_figure
+
+    path = forest_figure([forest_i()], tmp_path / "f.png", n_samples=20)
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size[0] > 100
+    with pytest.raises(ValueError, match="at least one forest"):
+        forest_figure([], tmp_path / "g.png")
