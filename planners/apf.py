@@ -11,18 +11,26 @@ BRF-SN components (eq. 19); GMM-APF on the same terms with Q ≡ 1 plus
 "Step" is the number of iterations until the goal is reached, at most ``max_steps``
 (3000, as in the paper).
 
-The goal is reached when the MW2 distance between the iterate's parameters and the goal's
-(see :mod:`planners.trajectory`) is at most ``tol``.
+The goal is reached when the relative L2 distance δ = ||p - f_goal|| / ||f_goal|| between the
+iterate's density and the goal's (see :mod:`planners.trajectory`) is at most ``tol`` (1%).
 
-Two safeguards the paper does not mention keep fixed-rate descent stable: each mean moves at
-most ``max_mean_step`` metres per iteration (the gradient step is scaled down when longer),
-and each precision factor changes by at most the fraction ``max_chol_step`` of its norm per
-iteration. Near the goal U_SN = 1/2 ln ∫(p - f_goal)^2 has a gradient that grows like
-1/distance, so these limits also set how closely fixed-rate descent can approach the goal.
+Step control (the paper gives only fixed learning rates): a step is accepted only if it
+lowers U, with the repulsive indicator 1(U_Rep >= η) held at its value before the step;
+otherwise the step is halved and tried again, and after an accepted step its scale doubles
+again up to the full learning rate. Without this, U_SN = 1/2 ln ∫(p - f_goal)^2, whose
+gradient grows like 1/distance near the goal, makes fixed-rate descent jitter around the goal
+instead of reaching it. When no halving (down to 2^-40) lowers U the descent has stalled in
+a local minimum and stops (``termination="stalled"``).
+
+Two limits keep the iterates a path rather than jumps: each mean moves at most
+``max_mean_step`` metres per iteration, and each precision factor changes by at most the
+fraction ``max_chol_step`` of its norm per iteration (far from the goal both potentials
+favour inflating the covariances toward the goal, and this limit keeps that in check).
 """
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -33,11 +41,15 @@ from tqdm.auto import tqdm
 
 from planners._inputs import check_budget, check_positive, planner_inputs
 from planners.gaussian import precision_cholesky
-from planners.potentials import GridPotential, cholesky_to_covariance
+from planners.potentials import GridPotential, PotentialValue, cholesky_to_covariance
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
 
 __all__ = ["APFSettings", "PlannerDivergenceWarning", "plan_gmm_apf", "plan_snmm_apf"]
+
+
+_HISTORY = ("U", "U_SN", "U_CS", "U_Rep", "step_scale", "MW2")
+_MAX_HALVINGS = 40
 
 
 class PlannerDivergenceWarning(UserWarning):
@@ -63,7 +75,7 @@ class APFSettings:
     max_steps : int, >= 1
         Step budget (the paper: 3000).
     tol : float, > 0
-        Goal reached when the MW2 distance to the goal is at most this, metres.
+        Goal reached when the relative L2 density distance δ to the goal is at most this.
     resolution : float or None
         Quadrature grid cell size; None takes the start mixture's.
     """
@@ -75,7 +87,7 @@ class APFSettings:
     max_mean_step: float = 0.1
     max_chol_step: float = 0.0015
     max_steps: int = 3000
-    tol: float = 0.1
+    tol: float = 0.01
     resolution: float | None = None
 
     def __post_init__(self) -> None:
@@ -98,6 +110,46 @@ class APFSettings:
             object.__setattr__(self, "resolution", check_positive(self.resolution, "resolution"))
 
 
+def _value(v: PotentialValue, potential: GridPotential, rep_on: bool) -> float:
+    """U at a point with the repulsive indicator 1(U_Rep >= η) held at ``rep_on``."""
+    total = potential.gamma_sn * v.u_sn + potential.gamma_cs * v.u_cs
+    if rep_on and v.u_rep > 0:
+        total += potential.gamma_rep * math.log(v.u_rep)
+    return total
+
+
+def _rep_on(v: PotentialValue, potential: GridPotential) -> bool:
+    return potential.gamma_rep > 0 and v.u_rep >= potential.eta and v.u_rep > 0
+
+
+def _proposal(
+    mu: np.ndarray, L: np.ndarray, v: PotentialValue, scale: float, settings: APFSettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """One gradient step (eqs. 10-11) scaled by ``scale``, within the per-step limits."""
+    step_mu = -scale * settings.learning_rate_mean * v.grad_means
+    norm = np.linalg.norm(step_mu, axis=1, keepdims=True)
+    step_mu *= np.minimum(1.0, settings.max_mean_step / np.maximum(norm, 1e-300))
+    step_L = -scale * settings.learning_rate_chol * v.grad_chol
+    rel = np.linalg.norm(step_L, axis=(1, 2)) / np.linalg.norm(L, axis=(1, 2))
+    step_L *= np.minimum(1.0, settings.max_chol_step / np.maximum(rel, 1e-300))[:, None, None]
+    new_L = L + step_L
+    # L and L·diag(±1) give the same Σ; keep the diagonal positive.
+    new_L = new_L * np.sign(np.diagonal(new_L, axis1=1, axis2=2))[:, None, :]
+    return mu + step_mu, new_L
+
+
+@dataclass
+class _Descent:
+    """The iterates of a descent and what was recorded at each."""
+
+    means: list[np.ndarray]
+    covariances: list[np.ndarray]
+    distances: list[float]
+    history: dict[str, list[float]]
+    converged: bool
+    termination: str
+
+
 def _descend(
     potential: GridPotential,
     weights: np.ndarray,
@@ -107,75 +159,75 @@ def _descend(
     settings: APFSettings,
     verbose: bool,
     label: str,
-) -> tuple[list[np.ndarray], list[np.ndarray], list[float], dict[str, list[float]], bool]:
-    """Gradient descent on the potential; returns the iterates and their distances."""
-    mu = means.copy()
-    L = precision_cholesky(covariances)
-    cov = covariances.copy()
-    traj_means, traj_covs = [mu.copy()], [cov.copy()]
-    dist = mixture_distance(weights, mu, cov, *goal)
-    distances = [dist]
-    history: dict[str, list[float]] = {"U": [], "U_SN": [], "U_CS": [], "U_Rep": []}
-    converged = dist <= settings.tol
+) -> _Descent:
+    """Gradient descent with step halving on the potential (see the module docstring)."""
+    mu, L, cov = means.copy(), precision_cholesky(covariances), covariances.copy()
+    out = _Descent([mu.copy()], [cov.copy()], [], {k: [] for k in _HISTORY}, False, "max_steps")
     (x0, y0), (x1, y1) = potential.bounds
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     diagonal = float(np.hypot(x1 - x0, y1 - y0))
+    scale = 1.0
+    v = potential(mu, L)
+
+    def record(v: PotentialValue, scale: float) -> float:
+        # δ = sqrt(∫(p - f_goal)^2 / ∫f_goal^2) = exp(U_SN) / ||f_goal||.
+        dist = math.exp(v.u_sn - 0.5 * potential.log_goal_sq)
+        mw2 = mixture_distance(weights, mu, cov, *goal)
+        out.distances.append(dist)
+        values = (v.total, v.u_sn, v.u_cs, v.u_rep, scale, mw2)
+        for key, value in zip(_HISTORY, values, strict=True):
+            out.history[key].append(value)
+        return dist
+
+    dist = record(v, scale)
+    out.converged = dist <= settings.tol
     bar = tqdm(total=settings.max_steps, desc=label, disable=not verbose, leave=False, unit="step")
     try:
         for _ in range(settings.max_steps):
-            if converged:
+            if out.converged:
                 break
-            v = potential(mu, L)
-            for key, value in (
-                ("U", v.total),
-                ("U_SN", v.u_sn),
-                ("U_CS", v.u_cs),
-                ("U_Rep", v.u_rep),
-            ):
-                history[key].append(value)
-            step_mu = -settings.learning_rate_mean * v.grad_means
-            norm = np.linalg.norm(step_mu, axis=1, keepdims=True)
-            step_mu *= np.minimum(1.0, settings.max_mean_step / np.maximum(norm, 1e-300))
-            step_L = -settings.learning_rate_chol * v.grad_chol
-            rel = np.linalg.norm(step_L, axis=(1, 2)) / np.linalg.norm(L, axis=(1, 2))
-            step_L *= np.minimum(1.0, settings.max_chol_step / np.maximum(rel, 1e-300))[
-                :, None, None
-            ]
-            mu = mu + step_mu
-            L = L + step_L
-            # L and L·diag(±1) give the same Σ; keep the diagonal positive.
-            L = L * np.sign(np.diagonal(L, axis1=1, axis2=2))[:, None, :]
+            rep_on = _rep_on(v, potential)
+            current = _value(v, potential, rep_on)
+            for _attempt in range(_MAX_HALVINGS):
+                trial_mu, trial_L = _proposal(mu, L, v, scale, settings)
+                try:
+                    trial = potential(trial_mu, trial_L)
+                except ValueError:  # a component with no free mass left: too long a step
+                    trial = None
+                if trial is not None and _value(trial, potential, rep_on) <= current:
+                    break
+                scale *= 0.5
+            else:
+                out.termination = "stalled"  # no descent step: a (numerical) local minimum
+                break
+            mu, L, v = trial_mu, trial_L, trial
             cov = cholesky_to_covariance(L)
             if not (np.isfinite(mu).all() and np.isfinite(cov).all()):
-                raise RuntimeError(
-                    f"{label} diverged at step {len(distances)}: non-finite parameters; "
-                    "lower the learning rates"
-                )
-            traj_means.append(mu.copy())
-            traj_covs.append(cov)
+                raise RuntimeError(f"{label} produced non-finite parameters; lower the rates")
+            out.means.append(mu.copy())
+            out.covariances.append(cov)
+            dist = record(v, scale)
+            out.converged = dist <= settings.tol
+            scale = min(1.0, 2.0 * scale)
+            bar.update(1)
+            bar.set_postfix(distance=f"{dist:.3f}", refresh=False)
             far = np.abs(mu - centre).max() > diagonal
-            wide = np.linalg.eigvalsh(cov).max() > diagonal**2
-            if far or wide:
+            if far or np.linalg.eigvalsh(cov).max() > diagonal**2:
                 warnings.warn(
-                    f"{label} diverged at step {len(traj_means) - 1}: a component "
+                    f"{label} diverged at step {len(out.means) - 1}: a component "
                     + ("mean left the workspace" if far else "grew wider than the workspace")
                     + "; the plan stops there unconverged. Lower the learning rates or gamma_rep.",
                     PlannerDivergenceWarning,
                     stacklevel=4,
                 )
-                distances.append(mixture_distance(weights, mu, cov, *goal))
+                out.converged = False
+                out.termination = "diverged"
                 break
-            dist = mixture_distance(weights, mu, cov, *goal)
-            distances.append(dist)
-            converged = dist <= settings.tol
-            bar.update(1)
-            bar.set_postfix(distance=f"{dist:.3f}", refresh=False)
     finally:
         bar.close()
-    v = potential(mu, L)  # at the final iterate, so that every iterate has its potentials
-    for key, value in (("U", v.total), ("U_SN", v.u_sn), ("U_CS", v.u_cs), ("U_Rep", v.u_rep)):
-        history[key].append(value)
-    return traj_means, traj_covs, distances, history, converged
+    if out.converged:
+        out.termination = "converged"
+    return out
 
 
 def _plan(
@@ -204,7 +256,7 @@ def _plan(
         gamma_rep=gamma_rep,
         eta=eta,
     )
-    means, covs, distances, history, converged = _descend(
+    run = _descend(
         potential,
         s.weights,
         s.means,
@@ -214,23 +266,24 @@ def _plan(
         verbose,
         planner,
     )
-    T = len(means)
-    diagnostics = {k: np.asarray(v, dtype=np.float64) for k, v in history.items()}
+    T = len(run.means)
+    diagnostics = {k: np.asarray(v, dtype=np.float64) for k, v in run.history.items()}
     return DensityTrajectory(
         planner=planner,
         weights=np.broadcast_to(s.weights, (T, s.weights.size)).copy(),
-        means=np.asarray(means),
-        covariances=np.asarray(covs),
+        means=np.asarray(run.means),
+        covariances=np.asarray(run.covariances),
         occupancy=occupancy,
         resolution=resolution,
         goal_weights=g.weights,
         goal_means=g.means,
         goal_covariances=g.covariances,
         skewed=skewed,
-        converged=converged,
+        converged=run.converged,
         planning_seconds=time.perf_counter() - t0,
-        distances=np.asarray(distances),
+        distances=np.asarray(run.distances),
         tolerance=settings.tol,
+        termination=run.termination,
         diagnostics=diagnostics,
     )
 
@@ -257,7 +310,9 @@ def plan_snmm_apf(
     Returns
     -------
     DensityTrajectory
-        ``planner="snmm-apf"``; ``diagnostics`` holds U, U_SN, U_CS and U_Rep per iterate.
+        ``planner="snmm-apf"``; ``diagnostics`` holds, per iterate, U, U_SN, U_CS, U_Rep
+        (obstacle mass), ``step_scale`` (the accepted fraction of the full step) and MW2
+        (the GMM-OT parameter distance to the goal, metres).
 
     Raises
     ------

@@ -15,13 +15,14 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from planners._inputs import check_positive, planner_inputs
 from planners.trajectory import DensityTrajectory
-from planners.transport import gaussian_geodesic, mixture_distances, mixture_transport_plan
+from planners.transport import gaussian_geodesic, mixture_transport_plan
 
 __all__ = ["plan_displacement_interpolation"]
 
@@ -65,8 +66,9 @@ def plan_displacement_interpolation(
     Returns
     -------
     DensityTrajectory
-        ``planner="snmm-di"``. The last iterate is the goal by construction, so
-        ``converged`` holds unless rounding leaves it more than 1e-6 m (MW2) away.
+        ``planner="snmm-di"``, with ``distances`` left to :meth:`DensityTrajectory.goal_distances`
+        (computing δ at every iterate costs more than the plan). The last iterate is the goal
+        by construction; ``converged`` checks that its density is within δ <= 1e-6 of it.
 
     Raises
     ------
@@ -102,8 +104,7 @@ def plan_displacement_interpolation(
     grid = np.arange(n_steps + 1) / n_steps
     means, covs = gaussian_geodesic(m0, c0, m1, c1, grid)
     W = np.broadcast_to(weights, (n_steps + 1, weights.size))
-    distances = mixture_distances(W, means, covs, g.weights, g.means, g.covariances)
-    return DensityTrajectory(
+    traj = DensityTrajectory(
         planner="snmm-di",
         weights=np.array(W),
         means=means,
@@ -114,9 +115,10 @@ def plan_displacement_interpolation(
         goal_means=g.means,
         goal_covariances=g.covariances,
         skewed=True,
-        converged=bool(distances[-1] <= _TOLERANCE),
-        planning_seconds=time.perf_counter() - t0,
-        distances=distances,
         tolerance=_TOLERANCE,
+        termination="interpolated",
         diagnostics={"s": grid},
     )
+    # The last iterate is the goal; check it on the grid rather than assume it.
+    converged = traj.final_distance <= _TOLERANCE
+    return replace(traj, converged=converged, planning_seconds=time.perf_counter() - t0)

@@ -6,12 +6,19 @@ covariances (T, K, 2, 2), with the occupancy map whose skewing function Q turns 
 densities. Planner steps are not time; :meth:`DensityTrajectory.retime` turns them into a
 trajectory sampled every ``dt`` seconds in which no component moves faster than the agents.
 
-Distance to the goal. Every planner reports the GMM-OT distance MW2 (Delon & Desolneux
-2020, POT's ``ot.gmm``) between the trajectory's mixture parameters, read as a Gaussian
-mixture, and the goal's, in metres: ``sqrt(Σ_i w_i W2^2(N(μ_i, Σ_i), N(μ_f, Σ_f)))`` for the
-paper's one-component goal. It is zero exactly when every component has the goal's
-parameters, i.e. when the planned BRF-SNMM equals the goal BRF-SN, and it does not depend on
-the grid. A plan has ``converged`` when this distance falls to the planner's tolerance.
+Distance to the goal. Every planner reports the relative L2 distance between the planned
+density and the goal density on the plan's quadrature grid,
+
+    δ = sqrt(∫ (p - f_goal)^2) / sqrt(∫ f_goal^2),
+
+dimensionless, the quantity inside the paper's U_SN (δ = exp(U_SN) / ||f_goal||). For the
+SNMM planners p and f_goal are BRF-SN(MM)s skewed by the occupancy's Q; for GMM-APF they are
+the Gaussians normalised over the workspace (its own Q ≡ 1 densities). A plan has
+``converged`` when δ falls to the planner's tolerance. Densities, not parameters, are
+compared because a K-component mixture can match a one-component goal closely with its
+components not merged (two components a few cm apart with narrower spreads), which the
+potentials hardly penalise; :func:`planners.transport.mixture_distance` gives the parameter
+(GMM-OT) distance when that is wanted.
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from planners.gaussian import precision_cholesky
 from planners.occupancy import OccupancyMap
 from planners.potentials import grid_log_densities
 from planners.snmm import SkewNormalMixture
-from planners.transport import gaussian_geodesic, mixture_distances
+from planners.transport import gaussian_geodesic
 
 __all__ = ["PLANNER_NAMES", "DensityTrajectory"]
 
@@ -77,12 +84,18 @@ class DensityTrajectory:
         Whether the goal was reached: ``final_distance <= tolerance``.
     planning_seconds : float
         Wall time of the planning.
-    distances : ndarray, shape (T,)
-        MW2 distance from each iterate to the goal (see the module docstring), metres.
+    distances : ndarray, shape (T,) or None
+        Relative L2 distance δ from each iterate to the goal (see the module docstring), as
+        recorded by the planner; None when not recorded (then :meth:`goal_distances`
+        computes it).
     tolerance : float
         The convergence threshold on ``distances``.
     times : ndarray, shape (T,) or None
         Seconds from the start, for a re-timed trajectory; None for planner iterates.
+    termination : str
+        Why the planner stopped: ``"converged"``, ``"max_steps"`` (the step budget ran
+        out), ``"stalled"`` (no step lowered the potential: a local minimum),
+        ``"diverged"``, or ``"interpolated"`` (SNMM-DI, which has no iterations to stop).
     diagnostics : dict of str to ndarray
         Per-iterate extras recorded by the planner (e.g. potentials ``U``, ``U_SN``,
         ``U_CS``, obstacle mass ``U_Rep``).
@@ -103,6 +116,7 @@ class DensityTrajectory:
     distances: np.ndarray | None = None
     tolerance: float = 0.0
     times: np.ndarray | None = None
+    termination: str = ""
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -134,14 +148,12 @@ class DensityTrajectory:
         ):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
-        if self.distances is None:
-            d = mixture_distances(w, m, C, gw, gm, gC)
-        else:
+        if self.distances is not None:
             d = np.asarray(self.distances, dtype=np.float64)
             if d.shape != (m.shape[0],):
                 raise ValueError(f"distances must have shape ({m.shape[0]},); got {d.shape}")
-        d.setflags(write=False)
-        object.__setattr__(self, "distances", d)
+            d.setflags(write=False)
+            object.__setattr__(self, "distances", d)
         if self.times is not None:
             t = np.asarray(self.times, dtype=np.float64)
             if t.shape != (m.shape[0],) or (np.diff(t) < 0).any():
@@ -166,8 +178,10 @@ class DensityTrajectory:
 
     @property
     def final_distance(self) -> float:
-        """MW2 distance from the last iterate to the goal, metres."""
-        return float(self.distances[-1])
+        """Relative L2 distance δ from the last iterate's density to the goal's."""
+        if self.distances is not None:
+            return float(self.distances[-1])
+        return self.density_distance(-1)
 
     @property
     def dt(self) -> float | None:
@@ -258,6 +272,44 @@ class DensityTrajectory:
         out = np.zeros(quad.free.shape)
         out[keep] = self.weights[k] @ f
         return out.reshape(quad.shape)
+
+    def _grid_density(self, weights, means, covariances, resolution=None) -> np.ndarray:
+        """The density on the free cells of the density map's grid, shape (M',)."""
+        quad = self.density_occupancy.quadrature(resolution or self.resolution)
+        keep = quad.free > 0
+        _, f, _ = grid_log_densities(
+            quad.points[keep],
+            np.log(quad.free[keep]),
+            quad.cell_area,
+            np.asarray(means),
+            precision_cholesky(np.asarray(covariances)),
+        )
+        return np.asarray(weights) @ f
+
+    def density_distance(self, k: int) -> float:
+        """Relative L2 distance δ = ||p_k - f_goal|| / ||f_goal|| at iterate ``k``.
+
+        Parameters
+        ----------
+        k : int
+
+        Returns
+        -------
+        float
+            On the plan's grid, with the plan's densities (see the module docstring).
+        """
+        T = self.means.shape[0]
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
+            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
+        goal = self._grid_density(self.goal_weights, self.goal_means, self.goal_covariances)
+        p = self._grid_density(self.weights[k], self.means[k], self.covariances[k])
+        return float(np.linalg.norm(p - goal) / np.linalg.norm(goal))
+
+    def goal_distances(self) -> np.ndarray:
+        """δ at every iterate, shape (T,): the recorded ``distances`` or computed now."""
+        if self.distances is not None:
+            return self.distances
+        return np.array([self.density_distance(k) for k in range(self.means.shape[0])])
 
     def obstacle_mass(self, resolution: float | None = None) -> np.ndarray:
         """Mass the planned density puts inside obstacles at each iterate, ∫ p (1 - Q).
@@ -386,9 +438,10 @@ class DensityTrajectory:
             "skewed": self.skewed,
             "converged": self.converged,
             "planning_seconds": self.planning_seconds,
-            "distances": self.distances.tolist(),
+            "distances": None if self.distances is None else self.distances.tolist(),
             "tolerance": self.tolerance,
             "times": None if self.times is None else self.times.tolist(),
+            "termination": self.termination,
             "diagnostics": {k: np.asarray(v).tolist() for k, v in self.diagnostics.items()},
         }
 
@@ -421,6 +474,7 @@ class DensityTrajectory:
             "distances",
             "tolerance",
             "times",
+            "termination",
             "diagnostics",
         }
         unknown, missing = set(data) - known, known - set(data)
@@ -442,9 +496,12 @@ class DensityTrajectory:
                 skewed=bool(data["skewed"]),
                 converged=bool(data["converged"]),
                 planning_seconds=float(data["planning_seconds"]),
-                distances=np.asarray(data["distances"], dtype=np.float64),
+                distances=None
+                if data["distances"] is None
+                else np.asarray(data["distances"], dtype=np.float64),
                 tolerance=float(data["tolerance"]),
                 times=None if data["times"] is None else np.asarray(data["times"], dtype=float),
+                termination=str(data["termination"]),
                 diagnostics={k: np.asarray(v) for k, v in dict(data["diagnostics"]).items()},
             )
         except (TypeError, KeyError) as exc:

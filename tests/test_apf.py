@@ -39,9 +39,12 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
     plan = snmm_plan
     assert plan.planner == "snmm-apf" and plan.skewed
     assert plan.converged and plan.n_steps < 3000
-    assert plan.final_distance <= plan.tolerance == 0.1
-    # The reported distances are the MW2 distances of the stored iterates.
+    assert plan.final_distance <= plan.tolerance == 0.01
+    assert plan.termination == "converged"
+    # The recorded distances are the density distances of the stored iterates, and the
+    # recorded MW2 their parameter distances.
     for k in (0, plan.n_steps // 2, plan.n_steps):
+        assert plan.distances[k] == pytest.approx(plan.density_distance(k), rel=1e-9)
         d = mixture_distance(
             plan.weights[k],
             plan.means[k],
@@ -50,7 +53,9 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
             GOAL.means_,
             GOAL.covariances_,
         )
-        assert plan.distances[k] == pytest.approx(d, rel=1e-12)
+        assert plan.diagnostics["MW2"][k] == pytest.approx(d, rel=1e-12)
+    # Every accepted step lowered the potential (no trees here: no indicator switches).
+    assert (np.diff(plan.diagnostics["U"]) <= 0).all()
     assert plan.distances[: plan.n_steps].min() > plan.tolerance  # it stopped when reached
     np.testing.assert_array_equal(plan.means[0], START.means_)
     np.testing.assert_array_equal(plan.weights, np.tile(START.weights_, (plan.n_steps + 1, 1)))
@@ -84,7 +89,7 @@ def test_gmm_apf_repulsion_lowers_the_mass_over_trees():
 
 def test_step_budget_and_progress_bar(capsys):
     plan = plan_snmm_apf(START, GOAL, max_steps=5, verbose=False)
-    assert plan.n_steps == 5 and not plan.converged
+    assert plan.n_steps == 5 and not plan.converged and plan.termination == "max_steps"
     assert plan.final_distance == pytest.approx(plan.distances[-1])
     assert capsys.readouterr().err == ""
     plan_snmm_apf(START, GOAL, max_steps=3, verbose=True)
@@ -93,7 +98,7 @@ def test_step_budget_and_progress_bar(capsys):
 
 def test_start_at_the_goal_takes_no_step():
     plan = plan_snmm_apf(GOAL, GOAL, verbose=False)
-    assert plan.n_steps == 0 and plan.converged and plan.final_distance == 0.0
+    assert plan.n_steps == 0 and plan.converged and plan.final_distance < 1e-12
 
 
 def test_divergence_is_a_warning_not_a_nan():

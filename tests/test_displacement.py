@@ -14,6 +14,7 @@ from planners import (
     SkewNormalMixture,
     plan_displacement_interpolation,
 )
+from planners.transport import mixture_distances
 
 OCC = OccupancyMap(
     [Circle((6.0, 2.5), 0.6), Circle((6.0, 5.5), 0.6), Circle((7.5, 4.0), 0.5)],
@@ -62,8 +63,14 @@ def test_w2_from_start_grows_linearly():
             for j in range(21)
         ]
         np.testing.assert_allclose(w2, s * total, rtol=1e-6, atol=1e-6)
-    # The reported distance to the goal shrinks linearly too (MW2 along a geodesic).
-    np.testing.assert_allclose(traj.distances, (1 - s) * traj.distances[0], rtol=1e-6, atol=1e-6)
+    # The parameter distance to the goal shrinks linearly too (MW2 along geodesics).
+    mw2 = mixture_distances(
+        traj.weights, traj.means, traj.covariances, GOAL.weights_, GOAL.means_, GOAL.covariances_
+    )
+    np.testing.assert_allclose(mw2, (1 - s) * mw2[0], rtol=1e-6, atol=1e-6)
+    # The density distance falls from far (disjoint densities: δ ~ sqrt(1 + ...)) to 0.
+    delta = traj.goal_distances()
+    assert delta[0] > 1.0 and delta[-1] < 1e-12 and traj.final_distance == delta[-1]
 
 
 def test_default_step_count_from_step_length():

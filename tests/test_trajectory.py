@@ -124,8 +124,9 @@ def test_json_round_trip(plan, tmp_path):
     path = tmp_path / "plan.json"
     timed.save(path)
     back = DensityTrajectory.load(path)
-    for name in ("weights", "means", "covariances", "distances", "times", "goal_means"):
+    for name in ("weights", "means", "covariances", "times", "goal_means"):
         np.testing.assert_array_equal(getattr(back, name), getattr(timed, name))
+    assert back.distances is None and back.termination == "interpolated"
     assert back.planner == "snmm-di" and back.converged == timed.converged
     assert back.occupancy.to_dict() == OCC.to_dict()
     path.write_text("{not json")
