@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ot.gmm import dist_bures_squared
+from ot.gaussian import bures_wasserstein_distance
 
 from planners._inputs import check_positive
 from planners.gaussian import precision_cholesky
@@ -49,13 +49,14 @@ _FORMAT = "snmm-swarm/density-trajectory/1"
 def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
     """W2 between consecutive Gaussians of each component, shape (T - 1, K)."""
     T, K = means.shape[:2]
-    out = np.zeros((T - 1, K))
-    for k in range(K):
-        d2 = dist_bures_squared(
-            means[:-1, k], means[1:, k], covariances[:-1, k], covariances[1:, k]
-        )
-        out[:, k] = np.sqrt(np.maximum(np.diagonal(d2), 0.0))
-    return out
+    w2 = bures_wasserstein_distance(
+        means[:-1].reshape(-1, 2),
+        means[1:].reshape(-1, 2),
+        covariances[:-1].reshape(-1, 2, 2),
+        covariances[1:].reshape(-1, 2, 2),
+        paired=True,
+    )
+    return np.asarray(w2, dtype=np.float64).reshape(T - 1, K)
 
 
 @dataclass(frozen=True, eq=False)
