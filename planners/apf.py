@@ -110,6 +110,9 @@ class APFSettings:
             object.__setattr__(self, "resolution", check_positive(self.resolution, "resolution"))
 
 
+_D = APFSettings()
+
+
 def _value(v: PotentialValue, potential: GridPotential, rep_on: bool) -> float:
     """U at a point with the repulsive indicator 1(U_Rep >= η) held at ``rep_on``."""
     total = potential.gamma_sn * v.u_sn + potential.gamma_cs * v.u_cs
@@ -289,7 +292,19 @@ def _plan(
 
 
 def plan_snmm_apf(
-    start: Any, goal: Any, *, verbose: bool = True, **settings: Any
+    start: Any,
+    goal: Any,
+    *,
+    gamma_sn: float = _D.gamma_sn,
+    gamma_cs: float = _D.gamma_cs,
+    learning_rate_mean: float = _D.learning_rate_mean,
+    learning_rate_chol: float = _D.learning_rate_chol,
+    max_mean_step: float = _D.max_mean_step,
+    max_chol_step: float = _D.max_chol_step,
+    max_steps: int = _D.max_steps,
+    tol: float = _D.tol,
+    resolution: float | None = _D.resolution,
+    verbose: bool = True,
 ) -> DensityTrajectory:
     """SNMM-APF: descend U = γ_SN U_SN + γ_CS U_CS over BRF-SN components (eq. 19).
 
@@ -299,13 +314,12 @@ def plan_snmm_apf(
         The start BRF-SNMM; its weights stay fixed.
     goal : SkewNormalMixture
         The goal (the paper's one BRF-SN; a mixture goal works too).
+    gamma_sn, gamma_cs, learning_rate_mean, learning_rate_chol, max_mean_step, \
+    max_chol_step, max_steps, tol, resolution
+        The fields of :class:`APFSettings` (see there): γ_SN = γ_CS = 1, λ_μ = 0.05,
+        λ_L = 0.01, 0.1 m and 0.15% per step at most, 3000 steps, δ <= 1%, the start's grid.
     verbose : bool, default True
         Show a tqdm progress bar.
-    **settings
-        Fields of :class:`APFSettings`: ``gamma_sn``, ``gamma_cs``,
-        ``learning_rate_mean``, ``learning_rate_chol``, ``max_mean_step``,
-        ``max_chol_step``, ``max_steps`` (3000), ``tol``, ``resolution``. Unknown names are
-        a ValueError.
 
     Returns
     -------
@@ -317,17 +331,22 @@ def plan_snmm_apf(
     Raises
     ------
     ValueError
-        On bad settings or bad start/goal (see :func:`planners._inputs.planner_inputs`).
+        On bad settings or a bad start or goal (malformed or non-finite parameters,
+        different dimensions or maps, a goal inside an obstacle).
     """
+    settings = APFSettings(
+        gamma_sn=gamma_sn,
+        gamma_cs=gamma_cs,
+        learning_rate_mean=learning_rate_mean,
+        learning_rate_chol=learning_rate_chol,
+        max_mean_step=max_mean_step,
+        max_chol_step=max_chol_step,
+        max_steps=max_steps,
+        tol=tol,
+        resolution=resolution,
+    )
     return _plan(
-        "snmm-apf",
-        start,
-        goal,
-        _settings(settings),
-        skewed=True,
-        gamma_rep=0.0,
-        eta=0.05,
-        verbose=verbose,
+        "snmm-apf", start, goal, settings, skewed=True, gamma_rep=0.0, eta=0.05, verbose=verbose
     )
 
 
@@ -337,8 +356,16 @@ def plan_gmm_apf(
     *,
     gamma_rep: float = 1.0,
     eta: float = 0.05,
+    gamma_sn: float = _D.gamma_sn,
+    gamma_cs: float = _D.gamma_cs,
+    learning_rate_mean: float = _D.learning_rate_mean,
+    learning_rate_chol: float = _D.learning_rate_chol,
+    max_mean_step: float = _D.max_mean_step,
+    max_chol_step: float = _D.max_chol_step,
+    max_steps: int = _D.max_steps,
+    tol: float = _D.tol,
+    resolution: float | None = _D.resolution,
     verbose: bool = True,
-    **settings: Any,
 ) -> DensityTrajectory:
     """GMM-APF: the same potentials with Q ≡ 1, plus γ_Rep 1(U_Rep >= η) ln U_Rep (eq. 21).
 
@@ -352,35 +379,45 @@ def plan_gmm_apf(
         γ_Rep (the paper: 1).
     eta : float, default 0.05
         η, the tolerated mass over obstacles (the paper: 5%).
+    gamma_sn, gamma_cs, learning_rate_mean, learning_rate_chol, max_mean_step, \
+    max_chol_step, max_steps, tol, resolution
+        The fields of :class:`APFSettings` (see there): γ_SN = γ_CS = 1, λ_μ = 0.05,
+        λ_L = 0.01, 0.1 m and 0.15% per step at most, 3000 steps, δ <= 1%, the start's grid.
     verbose : bool, default True
         Show a tqdm progress bar.
-    **settings
-        Fields of :class:`APFSettings`, the same as for :func:`plan_snmm_apf`.
 
     Returns
     -------
     DensityTrajectory
-        ``planner="gmm-apf"``, ``skewed=False``.
+        ``planner="gmm-apf"``, ``skewed=False``; diagnostics as for :func:`plan_snmm_apf`.
+
+    Raises
+    ------
+    ValueError
+        As :func:`plan_snmm_apf`, and for ``gamma_rep < 0`` or ``eta`` outside [0, 1].
     """
     gamma_rep = check_positive(gamma_rep, "gamma_rep", allow_zero=True)
     eta = check_positive(eta, "eta", allow_zero=True)
     if eta > 1:
         raise ValueError(f"eta must be in [0, 1]; got {eta!r}")
+    settings = APFSettings(
+        gamma_sn=gamma_sn,
+        gamma_cs=gamma_cs,
+        learning_rate_mean=learning_rate_mean,
+        learning_rate_chol=learning_rate_chol,
+        max_mean_step=max_mean_step,
+        max_chol_step=max_chol_step,
+        max_steps=max_steps,
+        tol=tol,
+        resolution=resolution,
+    )
     return _plan(
         "gmm-apf",
         start,
         goal,
-        _settings(settings),
+        settings,
         skewed=False,
         gamma_rep=gamma_rep,
         eta=eta,
         verbose=verbose,
     )
-
-
-def _settings(settings: dict[str, Any]) -> APFSettings:
-    known = set(APFSettings.__dataclass_fields__)
-    unknown = set(settings) - known
-    if unknown:
-        raise ValueError(f"unknown planner settings {sorted(unknown)}; expected {sorted(known)}")
-    return APFSettings(**settings)

@@ -117,7 +117,6 @@ def test_divergence_is_a_warning_not_a_nan():
         ({"tol": float("nan")}, "tol"),
         ({"gamma_sn": 0.0, "gamma_cs": 0.0}, "cannot both be 0"),
         ({"resolution": 0.0}, "resolution"),
-        ({"learning_rate": 0.1}, "unknown planner settings"),
     ],
 )
 def test_bad_settings(kwargs, message):
@@ -125,6 +124,11 @@ def test_bad_settings(kwargs, message):
         plan_snmm_apf(START, GOAL, verbose=False, **kwargs)
     with pytest.raises(ValueError, match=message):
         plan_gmm_apf(START, GOAL, verbose=False, **kwargs)
+
+
+def test_unknown_setting_is_an_error():
+    with pytest.raises(TypeError, match="learning_rate"):
+        plan_snmm_apf(START, GOAL, learning_rate=0.1)
 
 
 def test_bad_gmm_settings_and_goal_in_a_tree():
@@ -166,5 +170,7 @@ def test_gmm_apf_on_the_paper_forests_stays_within_budget(name):
 
     forest = getattr(forests, name)()
     plan = plan_gmm_apf(forest.start, forest.goal, verbose=False)
-    assert plan.n_steps <= 3000
-    assert np.isfinite(plan.final_distance)
+    assert plan.n_steps <= 3000 and np.isfinite(plan.final_distance)
+    # What the repulsive term cannot prevent: plain Gaussians put more than the tolerated
+    # η = 5% of their mass over the trees on the way (we measured 31% and 12%).
+    assert plan.obstacle_mass().max() > 0.05
