@@ -332,6 +332,7 @@ class ForestEnv(ParallelEnv):
         self.planned_trajectory = None
         self.trajectory = None
         self._pull_field = None
+        self._reference_cache = None
         self.np_random, self._np_random_seed = seeding.np_random(None)
         self._seeded = False
         self.world: SwarmWorld | None = None
@@ -367,7 +368,10 @@ class ForestEnv(ParallelEnv):
         """The planned density at the current time (a SkewNormalMixture), or None."""
         if self.trajectory is None:
             return None
-        return self.trajectory.at(self._reference_index(self.t))
+        k = self._reference_index(self.t)
+        if self._reference_cache is None or self._reference_cache[0] != k:
+            self._reference_cache = (k, self.trajectory.at(k))
+        return self._reference_cache[1]
 
     def state(self) -> np.ndarray:
         """Global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``, float32."""
