@@ -2,14 +2,13 @@
 
 Usage: ``python benchmarks/bench_env.py [--steps N] [--quick]``.
 
-Three figures, each a ratio to a reference measured in this run:
+Two figures, each a ratio to a reference measured in this run:
 
 1. 300 agents on Forest-II with random actions: ``env.step`` (validation, physics,
    observations, rewards, infos) against bare pymunk: the same bodies in the same space
    with each body's velocity set through pymunk's ordinary attribute and the same 20
    sub-steps. Target: at most 3x, and at least 100,000 agent-steps/s.
-2. The same against pymunk's physics alone (``space.step`` only, velocities unchanged).
-3. 3,000 agents at the same density (a random forest of 500 trees on a workspace
+2. 3,000 agents at the same density (a random forest of 500 trees on a workspace
    sqrt(10) times wider and taller, ``random_forest(..., scale=sqrt(10))``) against the
    300-agent ``env.step``. Target: at most 12x.
 
@@ -45,20 +44,19 @@ def _time_env(env, actions, steps):
     return (time.perf_counter() - t0) / steps
 
 
-def _time_bare(world, velocities, steps, set_velocities=True):
+def _time_bare(world, velocities, steps):
     space, bodies, dt, sub = world.space, world.bodies, world._dt, world.substeps
     t0 = time.perf_counter()
     for i in range(steps):
-        if set_velocities:
-            for body, v in zip(bodies, velocities[i % len(velocities)], strict=True):
-                body.velocity = v
+        for body, v in zip(bodies, velocities[i % len(velocities)], strict=True):
+            body.velocity = v
         for _ in range(sub):
             space.step(dt)
     return (time.perf_counter() - t0) / steps
 
 
 def measure(env, steps, blocks, seed=0):
-    """Median seconds per step of env.step, bare pymunk and physics only."""
+    """Median seconds per step of env.step and of bare pymunk."""
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     actions = _actions(env, rng, 16)
@@ -67,13 +65,12 @@ def measure(env, steps, blocks, seed=0):
         A = np.stack(list(a.values())).astype(np.float64)
         A /= np.maximum(1.0, np.linalg.norm(A, axis=1, keepdims=True))
         velocities.append([tuple(v) for v in A])
-    env_t, bare_t, phys_t = [], [], []
+    env_t, bare_t = [], []
     _time_env(env, actions, 5)  # warm up
     for _ in range(blocks):
         env_t.append(_time_env(env, actions, steps))
         bare_t.append(_time_bare(env.world, velocities, steps))
-        phys_t.append(_time_bare(env.world, velocities, steps, set_velocities=False))
-    return statistics.median(env_t), statistics.median(bare_t), statistics.median(phys_t)
+    return statistics.median(env_t), statistics.median(bare_t)
 
 
 def main(argv=None) -> int:
@@ -85,11 +82,10 @@ def main(argv=None) -> int:
 
     big_steps = 10**9  # no truncation inside the benchmark
     env300 = forest_v0.parallel_env(n_agents=300, forest="forest-ii", max_steps=big_steps)
-    e300, b300, p300 = measure(env300, args.steps, args.blocks)
+    e300, b300 = measure(env300, args.steps, args.blocks)
     rows = [
         ("env.step, 300 agents, Forest-II", e300, 300),
         ("bare pymunk (set velocities + 20 sub-steps)", b300, 300),
-        ("pymunk physics only (20 sub-steps)", p300, 300),
     ]
     e3000 = None
     if not args.quick:
@@ -103,7 +99,7 @@ def main(argv=None) -> int:
             name="forest-ii-x10",
         )
         env3000 = forest_v0.parallel_env(n_agents=3000, forest=big, max_steps=big_steps)
-        e3000, b3000, _ = measure(env3000, max(5, args.steps // 5), args.blocks)
+        e3000, b3000 = measure(env3000, max(5, args.steps // 5), args.blocks)
         rows += [
             ("env.step, 3000 agents, same density", e3000, 3000),
             ("bare pymunk, 3000 agents", b3000, 3000),
@@ -114,7 +110,6 @@ def main(argv=None) -> int:
         print(f"{name:48s} {sec * 1e3:9.3f} {1 / sec:9.1f} {n / sec:14,.0f}")
     print()
     print(f"env.step / bare pymunk (300 agents):   {e300 / b300:5.2f}x   (target <= 3)")
-    print(f"env.step / physics only (300 agents):  {e300 / p300:5.2f}x")
     print(f"agent-steps/s (300 agents):            {300 / e300:,.0f}   (target >= 100,000)")
     if e3000 is not None:
         print(f"env.step 3000 / 300 agents:            {e3000 / e300:5.2f}x   (target <= 12)")
