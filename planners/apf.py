@@ -1,14 +1,15 @@
 """SNMM-APF and the GMM-APF baseline: planning by descent on an artificial potential field.
 
 Both planners move the mixture's means μ_i and precision factors L_i (Σ_i^-1 = L_i L_i^T)
-with the weights fixed (assumption A.1) by gradient descent (the paper's eqs. 10-11),
+with the weights fixed (assumption A.1) by gradient descent (the paper's update rules,
+eqs. update_mu and update_Sigma),
 
     μ_i <- μ_i - λ_μ ∂U/∂μ_i,        L_i <- L_i - λ_L ∂U/∂L_i,
 
 on the potential of :mod:`planners.potentials`: SNMM-APF on U = γ_SN U_SN + γ_CS U_CS with
-BRF-SN components (eq. 19); GMM-APF on the same terms with Q ≡ 1 plus
-γ_Rep 1(U_Rep >= η) ln U_Rep (eq. 21). The sequence of iterates is the planned trajectory;
-"Step" is the number of iterations until the goal is reached, at most ``max_steps``
+BRF-SN components (eq. potential); GMM-APF on the same terms with Q ≡ 1 plus
+γ_Rep 1(U_Rep >= η) ln U_Rep (eq. GMM_potential). The sequence of iterates is the planned
+trajectory; "Step" is the number of iterations until the goal is reached, at most ``max_steps``
 (3000, as in the paper).
 
 The goal is reached when the relative L2 distance δ = ||p - f_goal|| / ||f_goal|| between the
@@ -63,7 +64,7 @@ class APFSettings:
     Attributes
     ----------
     gamma_sn, gamma_cs : float, >= 0
-        γ_SN and γ_CS of eq. (19).
+        γ_SN and γ_CS of eq. potential.
     learning_rate_mean : float, > 0
         λ_μ (m^2 per unit of potential gradient).
     learning_rate_chol : float, > 0
@@ -128,14 +129,14 @@ def _rep_on(v: PotentialValue, potential: GridPotential) -> bool:
 def _proposal(
     mu: np.ndarray, L: np.ndarray, v: PotentialValue, scale: float, settings: APFSettings
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One gradient step (eqs. 10-11) scaled by ``scale``, within the per-step limits."""
-    step_mu = -scale * settings.learning_rate_mean * v.grad_means
+    """The gradient step (eqs. update_mu, update_Sigma) within the limits, times ``scale``."""
+    step_mu = -settings.learning_rate_mean * v.grad_means
     norm = np.linalg.norm(step_mu, axis=1, keepdims=True)
-    step_mu *= np.minimum(1.0, settings.max_mean_step / np.maximum(norm, 1e-300))
-    step_L = -scale * settings.learning_rate_chol * v.grad_chol
+    step_mu *= scale * np.minimum(1.0, settings.max_mean_step / np.maximum(norm, 1e-300))
+    step_L = -settings.learning_rate_chol * v.grad_chol
     rel = np.linalg.norm(step_L, axis=(1, 2)) / np.linalg.norm(L, axis=(1, 2))
-    step_L *= np.minimum(1.0, settings.max_chol_step / np.maximum(rel, 1e-300))[:, None, None]
-    new_L = L + step_L
+    limit = scale * np.minimum(1.0, settings.max_chol_step / np.maximum(rel, 1e-300))
+    new_L = L + step_L * limit[:, None, None]
     # L and L·diag(±1) give the same Σ; keep the diagonal positive.
     new_L = new_L * np.sign(np.diagonal(new_L, axis1=1, axis2=2))[:, None, :]
     return mu + step_mu, new_L
@@ -306,7 +307,7 @@ def plan_snmm_apf(
     resolution: float | None = _D.resolution,
     verbose: bool = True,
 ) -> DensityTrajectory:
-    """SNMM-APF: descend U = γ_SN U_SN + γ_CS U_CS over BRF-SN components (eq. 19).
+    """SNMM-APF: descend U = γ_SN U_SN + γ_CS U_CS over BRF-SN components (eq. potential).
 
     Parameters
     ----------
@@ -367,7 +368,9 @@ def plan_gmm_apf(
     resolution: float | None = _D.resolution,
     verbose: bool = True,
 ) -> DensityTrajectory:
-    """GMM-APF: the same potentials with Q ≡ 1, plus γ_Rep 1(U_Rep >= η) ln U_Rep (eq. 21).
+    """GMM-APF: the same potentials with Q ≡ 1, plus γ_Rep 1(U_Rep >= η) ln U_Rep.
+
+    The paper's eq. GMM_potential.
 
     Parameters
     ----------

@@ -2,13 +2,13 @@
 
 The start mixture's parameters, read as a Gaussian mixture, are moved along Wasserstein
 geodesics to the goal in the obstacle-free plane, and the obstacles enter only when the
-parameters are turned back into BRF-SNMM densities by the skewing function (eq. 12). For
-the paper's one-component goal each start component follows the Bures-Wasserstein geodesic
-to the goal (eq. 15). For a goal of several components the components are paired by the
-GMM-OT plan P between start and goal (Chen, Georgiou & Tannenbaum 2018; Delon & Desolneux
-2020): every pair (i, j) with P_ij > 0 becomes a component of weight P_ij that follows the
-geodesic from start component i to goal component j. With one goal component P_i1 = w_i and
-this is the paper's case.
+parameters are turned back into BRF-SNMM densities by the skewing function (eq.
+SNMM_agent_PDF). For the paper's one-component goal each start component follows the
+Bures-Wasserstein geodesic to the goal (the displacement interpolation of Section IV-A). For a
+goal of several components the components are paired by the GMM-OT plan P between start and
+goal (Chen, Georgiou & Tannenbaum 2018; Delon & Desolneux 2020): every pair (i, j) with
+P_ij > 0 becomes a component of weight P_ij that follows the geodesic from start component i
+to goal component j. With one goal component P_i1 = w_i and this is the paper's case.
 """
 
 from __future__ import annotations

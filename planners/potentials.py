@@ -4,12 +4,12 @@ The distribution path planners of the paper (Section IV-B) move the parameters
 Θ_i = (μ_i, Σ_i) of a mixture p(x) = Σ_i w_i f_i(x) with fixed weights (assumption A.1)
 down the potential
 
-    U = γ_SN U_SN + γ_CS U_CS + γ_Rep 1(U_Rep >= η) ln U_Rep                      (eqs. 16-19, 21)
+    U = γ_SN U_SN + γ_CS U_CS + γ_Rep 1(U_Rep >= η) ln U_Rep    (eqs. potential, GMM_potential)
 
-    U_SN  = 1/2 ln ∫ (p(x) - f_goal(x))^2 dx                                       (eq. 16)
+    U_SN  = 1/2 ln ∫ (p(x) - f_goal(x))^2 dx               (eq. log_potential_ED_SNMM)
     U_CS  = Σ_i w_i D_CS(f_i || f_goal),
-    D_CS(f1 || f2) = -ln ( ∫ f1 f2 / sqrt(∫ f1^2 ∫ f2^2) )                         (eqs. 17-18)
-    U_Rep = ∫ p(x) (1 - Q(x)) dx        (GMM-APF only, p made of plain Gaussians)    (eq. 20)
+    D_CS(f1 || f2) = -ln ( ∫ f1 f2 / sqrt(∫ f1^2 ∫ f2^2) )
+    U_Rep = ∫ p(x) (1 - Q(x)) dx        (GMM-APF only, p made of plain Gaussians)
 
 Each component is a BRF-SN, f_i(x) = φ(x | μ_i, Σ_i) Q(x) / c_i with c_i = ∫ φ_i Q, where Q is
 the skewing function (SNMM-APF), or Q ≡ 1 on the workspace (GMM-APF: then f_i is the Gaussian
@@ -198,11 +198,11 @@ class GridPotential:
         True: the densities are BRF-SN, skewed by Q (SNMM-APF). False: Q ≡ 1 on the
         workspace, plain Gaussians normalised over it (GMM-APF).
     gamma_sn, gamma_cs : float, >= 0
-        γ_SN and γ_CS of eq. (19).
+        γ_SN and γ_CS of eq. potential.
     gamma_rep : float, >= 0
-        γ_Rep of eq. (21); 0 switches the repulsive term off.
+        γ_Rep of eq. GMM_potential; 0 switches the repulsive term off.
     eta : float, in [0, 1]
-        η of eq. (21): the repulsive term acts while U_Rep >= η.
+        η of eq. GMM_potential: the repulsive term acts while U_Rep >= η.
 
     Notes
     -----
@@ -260,7 +260,7 @@ class GridPotential:
         )
 
     def obstacle_mass(self, means: np.ndarray, L: np.ndarray) -> float:
-        """U_Rep = ∫ p (1 - Q): the mixture's mass over obstacles (eq. 20).
+        """U_Rep = ∫ p (1 - Q): the mixture's mass over obstacles (the paper's U_Rep).
 
         Parameters
         ----------

@@ -1,7 +1,7 @@
 """The planned trajectory of densities that every distribution path planner returns.
 
 A :class:`DensityTrajectory` stores the mixture parameters Θ_{1:N_C} at each planner step
-(the paper's time-varying BRF-SNMM, eq. 12): weights (T, K), means (T, K, 2) and
+(the paper's time-varying BRF-SNMM, eq. SNMM_agent_PDF): weights (T, K), means (T, K, 2) and
 covariances (T, K, 2, 2), with the occupancy map whose skewing function Q turns them into
 densities. Planner steps are not time; :meth:`DensityTrajectory.retime` turns them into a
 trajectory sampled every ``dt`` seconds in which no component moves faster than the agents.
@@ -317,7 +317,7 @@ class DensityTrajectory:
 
         For the SNMM planners the density is a BRF-SNMM, zero where Q = 0, so with a binary
         Q this is zero up to rounding; for GMM-APF the density is the Gaussian mixture
-        normalised over the workspace (the paper's U_Rep, eq. 20).
+        normalised over the workspace (the paper's U_Rep).
 
         Parameters
         ----------
@@ -356,8 +356,9 @@ class DensityTrajectory:
         which agents must follow too). The path is then sampled every ``dt`` seconds: a time
         t inside step k at fraction s = (t - t_k) / τ_k gets, per component, the point at s
         on the Bures-Wasserstein geodesic between the two iterates (means linear in s,
-        covariances by eq. 15), whose W2 speed is constant over the step. The last sample is
-        the last iterate, reached at ``ceil(Σ τ_k / dt) dt``.
+        covariances by the displacement interpolation of Section IV-A), whose W2 speed is
+        constant over the step. The last sample is the last iterate, reached at
+        ``ceil(Σ τ_k / dt) dt``.
 
         Parameters
         ----------

@@ -5,7 +5,8 @@ with
 
     A = Σ_0^-1/2 (Σ_0^1/2 Σ_1 Σ_0^1/2)^1/2 Σ_0^-1/2,
 
-and the W2 geodesic (displacement interpolation, the paper's eq. 15 with s = t / (t_f - t_0)) is
+and the W2 geodesic (displacement interpolation, the paper's Section IV-A with
+s = t / (t_f - t_0)) is
 
     μ(s) = (1 - s) μ_0 + s μ_1,
     Σ(s) = ((1 - s) I + s A) Σ_0 ((1 - s) I + s A),      s ∈ [0, 1],
@@ -66,7 +67,9 @@ def gaussian_geodesic(
     covariances1: np.ndarray,
     s: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Points on the Bures-Wasserstein geodesics between pairs of Gaussians (eq. 15).
+    """Points on the Bures-Wasserstein geodesics between pairs of Gaussians.
+
+    The paper's displacement interpolation (Section IV-A).
 
     Parameters
     ----------

@@ -171,7 +171,7 @@ class ForestEnv(ParallelEnv):
     ## Action Space
 
     ``Box(-1, 1, (2,), float32)`` per agent: a velocity command ``a``. The velocity set on
-    the agent is ``max_speed * a / max(1, |a|)``: the command's direction at a speed of at
+    the agent is ``max_speed * a / max(1, ‖a‖)``: the command's direction at a speed of at
     most ``max_speed`` (the diagonal ``(1, 1)`` moves at top speed, not 1.41 times it).
     Finite commands outside ``[-1, 1]`` are clipped to the box first. NaN or infinite
     commands raise a ``ValueError``.
@@ -186,7 +186,7 @@ class ForestEnv(ParallelEnv):
     |---------------------|----------------------------------------------------|----------------|
     | 0, 1                | position x, y, m                                   | the workspace  |
     | 2, 3                | velocity vx, vy, m/s (clipped)                     | ±2 max_speed   |
-    | 4, 5                | reference pull: g / max(1, |g|), g the gradient of | [-1, 1]        |
+    | 4, 5                | reference pull: g / max(1, ‖g‖), g the gradient of | [-1, 1]        |
     |                     | the planned log-density at the agent; 0 without    |                |
     |                     | reference                                          |                |
     | 6 ... 6+2k_t-1      | nearest point on each of the k_t nearest trees'    | ±W, ±H         |
@@ -205,7 +205,7 @@ class ForestEnv(ParallelEnv):
 
     Per agent and control period:
 
-    - progress: ``(D(x_t) - D(x_{t+1})) / (max_speed dt)``, in [-1, 1], where ``D(x)`` is
+    - progress: ``(D(x_t) - D(x_{t+1})) / (max_speed dt)`` clipped to [-1, 1], where ``D(x)`` is
       how far x lies outside the target's region (the points within
       :data:`GOAL_REGION_SIGMAS` standard deviations of one of its components, in units of
       that component's geometric-mean standard deviation, roughly metres). The target is
