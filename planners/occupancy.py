@@ -238,10 +238,12 @@ class Polygon(Obstacle):
         if np.all(cross < -1e-12 * scale):
             V, E = V[::-1].copy(), None
         elif not np.all(cross > 1e-12 * scale):
+            # cross[i] is the turn at vertex i + 1; the offender turns against the majority.
+            majority = 1.0 if cross.sum() >= 0 else -1.0
+            vertex = (int(np.argmin(cross * majority)) + 1) % V.shape[0]
             raise ValueError(
                 "Polygon.vertices must describe a strictly convex polygon in order; "
-                f"the turn at vertex {int(np.argmin(np.abs(cross) * np.sign(cross.sum())))} "
-                f"breaks convexity: {V.tolist()}"
+                f"the turn at vertex {vertex} breaks convexity: {V.tolist()}"
             )
         E = np.roll(V, -1, axis=0) - V
         # The turns all share a sign but the boundary may still wind twice (a pentagram).

@@ -197,3 +197,18 @@ def test_property_signed_distance_is_1_lipschitz_and_sign_matches_inside(ob, see
     _, inside = _boundary(ob, n=20_001)
     clear = np.abs(dX) > 1e-6
     np.testing.assert_array_equal((dX < 0)[clear], inside(X)[clear])
+
+
+@pytest.mark.parametrize(
+    "vertices",
+    [
+        [(0, 0), (2, 0), (1, 0.2), (1, 2)],  # counter-clockwise, reflex at vertex 2
+        [(0, 0), (1, 2), (1, 0.2), (2, 0)],  # clockwise, reflex at vertex 2
+        [(1, 0.2), (1, 2), (0, 0), (2, 0)],  # reflex at vertex 0
+    ],
+)
+def test_non_convex_polygon_names_the_reflex_vertex(vertices):
+    with pytest.raises(ValueError, match=r"the turn at vertex (\d+)") as info:
+        Polygon(vertices)
+    reflex = next(i for i, v in enumerate(vertices) if tuple(v) == (1, 0.2))
+    assert f"the turn at vertex {reflex} " in str(info.value)
