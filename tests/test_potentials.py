@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 from planners import Circle, OccupancyMap, Rectangle
@@ -151,3 +153,29 @@ def test_component_without_free_mass_is_a_clear_error():
     tiny = np.array([[[1e-4, 0.0], [0.0, 1e-4]], COV[1]])  # ... with a tiny spread
     with pytest.raises(ValueError, match=r"component 0 .*no free mass"):
         U(inside, precision_cholesky(tiny))
+
+
+@given(st.integers(0, 10_000))
+@settings(max_examples=10, deadline=None)
+def test_gradients_match_finite_differences_at_random_parameters(seed):
+    rng = np.random.default_rng(seed)
+    means = rng.uniform([1.5, 1.5], [8.5, 6.5], size=(2, 2))
+    A = rng.normal(scale=0.5, size=(2, 2, 2))
+    covs = A @ np.swapaxes(A, 1, 2) + 0.3 * np.eye(2)
+    U = _potential(seed % 2 == 0, 1.0, 0.5, gamma_rep=1.0, eta=0.0)
+    L = precision_cholesky(covs)
+    v = U(means, L)
+    theta = np.concatenate([means.ravel(), L[:, [0, 1, 1], [0, 0, 1]].ravel()])
+    grad = np.concatenate([v.grad_means.ravel(), v.grad_chol[:, [0, 1, 1], [0, 0, 1]].ravel()])
+
+    def total(t):
+        m = t[:4].reshape(2, 2)
+        LL = np.zeros((2, 2, 2))
+        LL[:, [0, 1, 1], [0, 0, 1]] = t[4:].reshape(2, 3)
+        return U(m, LL).total
+
+    eps = 1e-6
+    fd = np.array(
+        [(total(theta + eps * e) - total(theta - eps * e)) / (2 * eps) for e in np.eye(theta.size)]
+    )
+    np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
