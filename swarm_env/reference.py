@@ -30,8 +30,6 @@ PLANNERS = {
 _CACHE: dict[str, tuple[Any, Any, PullField]] = {}
 #: Components whose normalisers are integrated at once (bounds memory: chunk x grid).
 _CHUNK = 64
-#: Times whose normalisers are computed together, when the first of them is needed.
-_BLOCK = 32
 
 
 class Regions:
@@ -99,25 +97,16 @@ class PullField:
         self._resolution = trajectory.resolution
         with np.errstate(divide="ignore"):
             self._log_weights = np.log(self.weights)
-        # log ω_i - log c_i per time, filled a block of times at a time when first needed.
-        self._log_mix = np.full(self.weights.shape, np.nan)
-        self._done = np.zeros(self.n_times, dtype=bool)
+        # log ω_i - log c_i per time, computed once (the field is cached with its plan).
+        self._log_mix = self._log_weights - _log_normalizers(
+            self._occupancy, self._resolution, self.means, self.covariances
+        )
 
     def log_normalizers(self, k: int) -> np.ndarray:
         """The normalisers log c_i at time index k on the plan's quadrature grid, shape (K,)."""
         return self._log_weights[k] - self._mix(k)
 
     def _mix(self, k: int) -> np.ndarray:
-        if not self._done[k]:
-            block = slice((k // _BLOCK) * _BLOCK, min((k // _BLOCK + 1) * _BLOCK, self.n_times))
-            log_c = _log_normalizers(
-                self._occupancy,
-                self._resolution,
-                self.means[block],
-                self.covariances[block],
-            )
-            self._log_mix[block] = self._log_weights[block] - log_c
-            self._done[block] = True
         return self._log_mix[k]
 
     @property
@@ -168,8 +157,10 @@ def _log_normalizers(occupancy, resolution, means, covariances) -> np.ndarray:
         dy = nodes[None, :, 1] - m[:, 1, None]
         q = P[:, 0, 0, None] * dx * dx + 2.0 * P[:, 0, 1, None] * dx * dy
         q += P[:, 1, 1, None] * dy * dy
-        log_phi = -np.log(2.0 * np.pi) - 0.5 * log_det[s : s + _CHUNK, None] - 0.5 * q
-        out[s : s + _CHUNK] = logsumexp(log_phi + log_qa[None, :], axis=1)
+        a = log_qa[None, :] - 0.5 * q  # log φ + log(Q ΔxΔy) up to the constant below
+        top = a.max(axis=1, keepdims=True)
+        lse = top[:, 0] + np.log(np.sum(np.exp(a - top), axis=1))
+        out[s : s + _CHUNK] = lse - np.log(2.0 * np.pi) - 0.5 * log_det[s : s + _CHUNK]
     return out.reshape(T, K)
 
 
