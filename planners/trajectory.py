@@ -123,9 +123,9 @@ class DensityTrajectory:
     def __post_init__(self) -> None:
         if self.planner not in PLANNER_NAMES:
             raise ValueError(f"planner must be one of {PLANNER_NAMES}; got {self.planner!r}")
-        w = np.asarray(self.weights, dtype=np.float64)
-        m = np.asarray(self.means, dtype=np.float64)
-        C = np.asarray(self.covariances, dtype=np.float64)
+        w = np.array(self.weights, dtype=np.float64)
+        m = np.array(self.means, dtype=np.float64)
+        C = np.array(self.covariances, dtype=np.float64)
         if m.ndim != 3 or m.shape[2] != 2 or w.shape != m.shape[:2]:
             raise ValueError(
                 f"weights (T, K) and means (T, K, 2) disagree: {w.shape} and {m.shape}"
@@ -136,9 +136,9 @@ class DensityTrajectory:
             raise ValueError("a trajectory needs at least one iterate")
         if not (np.isfinite(w).all() and np.isfinite(m).all() and np.isfinite(C).all()):
             raise ValueError("trajectory parameters hold non-finite values")
-        gw = np.asarray(self.goal_weights, dtype=np.float64).reshape(-1)
-        gm = np.asarray(self.goal_means, dtype=np.float64).reshape(gw.size, 2)
-        gC = np.asarray(self.goal_covariances, dtype=np.float64).reshape(gw.size, 2, 2)
+        gw = np.array(self.goal_weights, dtype=np.float64).reshape(-1)
+        gm = np.array(self.goal_means, dtype=np.float64).reshape(gw.size, 2)
+        gC = np.array(self.goal_covariances, dtype=np.float64).reshape(gw.size, 2, 2)
         for name, value in (
             ("weights", w),
             ("means", m),
@@ -150,13 +150,13 @@ class DensityTrajectory:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         if self.distances is not None:
-            d = np.asarray(self.distances, dtype=np.float64)
+            d = np.array(self.distances, dtype=np.float64)
             if d.shape != (m.shape[0],):
                 raise ValueError(f"distances must have shape ({m.shape[0]},); got {d.shape}")
             d.setflags(write=False)
             object.__setattr__(self, "distances", d)
         if self.times is not None:
-            t = np.asarray(self.times, dtype=np.float64)
+            t = np.array(self.times, dtype=np.float64)
             if t.shape != (m.shape[0],) or (np.diff(t) < 0).any():
                 raise ValueError(f"times must be non-decreasing of shape ({m.shape[0]},)")
             t.setflags(write=False)

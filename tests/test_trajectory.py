@@ -159,3 +159,21 @@ def test_at_checks_its_index_and_fields_are_read_only(plan):
             goal_means=plan.goal_means,
             goal_covariances=plan.goal_covariances,
         )
+
+
+def test_construction_copies_the_callers_arrays(plan):
+    means = np.array(plan.means)
+    traj = DensityTrajectory(
+        planner="snmm-di",
+        weights=np.array(plan.weights),
+        means=means,
+        covariances=np.array(plan.covariances),
+        occupancy=OCC,
+        resolution=0.2,
+        goal_weights=plan.goal_weights,
+        goal_means=plan.goal_means,
+        goal_covariances=plan.goal_covariances,
+    )
+    assert means.flags.writeable and not traj.means.flags.writeable
+    means[0, 0, 0] = -1.0
+    assert traj.means[0, 0, 0] == plan.means[0, 0, 0]
