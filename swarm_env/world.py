@@ -175,25 +175,19 @@ class SwarmWorld:
         self._read_buffer = pb.Buffer()
         self._write_buffer = pb.Buffer()
         self._write_buffer.set_float_buf(self._velocity_records)
-        self._positions = np.empty((self.n_agents, 2))
-        self._velocities = np.empty((self.n_agents, 2))
         self._read_state()
 
     # -- state --------------------------------------------------------------------------
 
     @property
     def positions(self) -> np.ndarray:
-        """Agent centres, shape (n_agents, 2), metres (a read-only view)."""
-        view = self._positions.view()
-        view.setflags(write=False)
-        return view
+        """Agent centres, shape (n_agents, 2), metres (read-only; a new array each step)."""
+        return self._positions
 
     @property
     def velocities(self) -> np.ndarray:
         """Agent velocities after the last step, shape (n_agents, 2), m/s (read-only)."""
-        view = self._velocities.view()
-        view.setflags(write=False)
-        return view
+        return self._velocities
 
     def _read_state(self) -> None:
         buf = self._read_buffer
@@ -201,8 +195,14 @@ class SwarmWorld:
         pb.get_space_bodies(self.space, _POS_VEL, buf)
         records = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         rows = records[self._agent_rows]
-        self._positions[self._agent_of_row] = rows[:, _POS]
-        self._velocities[self._agent_of_row] = rows[:, _VEL]
+        # Fresh arrays every step: arrays handed out earlier stay snapshots of their step.
+        positions = np.empty((self.n_agents, 2))
+        velocities = np.empty((self.n_agents, 2))
+        positions[self._agent_of_row] = rows[:, _POS]
+        velocities[self._agent_of_row] = rows[:, _VEL]
+        positions.setflags(write=False)
+        velocities.setflags(write=False)
+        self._positions, self._velocities = positions, velocities
 
     # -- dynamics -----------------------------------------------------------------------
 

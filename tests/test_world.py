@@ -138,3 +138,10 @@ def test_never_more_than_1cm_inside_full(seed):
         worst_tree, worst_wall = _ram(world, forest.tree_centers, forest.tree_radii, 1000, seed)
         assert worst_tree <= 0.01, (forest.name, worst_tree)
         assert worst_wall <= 0.01, (forest.name, worst_wall)
+
+
+def test_positions_handed_out_stay_snapshots():
+    world = SwarmWorld([], BOUNDS, [[5.0, 5.0]])
+    before = world.positions
+    world.step(np.array([[1.0, 0.0]]))
+    assert before[0, 0] == 5.0 and world.positions[0, 0] > 5.0
