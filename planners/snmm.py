@@ -26,6 +26,7 @@ from planners.gaussian import check_covariances, precision_cholesky
 from planners.occupancy import OccupancyMap, as_points
 
 __all__ = [
+    "MAX_REJECTION_DRAWS",
     "MIN_FREE_MASS",
     "CoarseGridWarning",
     "ConvergenceWarning",
@@ -44,6 +45,10 @@ MIN_FREE_MASS = 1e-10
 #: The grid is too coarse for a component whose smallest standard deviation is below this
 #: many grid cells.
 MIN_CELLS_PER_STD = 2.0
+
+#: :meth:`SkewNormalMixture.sample` refuses a component whose rejection sampling would need
+#: more Gaussian draws than this on average (about ten seconds' work).
+MAX_REJECTION_DRAWS = 10**8
 
 
 class CoarseGridWarning(UserWarning):
@@ -670,14 +675,24 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         Raises
         ------
         ValueError
-            If a component's free mass is below :data:`MIN_FREE_MASS` (rejection would
-            never finish).
+            If a component's free mass is below :data:`MIN_FREE_MASS`, or so small that
+            rejection would need more than :data:`MAX_REJECTION_DRAWS` Gaussian draws on
+            average (the component lies almost entirely inside the obstacles).
         """
         check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
         n_samples = _check_int(n_samples, "n_samples", 1)
         self._check_free_mass(self.log_normalizers_, self.means_)
         rng = np.random.default_rng(random_state)
         counts = rng.multinomial(n_samples, self.weights_)
+        expected_draws = counts / np.exp(self.log_normalizers_)
+        for k in np.flatnonzero(expected_draws > MAX_REJECTION_DRAWS):
+            raise ValueError(
+                f"component {k} (mean {self.means_[k].tolist()}) has free mass "
+                f"c = {math.exp(self.log_normalizers_[k]):.3g}: rejection sampling of its "
+                f"{counts[k]} points would need about {expected_draws[k]:.3g} Gaussian draws "
+                f"(more than MAX_REJECTION_DRAWS = {MAX_REJECTION_DRAWS:g}). It lies almost "
+                "entirely inside the obstacles or outside the workspace."
+            )
         chunks, labels = [], []
         for k, count in enumerate(counts):
             if count == 0:

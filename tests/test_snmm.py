@@ -412,6 +412,16 @@ def test_component_buried_in_the_obstacle_is_an_error_not_nan(occ):
     assert MIN_FREE_MASS > 0
 
 
+def test_sampling_a_component_nearly_buried_in_the_obstacle_is_an_error_not_a_hang(occ):
+    # Free mass about 2e-8: above MIN_FREE_MASS, but rejection would need ~5e8 draws.
+    model = SkewNormalMixture.from_parameters(
+        [1.0], [[10.75, 9.5]], [[[0.05, 0.0], [0.0, 0.05]]], occupancy=occ, resolution=0.05
+    )
+    assert MIN_FREE_MASS < np.exp(model.log_normalizers_[0]) < 1e-7
+    with pytest.raises(ValueError, match=r"component 0 .* free mass c = 2.*Gaussian draws"):
+        model.sample(10, random_state=0)
+
+
 def test_diverging_algorithm_1_says_to_lower_the_learning_rates(occ, data):
     model = SkewNormalMixture(
         1, occupancy=occ, solver="em", learning_rate_precision=50.0, random_state=0
