@@ -316,7 +316,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         L = precision_cholesky(covariances)
         quad = self._quadrature()
         log_c = brfsn._grid_log_weights(quad, means, L)[2]
-        self._check_free_mass(log_c, means)
+        self._check_free_mass(log_c, means, covariances)
         self._warn_coarse_grid(covariances, quad.spacing)
         self.weights_ = weights
         self.means_ = means
@@ -324,17 +324,29 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         self.precisions_cholesky_ = L
         self.log_normalizers_ = log_c
 
-    @staticmethod
-    def _check_free_mass(log_c: np.ndarray, means: np.ndarray) -> None:
+    def _check_free_mass(
+        self, log_c: np.ndarray, means: np.ndarray, covariances: np.ndarray
+    ) -> None:
         lost = np.flatnonzero(~(log_c >= math.log(MIN_FREE_MASS)))
-        if lost.size:
-            k = int(lost[0])
-            mass = math.exp(log_c[k]) if np.isfinite(log_c[k]) else 0.0
+        if not lost.size:
+            return
+        k = int(lost[0])
+        mass = math.exp(log_c[k]) if np.isfinite(log_c[k]) else 0.0
+        std = math.sqrt(max(float(np.linalg.eigvalsh(covariances[k])[0]), 0.0))
+        cell = self._quadrature().resolution
+        head = f"component {k} (mean {means[k].tolist()}) has free mass c = {mass:.3g} < "
+        if std < MIN_CELLS_PER_STD * cell and self.occupancy.free_probability(means[k])[0] > 0:
+            # Its mean is free: the grid, not the obstacles, lost it between the nodes.
             raise ValueError(
-                f"component {k} (mean {means[k].tolist()}) has free mass c = {mass:.3g} "
-                f"< {MIN_FREE_MASS:g}: it lies inside the obstacles or outside the workspace. "
-                "Move its mean into free space, widen its covariance, or use fewer components."
+                f"{head}{MIN_FREE_MASS:g} on the quadrature grid, but its mean is free: its "
+                f"smallest standard deviation {std:.3g} is below {MIN_CELLS_PER_STD:g} grid "
+                f"cells ({cell:.3g} each), so the grid misses it. Use a finer resolution "
+                f"(now {self.resolution!r}) or a wider covariance."
             )
+        raise ValueError(
+            f"{head}{MIN_FREE_MASS:g}: it lies inside the obstacles or outside the workspace. "
+            "Move its mean into free space, widen its covariance, or use fewer components."
+        )
 
     @staticmethod
     def _warn_coarse_grid(covariances: np.ndarray, spacing: tuple[float, float]) -> None:
@@ -541,7 +553,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         for n_iter in range(1, self.max_iter + 1):
             L = precision_cholesky(C)
             log_c = brfsn._grid_log_weights(quad, mu, L)[2]
-            self._check_em_step(log_c, mu, n_iter)
+            self._check_em_step(log_c, mu, C, n_iter)
             log_prob, resp = brfsn.responsibilities(
                 X, self.occupancy, w, mu, None, log_c, prec_chol=L
             )
@@ -568,11 +580,11 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         bar.close()
         L = precision_cholesky(C)
         log_c = brfsn._grid_log_weights(quad, mu, L)[2]
-        self._check_free_mass(log_c, mu)
+        self._check_free_mass(log_c, mu, C)
         log_prob = brfsn.log_density(X, self.occupancy, w, mu, None, log_c, prec_chol=L)
         return -float(np.sum(log_prob)), w, mu, C, converged, n_iter
 
-    def _check_em_step(self, log_c: np.ndarray, mu: np.ndarray, n_iter: int) -> None:
+    def _check_em_step(self, log_c: np.ndarray, mu: np.ndarray, C: np.ndarray, n_iter: int) -> None:
         if not np.all(np.isfinite(mu)) or not np.all(np.isfinite(log_c)):
             raise ValueError(
                 f"Algorithm 1 diverged at iteration {n_iter} (non-finite parameters): lower "
@@ -580,7 +592,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
                 f"learning_rate_precision (now {self.learning_rate_precision:g})"
             )
         try:
-            self._check_free_mass(log_c, mu)
+            self._check_free_mass(log_c, mu, C)
         except ValueError as exc:
             raise ValueError(
                 f"Algorithm 1 at iteration {n_iter}: {exc} If the fit diverged, lower "
@@ -681,7 +693,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         """
         check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
         n_samples = _check_int(n_samples, "n_samples", 1)
-        self._check_free_mass(self.log_normalizers_, self.means_)
+        self._check_free_mass(self.log_normalizers_, self.means_, self.covariances_)
         rng = np.random.default_rng(random_state)
         counts = rng.multinomial(n_samples, self.weights_)
         expected_draws = counts / np.exp(self.log_normalizers_)

@@ -412,6 +412,22 @@ def test_component_buried_in_the_obstacle_is_an_error_not_nan(occ):
     assert MIN_FREE_MASS > 0
 
 
+def test_a_component_narrower_than_the_grid_is_blamed_on_the_grid_not_the_obstacles(occ):
+    # Mean in free space, σ = 1e-4 on a 0.1 grid: every node is 500 σ away, so c = 0 there.
+    with pytest.raises(ValueError, match=r"component 0 .*mean is free.*finer resolution") as e:
+        SkewNormalMixture.from_parameters(
+            [1.0], [[5.0, 5.0]], [[[1e-8, 0.0], [0.0, 1e-8]]], occupancy=occ
+        )
+    assert "inside the obstacles" not in str(e.value)
+
+
+def test_algorithm_1_from_a_collapsed_start_says_to_refine_the_grid(occ):
+    # Two identical samples: the GMM start has σ = sqrt(reg_covar) = 1e-3, far below a cell.
+    model = SkewNormalMixture(1, occupancy=occ, solver="em")
+    with pytest.raises(ValueError, match=r"Algorithm 1 at iteration 1: .*finer resolution"):
+        model.fit([[5.0, 5.0], [5.0, 5.0]])
+
+
 def test_sampling_a_component_nearly_buried_in_the_obstacle_is_an_error_not_a_hang(occ):
     # Free mass about 2e-8: above MIN_FREE_MASS, but rejection would need ~5e8 draws.
     model = SkewNormalMixture.from_parameters(
