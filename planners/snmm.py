@@ -114,6 +114,16 @@ def _check_float(value: Any, name: str, *, positive: bool) -> float:
     return v
 
 
+def _check_random_state(value: Any, name: str = "random_state") -> np.random.Generator:
+    try:
+        return np.random.default_rng(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            f"{name} must be None, a non-negative integer or a numpy.random.Generator; "
+            f"got {value!r}"
+        ) from exc
+
+
 _SOLVERS = ("lbfgs", "em")
 
 
@@ -409,7 +419,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         """
         self._check_hyperparameters()
         X, log_q = self._check_training_data(X)
-        rng = np.random.default_rng(self.random_state)
+        rng = _check_random_state(self.random_state)
         quad = self._quadrature()
         best = None
         given = self._check_init()
@@ -694,7 +704,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
         n_samples = _check_int(n_samples, "n_samples", 1)
         self._check_free_mass(self.log_normalizers_, self.means_, self.covariances_)
-        rng = np.random.default_rng(random_state)
+        rng = _check_random_state(random_state)
         counts = rng.multinomial(n_samples, self.weights_)
         expected_draws = counts / np.exp(self.log_normalizers_)
         for k in np.flatnonzero(expected_draws > MAX_REJECTION_DRAWS):

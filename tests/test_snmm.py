@@ -352,6 +352,14 @@ def test_bad_training_data(occ, X, match):
         SkewNormalMixture(2, occupancy=occ).fit(X)
 
 
+@pytest.mark.parametrize("seed", ["abc", -1, 1.5])
+def test_a_bad_random_state_is_a_clear_error(truth, data, occ, seed):
+    with pytest.raises(ValueError, match=f"random_state must be .*; got {seed!r}"):
+        truth.sample(3, random_state=seed)
+    with pytest.raises(ValueError, match=f"random_state must be .*; got {seed!r}"):
+        SkewNormalMixture(2, occupancy=occ, random_state=seed).fit(data)
+
+
 def test_training_samples_in_obstacles_are_reported_with_where(occ, data):
     X = np.concatenate([data[:50], [[10.0, 10.0], [11.0, 6.0], [20.0, 3.0]]])
     with pytest.raises(ValueError, match=r"3 of 53 training samples .*rows \[50, 51, 52\]"):
