@@ -14,9 +14,6 @@ import json
 from typing import Any
 
 import numpy as np
-from scipy.special import logsumexp
-
-from planners.gaussian import log_gaussian
 
 __all__ = ["PLANNERS", "PullField", "Regions", "clear_cache", "plan"]
 
@@ -92,7 +89,9 @@ class PullField:
         self.means = np.asarray(trajectory.means, dtype=np.float64)
         self.covariances = np.asarray(trajectory.covariances, dtype=np.float64)
         self.precisions = np.linalg.inv(self.covariances)
+        self._log_det = np.log(np.linalg.det(self.covariances))
         self.sigmas = sigmas
+        self._regions: tuple[int, Regions] | None = None
         self._occupancy = trajectory.density_occupancy
         self._resolution = trajectory.resolution
         with np.errstate(divide="ignore"):
@@ -116,11 +115,17 @@ class PullField:
 
     def log_responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
         """The log responsibilities log γ_i(x) at time index k, shape (n, K)."""
-        joint = log_gaussian(X, self.means[k], self.covariances[k]) + self._mix(k)[None, :]
-        return joint - logsumexp(joint, axis=1, keepdims=True)
+        d = X[:, None, :] - self.means[k][None, :, :]  # (n, K, 2)
+        q = np.einsum("nki,kij,nkj->nk", d, self.precisions[k], d)
+        # log ω_i φ_i(x) / c_i up to a constant shared by all components.
+        joint = -0.5 * q - 0.5 * self._log_det[k][None, :] + self._mix(k)[None, :]
+        top = joint.max(axis=1, keepdims=True)
+        return joint - (top + np.log(np.sum(np.exp(joint - top), axis=1, keepdims=True)))
 
     def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
         """g(x), the gradient of the planned log-density away from obstacles, (n, 2)."""
+        if self.means.shape[1] == 1:  # one component: γ = 1
+            return (self.means[k, 0] - X) @ self.precisions[k, 0].T
         gamma = np.exp(self.log_responsibilities(X, k))  # (n, K)
         d = self.means[k][None, :, :] - X[:, None, :]  # (n, K, 2)
         pulled = np.einsum("kij,nkj->nki", self.precisions[k], d)
@@ -133,7 +138,9 @@ class PullField:
 
     def regions(self, k: int) -> Regions:
         """The components' regions at time index k."""
-        return Regions(self.means[k], self.covariances[k], self.sigmas)
+        if self._regions is None or self._regions[0] != k:
+            self._regions = (k, Regions(self.means[k], self.covariances[k], self.sigmas))
+        return self._regions[1]
 
     def density_grid(self, k: int, resolution: float = 0.25) -> np.ndarray:
         """The planned density on a grid over the workspace, shape (ny, nx)."""

@@ -369,3 +369,32 @@ def test_following_the_pull_makes_progress(di_env):
         obs, rew, *_ = env.step({a: o[4:6] for a, o in obs.items()})
         total += np.mean(list(rew.values()))
     assert env.positions[:, 0].mean() > start + 3.0
+
+
+def test_pull_of_a_one_component_plan_matches_finite_differences():
+    import planners
+    from swarm_env.reference import PullField
+
+    forest = Forest.from_parameters(
+        trees=[Circle((15.0, 10.0), 1.0)],
+        start_means=((4.0, 10.0),),
+        start_covariances=(((1.0, 0.3), (0.3, 1.5)),),
+        start_weights=(1.0,),
+    )
+    timed = planners.plan_displacement_interpolation(forest.start, forest.goal).retime(1.0, 0.1)
+    field = PullField(timed, GOAL_REGION_SIGMAS)
+    rng = np.random.default_rng(0)
+    X = rng.uniform([1, 1], [29, 19], size=(200, 2))
+    X = X[np.linalg.norm(X - [15.0, 10.0], axis=1) > 1.1]
+    h = 1e-5
+    ex, ey = np.array([h, 0.0]), np.array([0.0, h])
+    for k in (0, field.n_times // 2):
+        ref = timed.at(k)
+        fd = np.stack(
+            [
+                (ref.score_samples(X + ex) - ref.score_samples(X - ex)) / (2 * h),
+                (ref.score_samples(X + ey) - ref.score_samples(X - ey)) / (2 * h),
+            ],
+            axis=1,
+        )
+        np.testing.assert_allclose(field.gradient(X, k), fd, rtol=1e-5, atol=1e-5)
