@@ -389,7 +389,7 @@ def obstacle_from_dict(data: Any) -> Obstacle:
     if not isinstance(data, dict) or "kind" not in data:
         raise ValueError(f"an obstacle must be a dict with a 'kind' key; got {data!r}")
     kind = data["kind"]
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise ValueError(f"unknown obstacle kind {kind!r}; expected one of {sorted(_KINDS)}")
     fields = {k: v for k, v in data.items() if k != "kind"}
     try:

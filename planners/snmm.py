@@ -744,6 +744,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         params = self.get_params()
         params.pop("occupancy")
         params.pop("n_components")
+        for key, value in params.items():
+            if isinstance(value, np.generic):  # numpy scalars are not JSON-serialisable
+                params[key] = value.item()
         if not (params["random_state"] is None or isinstance(params["random_state"], int)):
             params["random_state"] = None  # a Generator is not serialisable
         for key in ("weights_init", "means_init", "covariances_init"):
@@ -799,8 +802,11 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         model = cls._from_checked(
             w, data["means"], data["covariances"], occupancy, resolution, params
         )
-        model.converged_ = bool(data.get("converged", True))
-        model.n_iter_ = int(data.get("n_iter", 0))
+        converged = data.get("converged", True)
+        if not isinstance(converged, bool):
+            raise ValueError(f"'converged' must be true or false; got {converged!r}")
+        model.converged_ = converged
+        model.n_iter_ = _check_int(data.get("n_iter", 0), "n_iter", 0)
         return model
 
     def to_json(self) -> str:

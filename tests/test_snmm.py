@@ -478,6 +478,22 @@ def test_json_round_trip_is_exact(occ, data, tmp_path):
     assert back.converged_ == model.converged_ and back.n_iter_ == model.n_iter_
 
 
+def test_numpy_scalar_hyperparameters_survive_the_json_round_trip(occ):
+    model = SkewNormalMixture.from_parameters(
+        WEIGHTS,
+        MEANS,
+        COVS,
+        occupancy=occ,
+        max_iter=np.int64(50),
+        tol=np.float32(1e-4),
+        random_state=np.int64(7),
+    )
+    back = SkewNormalMixture.from_json(model.to_json())
+    params = back.get_params()
+    assert (params["max_iter"], params["random_state"]) == (50, 7)
+    assert params["tol"] == pytest.approx(1e-4)
+
+
 @pytest.mark.parametrize(
     ("mutate", "match"),
     [
@@ -489,6 +505,13 @@ def test_json_round_trip_is_exact(occ, data, tmp_path):
         (lambda d: d.update(covariances="x"), "covariances"),
         (lambda d: d["params"].update(colour="red"), "unknown params"),
         (lambda d: d.update(occupancy={"bounds": 3}), "bounds"),
+        (lambda d: d.update(n_iter=None), "n_iter must be an integer >= 0; got None"),
+        (lambda d: d.update(n_iter="12"), "n_iter must be an integer"),
+        (lambda d: d.update(converged="no"), "'converged' must be true or false; got 'no'"),
+        (
+            lambda d: d["occupancy"].update(obstacles=[{"kind": ["circle"]}]),
+            "unknown obstacle kind",
+        ),
     ],
 )
 def test_malformed_json_is_a_clear_error(truth, tmp_path, mutate, match):
