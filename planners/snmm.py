@@ -640,7 +640,16 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         return brfsn._row_logsumexp(self._joint(X))
 
     def score(self, X: Any, y: Any = None) -> float:
-        """Mean log-likelihood of the points (-inf if any lies where Q = 0)."""
+        """Mean log-likelihood of the points (-inf if any lies where Q = 0).
+
+        Raises
+        ------
+        ValueError
+            If X holds no points (the mean is undefined).
+        """
+        X = as_points(X)
+        if X.shape[0] == 0:
+            raise ValueError("X holds no points; the mean log-likelihood needs at least one")
         return float(np.mean(self.score_samples(X)))
 
     def predict_proba(self, X: Any) -> np.ndarray:

@@ -360,6 +360,14 @@ def test_a_bad_random_state_is_a_clear_error(truth, data, occ, seed):
         SkewNormalMixture(2, occupancy=occ, random_state=seed).fit(data)
 
 
+def test_scores_of_no_points_are_an_error_not_nan(truth):
+    empty = np.zeros((0, 2))
+    assert truth.score_samples(empty).shape == (0,)
+    for method in (truth.score, truth.bic, truth.aic):
+        with pytest.raises(ValueError, match="X holds no points"):
+            method(empty)
+
+
 def test_training_samples_in_obstacles_are_reported_with_where(occ, data):
     X = np.concatenate([data[:50], [[10.0, 10.0], [11.0, 6.0], [20.0, 3.0]]])
     with pytest.raises(ValueError, match=r"3 of 53 training samples .*rows \[50, 51, 52\]"):
