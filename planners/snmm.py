@@ -381,6 +381,12 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
                 f"X has {X.shape[0]} samples, fewer than n_components={K}; "
                 "give more samples or fewer components"
             )
+        distinct = np.unique(X, axis=0).shape[0]
+        if distinct < K:
+            raise ValueError(
+                f"X has {distinct} distinct point(s) among its {X.shape[0]} samples, fewer "
+                f"than n_components={K}; give more varied samples or fewer components"
+            )
         q = self.occupancy.free_probability(X)
         bad = np.flatnonzero(q <= 0.0)
         if bad.size:

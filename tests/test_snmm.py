@@ -345,6 +345,7 @@ def test_estimator_protocol(occ, data):
         (np.zeros((4, 3)), r"shape \(n, 2\)"),
         ("abc", "numeric"),
         (np.array([[5.0, 5.0]]), "fewer than n_components=2"),
+        (np.array([[5.0, 5.0]] * 3), r"1 distinct point\(s\) among its 3 samples, fewer than"),
     ],
 )
 def test_bad_training_data(occ, X, match):
