@@ -300,6 +300,31 @@ def test_one_step_of_algorithm_1_is_the_papers_update(occ, data):
     assert model.n_iter_ == 1 and not model.converged_
 
 
+def test_lbfgs_objective_gradient_matches_finite_differences(occ, data, monkeypatch):
+    # The default solver's chain rule (softmax weight logits, log-diagonal of L) on top of
+    # brfsn.nll_gradients: capture the objective it hands to scipy and difference it.
+    from scipy.optimize import approx_fprime
+
+    import planners.snmm
+
+    captured = {}
+    real_minimize = planners.snmm.minimize
+
+    def spy(fun, x0, **kwargs):
+        captured.update(fun=fun, x0=np.array(x0))
+        return real_minimize(fun, x0, **kwargs)
+
+    monkeypatch.setattr(planners.snmm, "minimize", spy)
+    with pytest.warns(ConvergenceWarning):
+        SkewNormalMixture(2, occupancy=occ, random_state=0, max_iter=1).fit(data[:120])
+    fun, x0 = captured["fun"], captured["x0"]
+    rng = np.random.default_rng(0)
+    for theta in (x0, x0 + rng.normal(scale=0.05, size=x0.shape)):
+        grad = fun(theta)[1]
+        fd = approx_fprime(theta, lambda t: fun(t)[0], 1e-7)
+        np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
+
+
 def test_partial_start_is_an_error(occ, data):
     with pytest.raises(ValueError, match="all of weights_init"):
         SkewNormalMixture(2, occupancy=occ, means_init=[[9, 12], [9, 7]]).fit(data)
