@@ -105,11 +105,6 @@ def _node_cache(quadrature: Quadrature) -> tuple:
     return nodes, log_qa, centre, F
 
 
-def _free_nodes(quadrature: Quadrature) -> tuple[np.ndarray, np.ndarray]:
-    """The grid nodes with Q > 0 and log(Q ΔxΔy) there: shapes (m, 2) and (m,); cached."""
-    return _node_cache(quadrature)[:2]
-
-
 def _grid_log_weights(
     quadrature: Quadrature, means: np.ndarray, prec_chol: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -307,6 +302,11 @@ def responsibilities(
     joint = component_log_densities(
         X, occupancy, weights, means, covariances, log_c, prec_chol=prec_chol
     )
+    return _normalise_joint(joint)
+
+
+def _normalise_joint(joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The log density (n,) and γ (n, K) from ``log ω_i f_i(x_n)`` (n, K); γ = 1/K if p = 0."""
     log_prob = _row_logsumexp(joint)
     resp = np.full(joint.shape, 1.0 / joint.shape[1])
     ok = np.isfinite(log_prob)
@@ -364,11 +364,28 @@ def m_step_gradients(
     grad_prec_chol : ndarray, shape (K, 2, 2), lower triangular
     """
     log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
+    _, grad_means, grad_L = _theta_gradients(X, resp, means, prec_chol, t_mean, t_scatter)
+    return log_c, grad_means, grad_L
+
+
+def _theta_gradients(
+    X: np.ndarray,
+    resp: np.ndarray,
+    means: np.ndarray,
+    prec_chol: np.ndarray,
+    t_mean: np.ndarray,
+    t_scatter: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """N_i (K,), dJ̃/dμ_i (K, 2) and the lower triangle of dJ̃/dL_i (K, 2, 2).
+
+    The paper's eqs. partial_tilde_J_mu and partial_tilde_J_L, given the truncated mean
+    E_fi[X] and scatter E_fi[(X - μ_i)(X - μ_i)^T] from :func:`truncated_moments`.
+    """
     Nk, mu_hat, sigma_hat = _data_moments(X, resp, means)
     precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
     grad_means = Nk[:, None] * np.einsum("kij,kj->ki", precision, t_mean - mu_hat)
     grad_L = -Nk[:, None, None] * ((t_scatter - sigma_hat) @ prec_chol)
-    return log_c, grad_means, np.tril(grad_L)
+    return Nk, grad_means, np.tril(grad_L)
 
 
 def nll_gradients(
@@ -410,9 +427,6 @@ def nll_gradients(
     log_mix = logsumexp(joint, axis=1)
     nll = -float(np.sum(log_mix + log_q))
     resp = np.exp(joint - log_mix[:, None])
-    Nk, mu_hat, sigma_hat = _data_moments(X, resp, means)
-    precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
-    grad_means = Nk[:, None] * np.einsum("kij,kj->ki", precision, t_mean - mu_hat)
-    grad_L = np.tril(-Nk[:, None, None] * ((t_scatter - sigma_hat) @ prec_chol))
+    Nk, grad_means, grad_L = _theta_gradients(X, resp, means, prec_chol, t_mean, t_scatter)
     grad_weights = -Nk / np.maximum(weights, 1e-300)
     return nll, grad_weights, grad_means, grad_L

@@ -663,12 +663,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
 
         Uniform 1/K for points where p = 0.
         """
-        joint = self._joint(X)
-        log_prob = brfsn._row_logsumexp(joint)
-        resp = np.full(joint.shape, 1.0 / joint.shape[1])
-        ok = np.isfinite(log_prob)
-        resp[ok] = np.exp(joint[ok] - log_prob[ok, None])
-        return resp
+        return brfsn._normalise_joint(self._joint(X))[1]
 
     def predict(self, X: Any) -> np.ndarray:
         """The most responsible component of each point, shape (n,) of int."""
