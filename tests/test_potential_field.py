@@ -272,3 +272,26 @@ def test_random_forests_with_snmm_di(seed):
     terminated, deepest = _run(env)
     assert terminated
     assert deepest < 0.01
+
+
+def test_u_mc_gradient_matches_finite_differences(grid):
+    """∂U_MC/∂x_n = g_Att ∂U_Att/∂x_n + g_CA ∂U_CA/∂x_n against FD of a direct U_MC."""
+    g_att, g_ca = 3.0, 2e-7  # both terms of comparable size here
+    rng = np.random.default_rng(14)
+    X = rng.normal([4.0, 4.0], [0.3, 0.3], size=(15, 2))  # packed: repulsion is active
+    planned = _planned(grid)
+    args = ([Circle((5.0, 5.0), 1.0)], BOUNDS, 0.05, 0.3, 0.02)
+
+    def u_mc(Y):
+        return g_att * _direct_u_att(grid, Y, planned, H) + g_ca * avoidance_potential(Y, *args)
+
+    grad = g_att * attraction_gradient(X, planned, grid, H)[0] + g_ca * avoidance_gradient(X, *args)
+    eps = 1e-5
+    fd = np.zeros_like(X)
+    for n in range(X.shape[0]):
+        for k in range(2):
+            Xp, Xm = X.copy(), X.copy()
+            Xp[n, k] += eps
+            Xm[n, k] -= eps
+            fd[n, k] = (u_mc(Xp) - u_mc(Xm)) / (2 * eps)
+    assert np.linalg.norm(grad - fd) < 0.02 * np.linalg.norm(fd)
