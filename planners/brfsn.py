@@ -26,7 +26,7 @@ import weakref
 import numpy as np
 from scipy.special import logsumexp
 
-from planners.gaussian import precision_cholesky
+from planners.gaussian import _LOG_2PI, log_gaussian_cholesky, precision_cholesky
 from planners.occupancy import OccupancyMap, Quadrature
 
 __all__ = [
@@ -39,36 +39,6 @@ __all__ = [
     "responsibilities",
     "truncated_moments",
 ]
-
-_LOG_2PI = float(np.log(2.0 * np.pi))
-
-
-def log_gaussian_cholesky(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarray) -> np.ndarray:
-    """Log Gaussian density from the Cholesky factors of the precisions.
-
-    ``log φ(x | μ, Σ) = -d/2 log 2π + Σ_j log |L_jj| - 1/2 |L^T (x - μ)|^2`` with Σ^-1 = L L^T.
-
-    Parameters
-    ----------
-    X : ndarray, shape (n, d)
-    means : ndarray, shape (K, d)
-    prec_chol : ndarray, shape (K, d, d)
-        Lower-triangular L_i.
-
-    Returns
-    -------
-    ndarray, shape (n, K)
-    """
-    return _log_gaussian_kn(X, means, prec_chol).T
-
-
-def _log_gaussian_kn(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarray) -> np.ndarray:
-    """As :func:`log_gaussian_cholesky` but shape (K, n)."""
-    d = X.shape[1]
-    log_det = np.sum(np.log(np.abs(np.diagonal(prec_chol, axis1=1, axis2=2))), axis=1)
-    # z[k, n] = L_k^T (x_n - mu_k), computed as (x_n - mu_k)^T L_k
-    z = np.matmul(X[None, :, :] - means[:, None, :], prec_chol)  # (K, n, d)
-    return (-0.5 * d * _LOG_2PI + log_det)[:, None] - 0.5 * np.einsum("kni,kni->kn", z, z)
 
 
 def _logsumexp_rows(a: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ import numpy as np
 __all__ = [
     "check_covariances",
     "log_gaussian",
+    "log_gaussian_cholesky",
     "precision_cholesky",
 ]
 
@@ -81,6 +82,30 @@ def precision_cholesky(covariances: np.ndarray) -> np.ndarray:
     return np.linalg.cholesky(precisions)
 
 
+def log_gaussian_cholesky(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarray) -> np.ndarray:
+    """Log Gaussian density from the Cholesky factors of the precisions.
+
+    ``log φ(x | μ, Σ) = -d/2 log 2π + Σ_j log |L_jj| - 1/2 |L^T (x - μ)|^2`` with Σ^-1 = L L^T.
+
+    Parameters
+    ----------
+    X : ndarray, shape (n, d)
+    means : ndarray, shape (K, d)
+    prec_chol : ndarray, shape (K, d, d)
+        Lower-triangular L_i.
+
+    Returns
+    -------
+    ndarray, shape (n, K)
+    """
+    d = X.shape[1]
+    log_det = np.sum(np.log(np.abs(np.diagonal(prec_chol, axis1=1, axis2=2))), axis=1)
+    # z[k, n] = L_k^T (x_n - mu_k), computed as (x_n - mu_k)^T L_k
+    z = np.matmul(X[None, :, :] - means[:, None, :], prec_chol)  # (K, n, d)
+    log_kn = (-0.5 * d * _LOG_2PI + log_det)[:, None] - 0.5 * np.einsum("kni,kni->kn", z, z)
+    return log_kn.T
+
+
 def log_gaussian(X: np.ndarray, means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
     """Log density of each point under each Gaussian component.
 
@@ -95,10 +120,4 @@ def log_gaussian(X: np.ndarray, means: np.ndarray, covariances: np.ndarray) -> n
     ndarray, shape (n, K)
         ``log φ(x_n | μ_k, Σ_k)``.
     """
-    L = precision_cholesky(covariances)  # (K, d, d)
-    d = X.shape[1]
-    log_det = np.sum(np.log(np.diagonal(L, axis1=1, axis2=2)), axis=1)  # (K,)
-    # z[n, k] = L_k^T (x_n - mu_k)
-    diff = X[:, None, :] - means[None, :, :]  # (n, K, d)
-    z = np.einsum("kji,nkj->nki", L, diff)
-    return -0.5 * d * _LOG_2PI + log_det[None, :] - 0.5 * np.sum(z * z, axis=2)
+    return log_gaussian_cholesky(X, means, precision_cholesky(covariances))

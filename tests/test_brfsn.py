@@ -6,7 +6,7 @@ from scipy import integrate
 from scipy.stats import multivariate_normal as mvn
 
 from planners import brfsn
-from planners.gaussian import precision_cholesky
+from planners.gaussian import log_gaussian, precision_cholesky
 from planners.occupancy import Circle, OccupancyMap, Rectangle
 
 # The grid's cell edges fall on the rectangle's edges (bounds and rectangle on a 0.1 lattice),
@@ -165,8 +165,11 @@ def test_log_gaussian_cholesky_matches_scipy():
     rng = np.random.default_rng(5)
     X = rng.normal(size=(7, 2))
     got = brfsn.log_gaussian_cholesky(X, MEANS - 9, precision_cholesky(COVS))
+    from_covs = log_gaussian(X, MEANS - 9, COVS)
     for k in range(2):
-        np.testing.assert_allclose(got[:, k], mvn(MEANS[k] - 9, COVS[k]).logpdf(X), rtol=1e-12)
+        want = mvn(MEANS[k] - 9, COVS[k]).logpdf(X)
+        np.testing.assert_allclose(got[:, k], want, rtol=1e-12)
+        np.testing.assert_allclose(from_covs[:, k], want, rtol=1e-12)
 
 
 def test_a_workspace_without_free_cells_is_an_error():
