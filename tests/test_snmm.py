@@ -188,6 +188,11 @@ def test_density_is_normalised_nonnegative_and_zero_inside_obstacles(
     assert np.all(np.exp(log_p) >= 0)
     # On the model's own grid the density sums to one exactly (up to round-off).
     assert np.sum(np.exp(log_p)) * fine.cell_area == pytest.approx(1.0, rel=1e-9)
+    # On a grid twice as fine (an independent quadrature) it still integrates to one, up to
+    # the binary edge's staircase error on the model's grid.
+    finer = occ.quadrature(0.025)
+    total = np.sum(np.exp(model.score_samples(finer.points))) * finer.cell_area
+    assert total == pytest.approx(1.0, abs=0.02 if softness == 0.0 else 1e-3)
     # Where Q = 0 (binary map: inside the obstacle) the log density is -inf.
     if softness == 0.0:
         lo, hi = obstacle.bounding_box()
