@@ -59,9 +59,9 @@ def plan_displacement_interpolation(
     resolution : float, optional
         Quadrature grid cell size stored with the trajectory for its densities; the start's
         resolution by default.
-    plan_threshold : float
-        Entries of the GMM-OT plan below this mass are dropped (then the plan is
-        renormalised to the start weights).
+    plan_threshold : float, in [0, 1)
+        Entries of the GMM-OT plan with at most this mass are dropped (then the remaining
+        pair weights are renormalised to sum to 1).
 
     Returns
     -------
@@ -74,7 +74,8 @@ def plan_displacement_interpolation(
     ------
     ValueError
         On malformed or non-finite mixtures, start and goal of different dimension or on
-        different maps, a goal inside an obstacle, or ``n_steps < 1``.
+        different maps, a goal inside an obstacle, ``n_steps < 1``, or a ``plan_threshold``
+        outside [0, 1) or one that drops every pair of a start or goal component.
     """
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, resolution)
@@ -83,6 +84,9 @@ def plan_displacement_interpolation(
     ):
         raise ValueError(f"n_steps must be an integer >= 1 or None; got {n_steps!r}")
     step_length = check_positive(step_length, "step_length")
+    plan_threshold = check_positive(plan_threshold, "plan_threshold", allow_zero=True)
+    if plan_threshold >= 1.0:
+        raise ValueError(f"plan_threshold must be in [0, 1); got {plan_threshold!r}")
 
     if g.weights.size == 1:
         pairs = [(i, 0) for i in range(s.weights.size)]
@@ -91,7 +95,15 @@ def plan_displacement_interpolation(
         P = mixture_transport_plan(
             s.weights, s.means, s.covariances, g.weights, g.means, g.covariances
         )
-        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(P > plan_threshold), strict=True)]
+        kept = P > plan_threshold
+        for axis, label in ((1, "start"), (0, "goal")):
+            for k in np.flatnonzero(~kept.any(axis=axis)):
+                raise ValueError(
+                    f"plan_threshold={plan_threshold!r} drops every pair of {label} component "
+                    f"{k} from the GMM-OT plan (its largest entry is "
+                    f"{float(P.max(axis=axis)[k]):.3g}); use a smaller threshold"
+                )
+        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(kept), strict=True)]
         weights = np.array([P[i, j] for i, j in pairs])
         weights /= weights.sum()
     src = np.array([i for i, _ in pairs])

@@ -175,3 +175,27 @@ def test_reaches_the_goal_on_the_paper_forests(name):
     traj = plan_displacement_interpolation(forest.start, forest.goal)
     assert traj.converged and traj.final_distance < 1e-6
     assert float(traj.obstacle_mass().max()) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("threshold", "message"),
+    [
+        (float("nan"), "plan_threshold must be a non-negative"),
+        (-0.1, "plan_threshold must be a non-negative"),
+        ("small", "plan_threshold must be a number"),
+        (1.0, r"plan_threshold must be in \[0, 1\)"),
+        # The plan is [[0.3, 0.2], [0, 0.5]]: 0.35 drops both pairs of start component 0,
+        # which would vanish from the trajectory (and so would goal component 0).
+        (0.35, "drops every pair of start component 0"),
+    ],
+)
+def test_bad_plan_threshold_is_a_clear_error(threshold, message):
+    goal = SkewNormalMixture.from_parameters(
+        [0.3, 0.7],
+        [[10.0, 2.0], [10.0, 6.0]],
+        [[[0.3, 0.0], [0.0, 0.3]], [[0.2, 0.0], [0.0, 0.4]]],
+        occupancy=OCC,
+        resolution=0.2,
+    )
+    with pytest.raises(ValueError, match=message):
+        plan_displacement_interpolation(START, goal, n_steps=5, plan_threshold=threshold)
