@@ -54,6 +54,11 @@ def _arrays(mixture: Any, name: str) -> tuple[MixtureArrays, OccupancyMap, float
     if (w <= 0).any() or not math.isclose(float(w.sum()), 1.0, rel_tol=0, abs_tol=1e-8):
         raise ValueError(f"{name}.weights_ must be positive and sum to 1; got {w.tolist()}")
     C = check_covariances(mixture.covariances_, w.size, name=f"{name}.covariances_")
+    if C.shape[1] != m.shape[1]:
+        raise ValueError(
+            f"{name}.covariances_ must have shape ({w.size}, {m.shape[1]}, {m.shape[1]}) "
+            f"like its {m.shape[1]}-D means_; got {C.shape}"
+        )
     occupancy = getattr(mixture, "occupancy", None)
     if not isinstance(occupancy, OccupancyMap):
         raise ValueError(f"{name}.occupancy must be an OccupancyMap; got {occupancy!r}")

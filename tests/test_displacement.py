@@ -137,6 +137,7 @@ def _duck(means, covs, weights=(1.0,), occupancy=OCC):
         (_duck([[6.0, 2.5]], [[[0.3, 0], [0, 0.3]]]), {}, "inside an obstacle"),
         (_duck([[6.0, 2.5]], [[[0.01, 0], [0, 0.01]]]), {}, "inside an obstacle"),
         (_duck([[10.0, 4.0, 1.0]], np.eye(3)[None]), {}, "different dimensions"),
+        (_duck([[10.0, 4.0]], np.eye(3)[None]), {}, r"covariances_ must have shape \(1, 2, 2\)"),
         (_duck([[np.nan, 4.0]], [[[0.3, 0], [0, 0.3]]]), {}, "non-finite"),
         (_duck([[10.0, 4.0]], [[[0.3, 0], [0, -0.3]]]), {}, "positive definite"),
         (GOAL, {"n_steps": 0}, "n_steps"),
