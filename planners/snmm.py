@@ -148,7 +148,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         L_i (Σ_i^-1 = L_i L_i^T) with fixed learning rates, ``inner_iter`` steps per E-step.
         ``"lbfgs"`` minimises the same negative log-likelihood with scipy's L-BFGS-B on the
         analytic gradient, over softmax weight logits, the means and the Cholesky factors of
-        the precisions (log diagonal); it needs far fewer grid passes.
+        the precisions (log diagonal); it needs far fewer grid passes. Its box bounds keep
+        every component's smallest standard deviation at least ``MIN_CELLS_PER_STD``
+        grid cells (where the quadrature is accurate); ``"em"`` has no such floor.
     max_iter : int, default 200
         Outer iterations: E-steps (``"em"``, the paper's L_1) or L-BFGS iterations.
     tol : float, default 1e-6
