@@ -59,6 +59,40 @@ def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarra
     return np.asarray(w2, dtype=np.float64).reshape(T - 1, K)
 
 
+def _float_array(value: Any, name: str) -> np.ndarray:
+    """A fresh float64 array, or a ValueError naming the field."""
+    try:
+        return np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array: {exc}") from exc
+
+
+def _index(idx: np.ndarray) -> str:
+    """``[t, k]`` for a non-empty index, else nothing."""
+    return f"[{', '.join(map(str, idx))}]" if len(idx) else ""
+
+
+def _check_mixtures(w: np.ndarray, C: np.ndarray, prefix: str) -> None:
+    """Weights (..., K) positive summing to 1, covariances (..., K, 2, 2) SPD (finite input)."""
+    sums = w.sum(axis=-1)
+    for idx in np.argwhere((w <= 0).any(axis=-1) | (np.abs(sums - 1.0) > 1e-6)):
+        raise ValueError(
+            f"{prefix}weights{_index(idx)} must be positive and sum to 1; "
+            f"got {w[tuple(idx)].tolist()}"
+        )
+    a, b, c, d = C[..., 0, 0], C[..., 0, 1], C[..., 1, 0], C[..., 1, 1]
+    scale = np.maximum(np.abs(C).max(axis=(-2, -1)), 1e-300)
+    # Eigenvalues of the symmetric part: (a + d) / 2 ± sqrt(((a - d) / 2)^2 + ((b + c) / 2)^2).
+    half_gap = np.hypot(0.5 * (a - d), 0.5 * (b + c))
+    low, high = 0.5 * (a + d) - half_gap, 0.5 * (a + d) + half_gap
+    bad = (np.abs(b - c) > 1e-8 * scale) | (low <= 1e-12 * np.maximum(high, 1e-300))
+    for idx in np.argwhere(bad):
+        raise ValueError(
+            f"{prefix}covariances{_index(idx)} is not symmetric positive definite: "
+            f"{C[tuple(idx)].tolist()}"
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class DensityTrajectory:
     """A planned sequence of mixtures from the start to the goal.
@@ -123,22 +157,32 @@ class DensityTrajectory:
     def __post_init__(self) -> None:
         if self.planner not in PLANNER_NAMES:
             raise ValueError(f"planner must be one of {PLANNER_NAMES}; got {self.planner!r}")
-        w = np.array(self.weights, dtype=np.float64)
-        m = np.array(self.means, dtype=np.float64)
-        C = np.array(self.covariances, dtype=np.float64)
+        w = _float_array(self.weights, "weights")
+        m = _float_array(self.means, "means")
+        C = _float_array(self.covariances, "covariances")
         if m.ndim != 3 or m.shape[2] != 2 or w.shape != m.shape[:2]:
             raise ValueError(
                 f"weights (T, K) and means (T, K, 2) disagree: {w.shape} and {m.shape}"
             )
         if C.shape != (*m.shape, 2):
             raise ValueError(f"covariances must have shape {(*m.shape, 2)}; got {C.shape}")
-        if m.shape[0] < 1:
-            raise ValueError("a trajectory needs at least one iterate")
+        if m.shape[0] < 1 or m.shape[1] < 1:
+            raise ValueError(f"a trajectory needs at least one iterate and component; {m.shape}")
         if not (np.isfinite(w).all() and np.isfinite(m).all() and np.isfinite(C).all()):
             raise ValueError("trajectory parameters hold non-finite values")
-        gw = np.array(self.goal_weights, dtype=np.float64).reshape(-1)
-        gm = np.array(self.goal_means, dtype=np.float64).reshape(gw.size, 2)
-        gC = np.array(self.goal_covariances, dtype=np.float64).reshape(gw.size, 2, 2)
+        _check_mixtures(w, C, "")
+        gw = _float_array(self.goal_weights, "goal_weights")
+        gm = _float_array(self.goal_means, "goal_means")
+        gC = _float_array(self.goal_covariances, "goal_covariances")
+        J = gw.size
+        if gw.shape != (J,) or J < 1 or gm.shape != (J, 2) or gC.shape != (J, 2, 2):
+            raise ValueError(
+                "goal_weights (J,), goal_means (J, 2) and goal_covariances (J, 2, 2) disagree: "
+                f"{gw.shape}, {gm.shape} and {gC.shape}"
+            )
+        if not (np.isfinite(gw).all() and np.isfinite(gm).all() and np.isfinite(gC).all()):
+            raise ValueError("goal parameters hold non-finite values")
+        _check_mixtures(gw, gC, "goal_")
         for name, value in (
             ("weights", w),
             ("means", m),
@@ -150,18 +194,23 @@ class DensityTrajectory:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         if self.distances is not None:
-            d = np.array(self.distances, dtype=np.float64)
+            d = _float_array(self.distances, "distances")
             if d.shape != (m.shape[0],):
                 raise ValueError(f"distances must have shape ({m.shape[0]},); got {d.shape}")
+            if not (np.isfinite(d).all() and (d >= 0).all()):
+                raise ValueError(f"distances must be finite and >= 0; got {d.tolist()}")
             d.setflags(write=False)
             object.__setattr__(self, "distances", d)
         if self.times is not None:
-            t = np.array(self.times, dtype=np.float64)
-            if t.shape != (m.shape[0],) or (np.diff(t) < 0).any():
+            t = _float_array(self.times, "times")
+            if t.shape != (m.shape[0],) or not np.isfinite(t).all() or (np.diff(t) < 0).any():
                 raise ValueError(f"times must be non-decreasing of shape ({m.shape[0]},)")
             t.setflags(write=False)
             object.__setattr__(self, "times", t)
-        object.__setattr__(self, "resolution", float(self.resolution))
+        object.__setattr__(self, "resolution", check_positive(self.resolution, "resolution"))
+        object.__setattr__(
+            self, "tolerance", check_positive(self.tolerance, "tolerance", allow_zero=True)
+        )
         object.__setattr__(self, "skewed", bool(self.skewed))
         object.__setattr__(self, "converged", bool(self.converged))
 
@@ -487,22 +536,20 @@ class DensityTrajectory:
         try:
             return cls(
                 planner=data["planner"],
-                weights=np.asarray(data["weights"], dtype=np.float64),
-                means=np.asarray(data["means"], dtype=np.float64),
-                covariances=np.asarray(data["covariances"], dtype=np.float64),
+                weights=data["weights"],
+                means=data["means"],
+                covariances=data["covariances"],
                 occupancy=OccupancyMap.from_dict(data["occupancy"]),
-                resolution=float(data["resolution"]),
-                goal_weights=np.asarray(data["goal_weights"], dtype=np.float64),
-                goal_means=np.asarray(data["goal_means"], dtype=np.float64),
-                goal_covariances=np.asarray(data["goal_covariances"], dtype=np.float64),
+                resolution=data["resolution"],
+                goal_weights=data["goal_weights"],
+                goal_means=data["goal_means"],
+                goal_covariances=data["goal_covariances"],
                 skewed=bool(data["skewed"]),
                 converged=bool(data["converged"]),
                 planning_seconds=float(data["planning_seconds"]),
-                distances=None
-                if data["distances"] is None
-                else np.asarray(data["distances"], dtype=np.float64),
-                tolerance=float(data["tolerance"]),
-                times=None if data["times"] is None else np.asarray(data["times"], dtype=float),
+                distances=data["distances"],
+                tolerance=data["tolerance"],
+                times=data["times"],
                 termination=str(data["termination"]),
                 diagnostics={k: np.asarray(v) for k, v in dict(data["diagnostics"]).items()},
             )

@@ -177,3 +177,60 @@ def test_construction_copies_the_callers_arrays(plan):
     assert means.flags.writeable and not traj.means.flags.writeable
     means[0, 0, 0] = -1.0
     assert traj.means[0, 0, 0] == plan.means[0, 0, 0]
+
+
+def _set(path, value):
+    """A mutation of a trajectory's dictionary: ``data[path[0]][path[1]]... = value``."""
+
+    def mutate(data):
+        target = data
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+
+    return mutate
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (_set(("weights", 0, 0), -0.4), r"weights\[0\] must be positive and sum to 1"),
+        (_set(("weights", 3, 0), 3.0), r"weights\[3\] must be positive and sum to 1"),
+        (
+            _set(("covariances", 2, 1, 0), [-1.0, 0.0]),
+            r"covariances\[2, 1\] is not symmetric positive definite",
+        ),
+        (
+            _set(("goal_covariances",), [[[1.0, 2.0], [2.0, 1.0]]]),
+            r"goal_covariances\[0\] is not symmetric positive definite",
+        ),
+        (_set(("goal_weights",), [0.5]), "goal_weights must be positive and sum to 1"),
+        (_set(("goal_means",), [[1.0, 2.0, 3.0]]), "goal_means \\(J, 2\\)"),
+        (_set(("goal_means", 0, 0), float("nan")), "goal parameters hold non-finite"),
+        (_set(("goal_weights",), "abc"), "goal_weights must be a numeric array"),
+        (_set(("resolution",), -1.0), "resolution must be a positive"),
+        (_set(("resolution",), None), "resolution must be a number"),
+        (_set(("tolerance",), float("nan")), "tolerance must be a non-negative"),
+    ],
+)
+def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
+    data = plan.to_dict()
+    mutate(data)
+    with pytest.raises(ValueError, match=message):
+        DensityTrajectory.from_dict(data)
+
+
+def test_non_finite_distances_are_rejected(plan):
+    with pytest.raises(ValueError, match="distances must be finite"):
+        DensityTrajectory(
+            planner="snmm-di",
+            weights=plan.weights,
+            means=plan.means,
+            covariances=plan.covariances,
+            occupancy=OCC,
+            resolution=0.2,
+            goal_weights=plan.goal_weights,
+            goal_means=plan.goal_means,
+            goal_covariances=plan.goal_covariances,
+            distances=np.full(plan.n_steps + 1, np.nan),
+        )
