@@ -81,6 +81,7 @@ __all__ = [
     "mean_flow",
     "nearest_surface",
     "planned_density_on_grid",
+    "responsibilities",
     "safety_filter",
     "saturate",
 ]
@@ -112,6 +113,10 @@ class PotentialFieldConfig:
         planned component for agents outside its ``flow_radius`` ellipse. 0 disables it.
     flow_radius : float, > 0
         Mahalanobis radius of the ellipse inside which the mean-flow term is zero.
+    feedforward_gain : float, >= 0
+        Our addition beyond the paper: the weight of the planned components' own velocity
+        (Σ_i γ_ni dμ_i/dt, from consecutive re-timed iterates), so that agents move with the
+        plan instead of only being pulled after it. 0 disables it.
     safety_margin : float, > 0
         Our addition beyond the paper: a safety filter. After saturation, the velocity
         component toward the nearest tree or wall is cut so that one control period at that
@@ -127,6 +132,7 @@ class PotentialFieldConfig:
     resolution: float = 0.2
     flow_gain: float = 1.0
     flow_radius: float = 2.5
+    feedforward_gain: float = 1.0
     safety_margin: float = 0.02
 
     def __post_init__(self) -> None:
@@ -138,7 +144,12 @@ class PotentialFieldConfig:
                 raise ValueError(
                     f"PotentialFieldConfig.{f.name} must be a number; got {value!r}"
                 ) from exc
-            nonneg = f.name in ("attraction_gain", "avoidance_gain", "flow_gain")
+            nonneg = f.name in (
+                "attraction_gain",
+                "avoidance_gain",
+                "flow_gain",
+                "feedforward_gain",
+            )
             if not math.isfinite(v) or (v < 0 if nonneg else v <= 0):
                 kind = ">= 0" if nonneg else "> 0"
                 raise ValueError(
@@ -420,6 +431,16 @@ def avoidance_gradient(
 # -- our addition: the mean flow toward the planned components ----------------------------
 
 
+def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any) -> np.ndarray:
+    """γ_ni ∝ w_i φ(x_n | μ_i, Σ_i): which planned Gaussian component each agent follows, (N, K)."""
+    X = as_points(positions, "positions")
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
+    logp = _log_gaussian_2d(X, means, covariances) + np.log(np.maximum(w, 1e-300))[None, :]
+    logp -= logp.max(axis=1, keepdims=True)
+    gamma = np.exp(logp)
+    return gamma / gamma.sum(axis=1, keepdims=True)
+
+
 def mean_flow(
     positions: Any,
     weights: Any,
@@ -443,16 +464,10 @@ def mean_flow(
     ndarray, shape (N, 2)
         A displacement in metres; multiplied by ``flow_gain`` (1/s) it is a velocity.
     """
-    from planners.gaussian import log_gaussian
-
     X = as_points(positions, "positions")
-    w = np.asarray(weights, dtype=np.float64).reshape(-1)
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    logp = log_gaussian(X, mu, cov) + np.log(np.maximum(w, 1e-300))[None, :]
-    logp -= logp.max(axis=1, keepdims=True)
-    gamma = np.exp(logp)
-    gamma /= gamma.sum(axis=1, keepdims=True)
+    gamma = responsibilities(X, weights, mu, cov)
     diff = X[:, None, :] - mu[None, :, :]
     prec = np.linalg.inv(cov)
     d = np.sqrt(np.maximum(np.einsum("nki,kij,nkj->nk", diff, prec, diff), 0.0))
@@ -612,12 +627,15 @@ class PlannedMixture:
     skewed : bool
         True for a BRF-SNMM (Q of the map's obstacles); False for a plain Gaussian mixture
         on the workspace (GMM-APF).
+    mean_velocities : ndarray, shape (K, 2), optional
+        dμ_i/dt of the plan now, m/s (zero when the plan has ended); None if unknown.
     """
 
     weights: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
     skewed: bool = True
+    mean_velocities: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         w = np.asarray(self.weights, dtype=np.float64).reshape(-1)
@@ -635,16 +653,38 @@ class PlannedMixture:
         object.__setattr__(self, "means", mu)
         object.__setattr__(self, "covariances", cov)
         object.__setattr__(self, "skewed", bool(self.skewed))
+        if self.mean_velocities is not None:
+            v = np.asarray(self.mean_velocities, dtype=np.float64)
+            if v.shape != (k, 2) or not np.isfinite(v).all():
+                raise ValueError(
+                    f"PlannedMixture.mean_velocities must be finite of shape ({k}, 2); got "
+                    f"shape {v.shape}"
+                )
+            object.__setattr__(self, "mean_velocities", v)
 
     @classmethod
     def from_trajectory(cls, trajectory: Any, t: int) -> PlannedMixture:
-        """The density of a re-timed trajectory after ``t`` control periods (held at the end)."""
-        k = min(int(t), trajectory.means.shape[0] - 1)
+        """The density of a re-timed trajectory after ``t`` control periods (held at the end).
+
+        ``mean_velocities`` is the forward difference (μ(t+1) - μ(t)) / (time(t+1) - time(t))
+        when the trajectory carries ``times``, zero once the plan has ended.
+        """
+        T = trajectory.means.shape[0]
+        k = min(int(t), T - 1)
+        velocities = None
+        times = getattr(trajectory, "times", None)
+        if times is not None:
+            if k + 1 < T and times[k + 1] > times[k]:
+                span = float(times[k + 1] - times[k])
+                velocities = (trajectory.means[k + 1] - trajectory.means[k]) / span
+            else:
+                velocities = np.zeros_like(trajectory.means[k])
         return cls(
             trajectory.weights[k],
             trajectory.means[k],
             trajectory.covariances[k],
             skewed=trajectory.skewed,
+            mean_velocities=velocities,
         )
 
     @classmethod
@@ -730,7 +770,8 @@ class PotentialFieldController:
         ``reference`` is the planned density now: a :class:`PlannedMixture` or a fitted
         ``planners.SkewNormalMixture``.
 
-        v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n (see the module notes).
+        v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n + g_ff Σ_i γ_ni dμ_i/dt
+        (see the module notes).
         """
         c = self.config
         X = as_points(positions, "positions")
@@ -762,6 +803,10 @@ class PotentialFieldController:
             v += repulsion
         if c.flow_gain > 0:
             v += c.flow_gain * mean_flow(X, weights, means, covariances, c.flow_radius)
+        mean_velocities = getattr(reference, "mean_velocities", None)
+        if c.feedforward_gain > 0 and mean_velocities is not None:
+            gamma = responsibilities(X, weights, means, covariances)
+            v += c.feedforward_gain * gamma @ mean_velocities
         return v
 
     def commands(self, positions: Any, reference: Any) -> np.ndarray:

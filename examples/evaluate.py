@@ -263,7 +263,7 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         step = "-" if r["steps"] is None else str(r["steps"])
-        secs = "-" if r["planning_seconds"] is None else f"{r['planning_seconds']:.1f}"
+        secs = "-" if r["planning_seconds"] is None else f"{r['planning_seconds']:.2f}"
         policy = r["policy"] if len(r["policy"]) <= 10 else "..." + r["policy"][-7:]
         lines.append(
             f"{r['forest']:<10} {r['reference']:<9} {policy:<10} {r['seed']:>4} {step:>5} "

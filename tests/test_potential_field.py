@@ -295,3 +295,32 @@ def test_u_mc_gradient_matches_finite_differences(grid):
             Xm[n, k] -= eps
             fd[n, k] = (u_mc(Xp) - u_mc(Xm)) / (2 * eps)
     assert np.linalg.norm(grad - fd) < 0.02 * np.linalg.norm(fd)
+
+
+def test_feedforward_follows_the_plans_mean_velocity():
+    from agents.potential_field import PlannedMixture, PotentialFieldController
+    from planners import DensityTrajectory
+
+    occ = OccupancyMap((), BOUNDS)
+    means = np.array([[[2.0, 4.0]], [[2.3, 4.4]], [[2.6, 4.8]]])  # 0.5 m per 0.5 s: 1 m/s
+    covs = np.tile(np.eye(2), (3, 1, 1, 1))
+    traj = DensityTrajectory(
+        planner="snmm-di",
+        weights=np.ones((3, 1)),
+        means=means,
+        covariances=covs,
+        occupancy=occ,
+        resolution=0.1,
+        goal_weights=np.ones(1),
+        goal_means=means[-1],
+        goal_covariances=covs[-1],
+        times=np.array([0.0, 0.5, 1.0]),
+    )
+    planned = PlannedMixture.from_trajectory(traj, 1)
+    np.testing.assert_allclose(planned.mean_velocities, [[0.6, 0.8]])
+    assert np.all(PlannedMixture.from_trajectory(traj, 5).mean_velocities == 0)  # plan over
+    cfg = PotentialFieldConfig(attraction_gain=0, avoidance_gain=0, flow_gain=0)
+    controller = PotentialFieldController([], BOUNDS, 0.05, 2.0, 0.1, cfg)
+    X = np.array([[2.5, 4.5], [3.0, 3.0]])
+    np.testing.assert_allclose(controller.velocities(X, planned), [[0.6, 0.8], [0.6, 0.8]])
+    np.testing.assert_allclose(controller.commands(X, planned), [[0.3, 0.4], [0.3, 0.4]], atol=1e-6)
