@@ -150,7 +150,8 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         analytic gradient, over softmax weight logits, the means and the Cholesky factors of
         the precisions (log diagonal); it needs far fewer grid passes. Its box bounds keep
         every component's smallest standard deviation at least ``MIN_CELLS_PER_STD``
-        grid cells (where the quadrature is accurate); ``"em"`` has no such floor.
+        grid cells (where the quadrature is accurate), its mean inside the workspace and
+        its precision invertible; ``"em"`` has no such bounds.
     max_iter : int, default 200
         Outer iterations: E-steps (``"em"``, the paper's L_1) or L-BFGS iterations.
     tol : float, default 1e-6
@@ -503,8 +504,15 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         # of L by b gives trace(L L^T) <= 3 b^2, so the largest precision is <= 1 / s_min^2.
         s_min = MIN_CELLS_PER_STD * quad.resolution
         b = 1.0 / (math.sqrt(3.0) * s_min)
-        tri_bounds = [(None, math.log(b)) if dg else (-b, b) for dg in diag]
-        bounds = [(None, None)] * (3 * K) + tri_bounds * K
+        # Keep the means in the workspace and the diagonal of L at least 1 / (10 D), D the
+        # workspace's diagonal: det(L L^T) >= (10 D)^-4 keeps the precision invertible. On
+        # near-uniform data the likelihood otherwise improves without end as a component's
+        # mean runs off and its variance diverges (the truncated Gaussian tends to a tilted
+        # plane), until the covariance is singular or the free mass vanishes.
+        (x0, y0), (x1, y1) = self.occupancy.bounds
+        log_l_min = min(-math.log(10.0 * math.hypot(x1 - x0, y1 - y0)), math.log(b) - 1.0)
+        tri_bounds = [(log_l_min, math.log(b)) if dg else (-b, b) for dg in diag]
+        bounds = [(None, None)] * K + [(x0, x1), (y0, y1)] * K + tri_bounds * K
         lower = np.array([-np.inf if lo is None else lo for lo, _ in bounds])
         upper = np.array([np.inf if hi is None else hi for _, hi in bounds])
         theta0 = np.concatenate(

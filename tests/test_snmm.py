@@ -330,6 +330,23 @@ def test_lbfgs_objective_gradient_matches_finite_differences(occ, data, monkeypa
         np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("seed", [0, 5])
+def test_fit_on_near_uniform_data_keeps_components_in_the_workspace(occ, seed):
+    # Uniform data: without bounds one component's mean ran off to (-12, 63) with a
+    # diverging variance, ending in a vanished free mass or a singular covariance.
+    U = np.random.default_rng(0).uniform((4, 2), (15, 17), size=(400, 2))
+    U = U[occ.is_free(U)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        model = SkewNormalMixture(2, occupancy=occ, random_state=seed).fit(U)
+    (x0, y0), (x1, y1) = occ.bounds
+    assert np.all((model.means_ >= (x0, y0)) & (model.means_ <= (x1, y1)))
+    assert np.all(model.log_normalizers_ >= np.log(MIN_FREE_MASS))
+    # Near-uniform data: about the uniform density's log-likelihood, -log(free area).
+    free_area = 11 * 15 - 2.5 * 9
+    assert model.score(U) == pytest.approx(-np.log(free_area), abs=0.05)
+
+
 def test_partial_start_is_an_error(occ, data):
     with pytest.raises(ValueError, match="all of weights_init"):
         SkewNormalMixture(2, occupancy=occ, means_init=[[9, 12], [9, 7]]).fit(data)
