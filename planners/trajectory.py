@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -245,14 +246,43 @@ class DensityTrajectory:
         """Seconds from the first to the last iterate of a re-timed trajectory."""
         return None if self.times is None else float(self.times[-1])
 
-    @property
+    @cached_property
     def density_occupancy(self) -> OccupancyMap:
-        """The map whose Q skews the planned densities: the obstacles, or none for GMM-APF."""
+        """The map whose Q skews the planned densities: the obstacles, or none for GMM-APF.
+
+        Built once per trajectory, so that its quadrature grids are cached with it.
+        """
         if self.skewed:
             return self.occupancy
         return OccupancyMap((), bounds=self.occupancy.bounds)
 
     # -- densities -------------------------------------------------------------------------
+
+    def _check_index(self, k: Any) -> int:
+        """``k`` as an iterate index, or a ValueError."""
+        T = self.means.shape[0]
+        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
+            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
+        return int(k)
+
+    def _resolution(self, resolution: float | None) -> float:
+        """The given grid cell size, checked, or the plan's."""
+        return self.resolution if resolution is None else check_positive(resolution, "resolution")
+
+    def _grid(self, resolution: float | None):
+        """The density map's quadrature, its cells with Q > 0, their points and ln Q."""
+        quad = self.density_occupancy.quadrature(self._resolution(resolution))
+        keep = quad.free > 0
+        return quad, keep, quad.points[keep], np.log(quad.free[keep])
+
+    @staticmethod
+    def _grid_density(grid, weights, means, covariances) -> np.ndarray:
+        """The mixture density on the free cells of ``grid`` (from :meth:`_grid`), (M',)."""
+        quad, _, points, log_q = grid
+        _, f, _ = grid_log_densities(
+            points, log_q, quad.cell_area, means, precision_cholesky(covariances)
+        )
+        return weights @ f
 
     def _mixture(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray):
         return SkewNormalMixture.from_parameters(
@@ -276,9 +306,7 @@ class DensityTrajectory:
         SkewNormalMixture
             On the occupancy map (GMM-APF: on the obstacle-free map with the same bounds).
         """
-        T = self.means.shape[0]
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
-            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
+        k = self._check_index(k)
         return self._mixture(self.weights[k], self.means[k], self.covariances[k])
 
     @property
@@ -307,34 +335,12 @@ class DensityTrajectory:
             Density values at the cell centres, y along rows (row 0 at y_min); zero inside
             obstacles for the SNMM planners.
         """
-        T = self.means.shape[0]
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
-            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
-        quad = self.density_occupancy.quadrature(resolution or self.resolution)
-        keep = quad.free > 0
-        _, f, _ = grid_log_densities(
-            quad.points[keep],
-            np.log(quad.free[keep]),
-            quad.cell_area,
-            self.means[k],
-            precision_cholesky(self.covariances[k]),
-        )
+        k = self._check_index(k)
+        grid = self._grid(resolution)
+        quad, keep = grid[:2]
         out = np.zeros(quad.free.shape)
-        out[keep] = self.weights[k] @ f
+        out[keep] = self._grid_density(grid, self.weights[k], self.means[k], self.covariances[k])
         return out.reshape(quad.shape)
-
-    def _grid_density(self, weights, means, covariances, resolution=None) -> np.ndarray:
-        """The density on the free cells of the density map's grid, shape (M',)."""
-        quad = self.density_occupancy.quadrature(resolution or self.resolution)
-        keep = quad.free > 0
-        _, f, _ = grid_log_densities(
-            quad.points[keep],
-            np.log(quad.free[keep]),
-            quad.cell_area,
-            np.asarray(means),
-            precision_cholesky(np.asarray(covariances)),
-        )
-        return np.asarray(weights) @ f
 
     def density_distance(self, k: int) -> float:
         """Relative L2 distance δ = ||p_k - f_goal|| / ||f_goal|| at iterate ``k``.
@@ -348,11 +354,10 @@ class DensityTrajectory:
         float
             On the plan's grid, with the plan's densities (see the module docstring).
         """
-        T = self.means.shape[0]
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
-            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
-        goal = self._grid_density(self.goal_weights, self.goal_means, self.goal_covariances)
-        p = self._grid_density(self.weights[k], self.means[k], self.covariances[k])
+        k = self._check_index(k)
+        grid = self._grid(None)
+        goal = self._grid_density(grid, self.goal_weights, self.goal_means, self.goal_covariances)
+        p = self._grid_density(grid, self.weights[k], self.means[k], self.covariances[k])
         return float(np.linalg.norm(p - goal) / np.linalg.norm(goal))
 
     def goal_distances(self) -> np.ndarray:
@@ -365,8 +370,8 @@ class DensityTrajectory:
         """Mass the planned density puts inside obstacles at each iterate, ∫ p (1 - Q).
 
         For the SNMM planners the density is a BRF-SNMM, zero where Q = 0, so with a binary
-        Q this is zero up to rounding; for GMM-APF the density is the Gaussian mixture
-        normalised over the workspace (the paper's U_Rep).
+        Q this is exactly zero (returned without evaluating the densities); for GMM-APF the
+        density is the Gaussian mixture normalised over the workspace (the paper's U_Rep).
 
         Parameters
         ----------
@@ -377,21 +382,15 @@ class DensityTrajectory:
         -------
         ndarray, shape (T,)
         """
-        quad_true = self.occupancy.quadrature(resolution or self.resolution)
-        quad = self.density_occupancy.quadrature(resolution or self.resolution)
-        keep = quad.free > 0
-        points, log_q = quad.points[keep], np.log(quad.free[keep])
-        blocked = 1.0 - quad_true.free[keep]
-        out = np.empty(self.means.shape[0])
+        grid = self._grid(resolution)
+        quad, keep = grid[:2]
+        blocked = 1.0 - self.occupancy.quadrature(self._resolution(resolution)).free[keep]
+        out = np.zeros(self.means.shape[0])
+        if not blocked.any():
+            return out  # the density lives only where Q = 1
         for t in range(self.means.shape[0]):
-            _, f, _ = grid_log_densities(
-                points,
-                log_q,
-                quad.cell_area,
-                self.means[t],
-                precision_cholesky(self.covariances[t]),
-            )
-            out[t] = float((self.weights[t] @ f) @ blocked) * quad.cell_area
+            p = self._grid_density(grid, self.weights[t], self.means[t], self.covariances[t])
+            out[t] = float(p @ blocked) * quad.cell_area
         return out
 
     # -- time ------------------------------------------------------------------------------

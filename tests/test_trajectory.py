@@ -234,3 +234,33 @@ def test_non_finite_distances_are_rejected(plan):
             goal_covariances=plan.goal_covariances,
             distances=np.full(plan.n_steps + 1, np.nan),
         )
+
+
+def test_a_zero_resolution_is_an_error_not_the_default(plan):
+    for call in (plan.density_grid, lambda k, resolution: plan.obstacle_mass(resolution)):
+        with pytest.raises(ValueError, match="resolution must be a positive"):
+            call(0, resolution=0.0)
+
+
+def test_snmm_obstacle_mass_on_a_soft_map_matches_brute_force():
+    # With a soft Q the BRF-SNMM does put mass where 0 < Q < 1: ∫ p (1 - Q) > 0.
+    soft = OccupancyMap(OCC.obstacles, bounds=OCC.bounds, softness=0.3)
+    start, goal = (
+        SkewNormalMixture.from_parameters(
+            m.weights_, m.means_, m.covariances_, occupancy=soft, resolution=0.2
+        )
+        for m in (START, GOAL)
+    )
+    traj = plan_displacement_interpolation(start, goal, n_steps=10)
+    quad = soft.quadrature(0.2)
+    k = 5
+    p = sum(
+        w
+        * multivariate_normal(m, C).pdf(quad.points)
+        * quad.free
+        / (np.sum(multivariate_normal(m, C).pdf(quad.points) * quad.free) * quad.cell_area)
+        for w, m, C in zip(traj.weights[k], traj.means[k], traj.covariances[k], strict=True)
+    )
+    expected = np.sum(p * (1 - quad.free)) * quad.cell_area
+    assert expected > 1e-3
+    assert traj.obstacle_mass()[k] == pytest.approx(expected, rel=1e-9)
