@@ -61,16 +61,6 @@ def _check_occupancy(occupancy: Any) -> OccupancyMap:
     return occupancy
 
 
-def _check_resolution(resolution: Any) -> float:
-    try:
-        r = float(resolution)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"resolution must be a positive number; got {resolution!r}") from exc
-    if not (math.isfinite(r) and r > 0):
-        raise ValueError(f"resolution must be a positive finite number; got {resolution!r}")
-    return r
-
-
 def _check_weights(weights: Any, name: str = "weights", *, normalise: bool = True) -> np.ndarray:
     try:
         w = np.asarray(weights, dtype=np.float64)
@@ -310,7 +300,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
     def _check_hyperparameters(self) -> None:
         _check_int(self.n_components, "n_components", 1)
         _check_occupancy(self.occupancy)
-        _check_resolution(self.resolution)
+        _check_float(self.resolution, "resolution", positive=True)
         if self.solver not in _SOLVERS:
             raise ValueError(f"solver must be one of {_SOLVERS}; got {self.solver!r}")
         _check_int(self.max_iter, "max_iter", 1)
@@ -322,7 +312,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         _check_float(self.learning_rate_precision, "learning_rate_precision", positive=True)
 
     def _quadrature(self):
-        return self.occupancy.quadrature(_check_resolution(self.resolution))
+        return self.occupancy.quadrature(_check_float(self.resolution, "resolution", positive=True))
 
     def _set_parameters(self, weights: np.ndarray, means: np.ndarray, covariances: np.ndarray):
         """Store parameters and the normalisers; check free masses and the grid."""
