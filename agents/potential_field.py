@@ -42,6 +42,12 @@ Our readings and choices where the paper is silent (documented in :class:`Potent
   that component's ellipse. The KDE attraction vanishes where the planned density is zero, so
   without this term agents left behind (behind a tree, say) never rejoin. Set
   ``flow_gain=0`` for the paper's controller alone.
+- Beyond the paper: a feed-forward term adds the planned components' own velocity,
+  Σ_i γ_ni dμ_i/dt, so agents move with the plan rather than only being pulled after it.
+  Set ``feedforward_gain=0`` to drop it. Ablation (Forest-I, SNMM-DI, 300 agents, seed 0):
+  the paper's terms alone leave 19% of the agents in the goal after 1500 steps; with the
+  feed-forward only, 80%; with the mean flow only, success after 278 steps; with both (the
+  default), success after 252 steps.
 - The descent direction is a velocity in m/s; it is divided by the top speed and saturated
   to the unit disc keeping its direction, which is the env's action space [-1, 1]^2.
 - Beyond the paper, two discrete-time safeguards (the paper's control is continuous):
