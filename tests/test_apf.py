@@ -54,7 +54,7 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
             GOAL.covariances_,
         )
         assert plan.diagnostics["MW2"][k] == pytest.approx(d, rel=1e-12)
-    # Every accepted step lowered the potential (no trees here: no indicator switches).
+    # Every accepted step lowered the potential (no repulsive term: no indicator switches).
     assert (np.diff(plan.diagnostics["U"]) <= 0).all()
     assert plan.distances[: plan.n_steps].min() > plan.tolerance  # it stopped when reached
     np.testing.assert_array_equal(plan.means[0], START.means_)

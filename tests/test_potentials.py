@@ -51,10 +51,15 @@ def _potential(skewed, gamma_sn, gamma_cs, gamma_rep=0.0, eta=0.01, resolution=0
 )
 def test_gradients_match_central_differences(skewed, gammas):
     U = _potential(skewed, *gammas)
+    if gammas[2] > 0:
+        assert U(MU, precision_cholesky(COV)).u_rep >= U.eta  # the repulsive term is active
+    _assert_gradients_match_central_differences(U)
+
+
+def _assert_gradients_match_central_differences(U):
+    """∂U/∂μ and ∂U/∂L at (MU, COV) against central differences of U.total."""
     L = precision_cholesky(COV)
     v = U(MU, L)
-    if gammas[2] > 0:
-        assert v.u_rep >= U.eta  # the repulsive term is active here
     eps = 1e-6
     for k in range(2):
         for j in range(2):
@@ -179,3 +184,21 @@ def test_gradients_match_finite_differences_at_random_parameters(seed):
         [(total(theta + eps * e) - total(theta - eps * e)) / (2 * eps) for e in np.eye(theta.size)]
     )
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("skewed", [True, False])
+def test_gradients_match_finite_differences_for_a_mixture_goal(skewed):
+    # A goal of two components takes the log-space path through ln(Σ_j w_j f_j).
+    U = GridPotential(
+        OCC.quadrature(0.1),
+        W,
+        np.array([0.3, 0.7]),
+        np.array([[8.0, 4.0], [7.0, 2.0]]),
+        np.array([[[0.6, 0.1], [0.1, 0.5]], [[0.4, 0.0], [0.0, 0.3]]]),
+        skewed=skewed,
+        gamma_sn=1.0,
+        gamma_cs=0.7,
+        gamma_rep=1.0,
+        eta=0.0,
+    )
+    _assert_gradients_match_central_differences(U)
