@@ -422,6 +422,11 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         quad = self._quadrature()
         best = None
         given = self._check_init()
+        if given is None and X.shape[0] < 2:
+            raise ValueError(
+                f"X has {X.shape[0]} sample; the Gaussian-mixture start needs at least 2 "
+                "(or give weights_init, means_init and covariances_init)"
+            )
         for _ in range(self.n_init):
             seed = int(rng.integers(2**31 - 1))
             if given is not None:

@@ -416,6 +416,15 @@ def test_scores_of_no_points_are_an_error_not_nan(truth):
             method(empty)
 
 
+def test_one_sample_is_a_clear_error_unless_a_start_is_given(occ):
+    with pytest.raises(ValueError, match="X has 1 sample; the Gaussian-mixture start needs"):
+        SkewNormalMixture(1, occupancy=occ).fit([[5.0, 5.0]])
+    model = SkewNormalMixture(
+        1, occupancy=occ, weights_init=[1.0], means_init=[[5.0, 5.0]], covariances_init=COVS[:1]
+    ).fit([[5.0, 5.0]])
+    assert np.isfinite(model.score([[5.0, 5.0]]))
+
+
 def test_training_samples_in_obstacles_are_reported_with_where(occ, data):
     X = np.concatenate([data[:50], [[10.0, 10.0], [11.0, 6.0], [20.0, 3.0]]])
     with pytest.raises(ValueError, match=r"3 of 53 training samples .*rows \[50, 51, 52\]"):
