@@ -302,6 +302,7 @@ def nearest_surface(
     bounds: Any,
     agent_radius: float,
     agents: bool = True,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ρ_n, its gradient in x_n and the nearest agent (or -1), surface to surface.
 
@@ -318,6 +319,9 @@ def nearest_surface(
     agent_radius : float, >= 0
     agents : bool, default True
         Whether other agents count as surfaces (False: trees and walls only).
+    start : (rho, grad, neighbour), optional
+        The result of an ``agents=False`` call for the same positions, obstacles and
+        bounds: then only the other agents are added (the controller needs both).
 
     Returns
     -------
@@ -334,9 +338,14 @@ def nearest_surface(
     r = float(agent_radius)
     if not (math.isfinite(r) and r >= 0):
         raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
-    rho = np.full(n, np.inf)
-    grad = np.zeros((n, 2))
-    neighbour = np.full(n, -1, dtype=np.int64)
+    if start is None:
+        rho = np.full(n, np.inf)
+        grad = np.zeros((n, 2))
+        neighbour = np.full(n, -1, dtype=np.int64)
+    else:
+        rho, grad, neighbour = (np.array(a) for a in start)
+        if rho.shape != (n,) or grad.shape != (n, 2) or neighbour.shape != (n,):
+            raise ValueError("start must be an earlier result for the same positions")
 
     def take(candidate: np.ndarray, direction: np.ndarray, who: np.ndarray | None) -> None:
         better = candidate < rho
@@ -344,7 +353,7 @@ def nearest_surface(
         grad[better] = direction[better]
         neighbour[better] = -1 if who is None else who[better]
 
-    centers, radii, others = _split_obstacles(obstacles)
+    centers, radii, others = _split_obstacles(obstacles if start is None else ())
     if centers.shape[0]:
         diff = X[:, None, :] - centers[None, :, :]
         dist = np.sqrt(np.einsum("ntd,ntd->nt", diff, diff))
@@ -360,7 +369,7 @@ def nearest_surface(
         gx = (ob.signed_distance(X + ex) - ob.signed_distance(X - ex)) / (2 * h)
         gy = (ob.signed_distance(X + ey) - ob.signed_distance(X - ey)) / (2 * h)
         take(sd - r, np.stack([gx, gy], axis=1), None)
-    if bounds is not None:
+    if bounds is not None and start is None:
         (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
         walls = np.stack([X[:, 0] - x0, x1 - X[:, 0], X[:, 1] - y0, y1 - X[:, 1]], axis=1)
         normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -368,9 +377,11 @@ def nearest_surface(
         take(walls[np.arange(n), k] - r, normals[k], None)
     if agents and n > 1:
         dist, idx = cKDTree(X).query(X, k=2)
-        m = idx[:, 1]
+        # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
+        other = idx[:, 0] != np.arange(n)
+        m = np.where(other, idx[:, 0], idx[:, 1])
+        d = np.where(other, dist[:, 0], dist[:, 1])
         diff = X - X[m]
-        d = dist[:, 1]
         unit = diff / np.maximum(d, 1e-12)[:, None]
         take(d - 2 * r, unit, m)
     return rho, grad, neighbour
@@ -415,8 +426,11 @@ def avoidance_gradient(
     agent_radius: float,
     rho_0: float,
     rho_min: float,
+    surface: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """∂U_CA/∂x_n = Σ_m φ'(ρ_m) ∂ρ_m/∂x_n, including the neighbours whose nearest is n.
+
+    ``surface`` may pass a ready :func:`nearest_surface` result for these positions.
 
     Returns
     -------
@@ -424,7 +438,9 @@ def avoidance_gradient(
         The gradient, in 1/m^3.
     """
     X = as_points(positions, "positions")
-    rho, grad_rho, neighbour = nearest_surface(X, obstacles, bounds, agent_radius)
+    if surface is None:
+        surface = nearest_surface(X, obstacles, bounds, agent_radius)
+    rho, grad_rho, neighbour = surface
     _, slope = _phi(rho, rho_0, rho_min)
     own = slope[:, None] * grad_rho
     out = own.copy()
@@ -489,6 +505,7 @@ def safety_filter(
     agent_radius: float,
     dt: float,
     margin: float,
+    surface: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Cut the velocity toward the nearest tree or wall so one period keeps ``margin``.
 
@@ -508,13 +525,17 @@ def safety_filter(
         Control period, seconds.
     margin : float, >= 0
         Clearance to keep, metres.
+    surface : (rho, grad, neighbour), optional
+        A ready ``nearest_surface(..., agents=False)`` result for these positions.
 
     Returns
     -------
     ndarray, shape (N, 2)
     """
     v = np.array(velocity, dtype=np.float64)
-    rho, normal, _ = nearest_surface(positions, obstacles, bounds, agent_radius, agents=False)
+    if surface is None:
+        surface = nearest_surface(positions, obstacles, bounds, agent_radius, agents=False)
+    rho, normal, _ = surface
     if not np.isfinite(rho).any():
         return v
     inward = -np.sum(v * normal, axis=1)
@@ -779,8 +800,17 @@ class PotentialFieldController:
         v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n + g_ff Σ_i γ_ni dμ_i/dt
         (see the module notes).
         """
-        c = self.config
         X = as_points(positions, "positions")
+        return self._velocities(X, reference, self._surfaces(X))
+
+    def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
+        """Nearest tree-or-wall surfaces, and nearest surfaces including other agents."""
+        fixed = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, agents=False)
+        full = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, start=fixed)
+        return fixed, full
+
+    def _velocities(self, X: np.ndarray, reference: Any, surfaces: tuple) -> np.ndarray:
+        c = self.config
         v = np.zeros_like(X)
         if isinstance(reference, PlannedMixture):
             weights, means, covariances = reference.weights, reference.means, reference.covariances
@@ -797,12 +827,18 @@ class PotentialFieldController:
             v -= c.attraction_gain * X.shape[0] * grad
         if c.avoidance_gain > 0:
             repulsion = -c.avoidance_gain * avoidance_gradient(
-                X, self.obstacles, self.bounds, self.agent_radius, c.rho_0, c.rho_min
+                X,
+                self.obstacles,
+                self.bounds,
+                self.agent_radius,
+                c.rho_0,
+                c.rho_min,
+                surface=surfaces[1],
             )
             # Step limit: within one control period the repulsion may carry an agent at
             # most back to ρ_0 (half the gap to a neighbour moving the other way), so the
             # discrete-time descent does not overshoot and oscillate.
-            rho, _, _ = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius)
+            rho = surfaces[1][0]
             cap = np.maximum(c.rho_0 - rho, 0.0) / (2.0 * self.control_period)
             norm = np.linalg.norm(repulsion, axis=1)
             repulsion *= (np.minimum(norm, cap) / np.maximum(norm, 1e-300))[:, None]
@@ -822,7 +858,9 @@ class PotentialFieldController:
         through :func:`safety_filter`, and divided by the top speed.
         """
         X = as_points(positions, "positions")
-        v = saturate(self.velocities(X, reference), self.max_speed) * self.max_speed
+        surfaces = self._surfaces(X)
+        v = self._velocities(X, reference, surfaces)
+        v = saturate(v, self.max_speed) * self.max_speed
         v = safety_filter(
             v,
             X,
@@ -831,6 +869,7 @@ class PotentialFieldController:
             self.agent_radius,
             self.control_period,
             self.config.safety_margin,
+            surface=surfaces[0],
         )
         return saturate(v, self.max_speed)
 
