@@ -94,6 +94,12 @@ def test_nearest_surface_matches_brute_force():
     expected = np.minimum(np.minimum(trees, pair.min(axis=1) - 2 * r), walls)
     np.testing.assert_allclose(rho, expected, atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(grad, axis=1), 1.0, atol=1e-6)
+    # in two passes (trees and walls, then the agents added), as the controller does
+    fixed = nearest_surface(X, OBSTACLES, BOUNDS, r, agents=False)
+    np.testing.assert_allclose(fixed[0], np.minimum(trees, walls), atol=1e-9)
+    two = nearest_surface(X, OBSTACLES, BOUNDS, r, start=fixed)
+    for a, b in zip(two, nearest_surface(X, OBSTACLES, BOUNDS, r), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_avoidance_gradient_matches_finite_differences():
