@@ -110,10 +110,19 @@ def run(
                 warnings.simplefilter("always", ConvergenceWarning)
                 warnings.simplefilter("always", CoarseGridWarning)
                 t0 = time.perf_counter()
+                # The paper's fair comparison: the SNMM starts from the GMM of the GMM column.
                 model = SkewNormalMixture(
-                    k, occupancy=occ, resolution=RESOLUTION, solver=solver, random_state=seed
+                    k,
+                    occupancy=occ,
+                    resolution=RESOLUTION,
+                    solver=solver,
+                    weights_init=gmm.weights_,
+                    means_init=gmm.means_,
+                    covariances_init=gmm.covariances_,
+                    random_state=seed,
                 ).fit(X)
-                seconds[key].append(time.perf_counter() - t0)
+                # Its time includes the GMM start it was given, as in the benchmark.
+                seconds[key].append(time.perf_counter() - t0 + seconds["gmm"][-1])
             for w in caught:
                 notes.append(f"{key} N_C={k}: {w.category.__name__}: {w.message}")
             nll[key].append(-model.score(X) * N_SAMPLES)
