@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from planners._inputs import check_budget, check_positive, planner_inputs
@@ -248,28 +249,33 @@ def _plan(
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, settings.resolution)
     quad = occupancy.quadrature(resolution)
-    potential = GridPotential(
-        quad,
-        s.weights,
-        g.weights,
-        g.means,
-        g.covariances,
-        skewed=skewed,
-        gamma_sn=settings.gamma_sn,
-        gamma_cs=settings.gamma_cs,
-        gamma_rep=gamma_rep,
-        eta=eta,
-    )
-    run = _descend(
-        potential,
-        s.weights,
-        s.means,
-        s.covariances,
-        (g.weights, g.means, g.covariances),
-        settings,
-        verbose,
-        planner,
-    )
+    # One BLAS thread: a threaded BLAS sums the grid integrals in an order that depends on
+    # the thread count, and the accept/reject steps of the descent turn those last-bit
+    # differences into different plans (1014 vs 1002 steps on Forest-I with 2 and 1
+    # threads). The products are too small (K x M) to gain from threads.
+    with threadpool_limits(limits=1, user_api="blas"):
+        potential = GridPotential(
+            quad,
+            s.weights,
+            g.weights,
+            g.means,
+            g.covariances,
+            skewed=skewed,
+            gamma_sn=settings.gamma_sn,
+            gamma_cs=settings.gamma_cs,
+            gamma_rep=gamma_rep,
+            eta=eta,
+        )
+        run = _descend(
+            potential,
+            s.weights,
+            s.means,
+            s.covariances,
+            (g.weights, g.means, g.covariances),
+            settings,
+            verbose,
+            planner,
+        )
     T = len(run.means)
     diagnostics = {k: np.asarray(v, dtype=np.float64) for k, v in run.history.items()}
     return DensityTrajectory(

@@ -174,3 +174,18 @@ def test_gmm_apf_on_the_paper_forests_stays_within_budget(name):
     # What the repulsive term cannot prevent: plain Gaussians put more than the tolerated
     # η = 5% of their mass over the trees on the way (we measured 31% and 12%).
     assert plan.obstacle_mass().max() > 0.05
+
+
+def test_the_plan_does_not_depend_on_the_blas_thread_count():
+    # A grid big enough (Forest-I at 0.1 m, 55k cells) for a threaded BLAS to split its sums.
+    from threadpoolctl import threadpool_limits
+
+    from swarm_env import forest_i
+
+    forest = forest_i()
+    plans = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads, user_api="blas"):
+            plans.append(plan_snmm_apf(forest.start, forest.goal, max_steps=40, verbose=False))
+    np.testing.assert_array_equal(plans[0].means, plans[1].means)
+    np.testing.assert_array_equal(plans[0].covariances, plans[1].covariances)
