@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ot.gaussian import bures_wasserstein_distance
 
 from planners._inputs import check_positive
 from planners.gaussian import precision_cholesky
@@ -49,6 +48,8 @@ _FORMAT = "snmm-swarm/density-trajectory/1"
 
 def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
     """W2 between consecutive Gaussians of each component, shape (T - 1, K)."""
+    from ot.gaussian import bures_wasserstein_distance  # POT imports torch: ~3 s, so lazily
+
     T, K = means.shape[:2]
     w2 = bures_wasserstein_distance(
         means[:-1].reshape(-1, 2),

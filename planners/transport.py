@@ -14,13 +14,14 @@ s = t / (t_f - t_0)) is
 along which W2(N(s), N(0)) = s W2(N(1), N(0)). Between Gaussian mixtures we use the
 GMM-OT distance of Delon & Desolneux (2020): the discrete OT between components with
 squared Bures-Wasserstein costs (POT's ``ot.gmm``), whose plan pairs the components.
+
+POT is imported inside the functions that use it: it loads torch when torch is installed,
+which takes seconds, and ``import planners`` should not.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from ot.gmm import dist_bures_squared, gmm_ot_loss, gmm_ot_plan
-from ot.lp import emd2
 
 __all__ = [
     "bures_map",
@@ -123,6 +124,8 @@ def mixture_transport_plan(
         Plan P with row sums weights0 and column sums weights1, minimising
         Σ_kj P_kj W2^2(N_k, N_j).
     """
+    from ot.gmm import gmm_ot_plan
+
     return np.asarray(
         gmm_ot_plan(means0, means1, covariances0, covariances1, weights0, weights1), dtype=float
     )
@@ -153,6 +156,8 @@ def mixture_distance(
         ``sqrt(min_P Σ_kj P_kj W2^2(N_k, N_j))`` (Delon & Desolneux 2020); for a
         one-component goal ``sqrt(Σ_k w_k W2^2(N_k, N_goal))``.
     """
+    from ot.gmm import gmm_ot_loss
+
     loss = gmm_ot_loss(means0, means1, covariances0, covariances1, weights0, weights1)
     return float(np.sqrt(max(float(loss), 0.0)))
 
@@ -180,6 +185,9 @@ def mixture_distances(
     -------
     ndarray, shape (T,)
     """
+    from ot.gmm import dist_bures_squared
+    from ot.lp import emd2
+
     T, K, d = means.shape
     cost = dist_bures_squared(
         means.reshape(T * K, d), goal_means, covariances.reshape(T * K, d, d), goal_covariances
