@@ -311,15 +311,19 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for e in range(args.episodes):
         frames = [] if (args.gif is not None and e == 0) else None
-        row, _ = run_episode(
-            env,
-            args.policy,
-            args.seed + e,
-            policy=policy,
-            frames=frames,
-            verbose=not args.quiet,
-            forest_label=args.forest,
-        )
+        try:  # the env plans and places the agents at reset: too many agents, a failed plan
+            row, _ = run_episode(
+                env,
+                args.policy,
+                args.seed + e,
+                policy=policy,
+                frames=frames,
+                verbose=not args.quiet,
+                forest_label=args.forest,
+            )
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         rows.append(row)
         if frames is not None:
             from swarm_env import write_gif

@@ -175,7 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     for forest, planner in cells:
         if not args.quiet:
             print(f"{forest} / {planner} ...", flush=True)
-        rows.append(run(forest, planner, args.seed, args.figures, not args.quiet, args.n_agents))
+        try:  # e.g. more agents than the start region holds
+            row = run(forest, planner, args.seed, args.figures, not args.quiet, args.n_agents)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        rows.append(row)
     wall = time.perf_counter() - t0
     print(format_table(rows))
     print(f"wall time {wall:.1f} s for {len(rows)} run(s); figures in {args.figures}/")

@@ -78,3 +78,11 @@ def test_swarm_goal_distance_closed_form():
     # a point swarm: W2^2 = |m - mu|^2 + tr(Sigma)
     P = np.full((5, 2), [20.0, 10.0])
     assert evaluate.swarm_goal_distance(P, goal) == pytest.approx(np.sqrt(3.0), rel=1e-6)
+
+
+def test_an_episode_that_cannot_start_is_a_message(capsys):
+    """More agents than the start region holds: the env's ValueError at reset, no traceback."""
+    args = ["--forest", "forest-i", "--reference", "none", "--n-agents", "3000"]
+    assert evaluate.main([*args, "--max-steps", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: could not place 3000 agents")

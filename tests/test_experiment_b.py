@@ -52,3 +52,9 @@ def test_snapshot_figure_from_positions(tmp_path):
 def test_bad_agent_count_is_a_message(capsys):
     assert experiment_b.main(["--quick", "--n-agents", "1", "--quiet"]) == 2
     assert "--n-agents" in capsys.readouterr().err
+
+
+def test_a_run_that_cannot_start_is_a_message(capsys, tmp_path):
+    args = ["--quick", "--n-agents", "3000", "--figures", str(tmp_path), "--quiet"]
+    assert experiment_b.main(args) == 2
+    assert capsys.readouterr().err.startswith("error: could not place 3000 agents")
