@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -57,12 +58,13 @@ def _check_int(value: Any, name: str, low: int) -> int:
     return int(value)
 
 
-def _check_float(value: Any, name: str, *, positive: bool = True, upper: float | None = None):
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number; got {value!r}") from exc
-    if isinstance(value, bool) or not math.isfinite(v) or (positive and v <= 0) or v < 0:
+def _check_float(
+    value: Any, name: str, *, positive: bool = True, upper: float | None = None
+) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number; got {value!r}")
+    v = float(value)
+    if not math.isfinite(v) or (positive and v <= 0) or v < 0:
         raise ValueError(f"{name} must be a {'positive ' if positive else ''}number; got {value!r}")
     if upper is not None and v > upper:
         raise ValueError(f"{name} must be at most {upper}; got {value!r}")
@@ -90,7 +92,23 @@ class EnvConfig:
     verbose: bool = False
 
     def __post_init__(self) -> None:
-        _check_int(self.n_agents, "n_agents", 1)
+        # Numbers are checked, then stored as plain int / float (np.int64(3) -> 3, 1 -> 1.0),
+        # so that the plan cache's key does not depend on how a number was spelled.
+        for name, low in (
+            ("n_agents", 1),
+            ("max_steps", 1),
+            ("substeps", 1),
+            ("n_tree_obs", 0),
+            ("n_neighbour_obs", 0),
+        ):
+            object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
+        for name in ("agent_radius", "max_speed", "control_period"):
+            object.__setattr__(self, name, _check_float(getattr(self, name), name))
+        object.__setattr__(
+            self,
+            "success_fraction",
+            _check_float(self.success_fraction, "success_fraction", upper=1.0),
+        )
         if isinstance(self.forest, str):
             if self.forest not in FORESTS:
                 raise ValueError(
@@ -105,27 +123,21 @@ class EnvConfig:
                 f"reference must be None or one of {sorted(reference_module.PLANNERS)}; "
                 f"got {self.reference!r}"
             )
-        _check_int(self.max_steps, "max_steps", 1)
         if self.render_mode not in ForestEnv.metadata["render_modes"] + [None]:
             raise ValueError(
                 f"render_mode must be None or one of {ForestEnv.metadata['render_modes']}; "
                 f"got {self.render_mode!r}"
             )
-        _check_float(self.agent_radius, "agent_radius")
         if not isinstance(self.agent_collisions, bool | np.bool_):
             raise ValueError(
                 f"agent_collisions must be True or False; got {self.agent_collisions!r}"
             )
-        _check_float(self.max_speed, "max_speed")
-        _check_float(self.control_period, "control_period")
-        _check_int(self.substeps, "substeps", 1)
-        _check_int(self.n_tree_obs, "n_tree_obs", 0)
-        _check_int(self.n_neighbour_obs, "n_neighbour_obs", 0)
-        _check_float(self.success_fraction, "success_fraction", upper=1.0)
+        object.__setattr__(self, "agent_collisions", bool(self.agent_collisions))
         if self.planner_kwargs is not None and not isinstance(self.planner_kwargs, dict):
             raise ValueError(f"planner_kwargs must be a dict or None; got {self.planner_kwargs!r}")
         if not isinstance(self.verbose, bool | np.bool_):
             raise ValueError(f"verbose must be True or False; got {self.verbose!r}")
+        object.__setattr__(self, "verbose", bool(self.verbose))
         if self.planner_kwargs and self.reference is None:
             raise ValueError("planner_kwargs given but reference is None")
         step = self.max_speed * self.control_period / self.substeps

@@ -200,6 +200,9 @@ def test_actions_must_be_a_dict():
         ({"max_steps": 0}, "max_steps"),
         ({"agent_radius": -1}, "agent_radius"),
         ({"agent_radius": 0.2}, "larger than the radius"),
+        ({"agent_radius": "0.05"}, "agent_radius must be a number"),
+        ({"max_speed": "1"}, "max_speed must be a number"),
+        ({"success_fraction": "0.9"}, "success_fraction must be a number"),
         ({"max_speed": float("nan")}, "max_speed"),
         ({"substeps": 1}, "raise substeps"),
         ({"success_fraction": 1.5}, "success_fraction"),
@@ -210,6 +213,13 @@ def test_actions_must_be_a_dict():
 def test_bad_constructor_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         forest_v0.parallel_env(**kwargs)
+
+
+def test_config_numbers_are_stored_as_plain_numbers():
+    cfg = small_env(n_agents=np.int64(3), max_speed=1, agent_collisions=np.bool_(False)).config
+    assert type(cfg.n_agents) is int and cfg.n_agents == 3
+    assert type(cfg.max_speed) is float and cfg.max_speed == 1.0
+    assert cfg.agent_collisions is False
 
 
 def test_truncation_at_max_steps():
