@@ -140,6 +140,8 @@ class EnvConfig:
         object.__setattr__(self, "verbose", bool(self.verbose))
         if self.planner_kwargs and self.reference is None:
             raise ValueError("planner_kwargs given but reference is None")
+        if self.planner_kwargs:
+            reference_module._check_planner_kwargs(self.reference, self.planner_kwargs)
         step = self.max_speed * self.control_period / self.substeps
         if step > self.agent_radius:
             raise ValueError(

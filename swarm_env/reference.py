@@ -183,6 +183,23 @@ def _planner(name: str):
     return func
 
 
+def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:
+    """Unknown planner arguments are a ValueError naming them (not the planner's TypeError)."""
+    parameters = inspect.signature(_planner(name)).parameters
+    known = {
+        p
+        for p, spec in parameters.items()
+        if spec.kind is inspect.Parameter.KEYWORD_ONLY
+        or (spec.kind is inspect.Parameter.POSITIONAL_OR_KEYWORD and p not in ("start", "goal"))
+    }
+    unknown = sorted(set(planner_kwargs) - known, key=str)
+    if unknown:
+        raise ValueError(
+            f"planner_kwargs {unknown} are not arguments of planners.{PLANNERS[name]} "
+            f"(reference={name!r}); expected some of {sorted(known)}"
+        )
+
+
 def plan(
     forest: Any,
     name: str,
@@ -205,7 +222,7 @@ def plan(
     dt : float
         The control period, s: the re-timed trajectory has one density per control period.
     planner_kwargs : dict
-        Passed to the planner.
+        Passed to the planner; a name it does not take is a ValueError.
     sigmas : float
         Mahalanobis radius of the planned components' regions (used for rewards).
     verbose : bool
@@ -221,6 +238,7 @@ def plan(
     """
     if name not in PLANNERS:
         raise ValueError(f"reference must be one of {sorted(PLANNERS)}; got {name!r}")
+    _check_planner_kwargs(name, planner_kwargs)
     key = json.dumps(
         {
             "forest": forest.to_dict(),

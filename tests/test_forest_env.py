@@ -208,6 +208,15 @@ def test_actions_must_be_a_dict():
         ({"success_fraction": 1.5}, "success_fraction"),
         ({"agent_collisions": "yes"}, "agent_collisions"),
         ({"planner_kwargs": {"a": 1}}, "planner_kwargs given but reference is None"),
+        (
+            {"reference": "snmm-di", "planner_kwargs": {"n_step": 5}},
+            r"planner_kwargs \['n_step'\] are not arguments of .*plan_displacement",
+        ),
+        (
+            {"reference": "snmm-di", "planner_kwargs": {"verbose": True}},
+            r"planner_kwargs \['verbose'\]",
+        ),
+        ({"reference": "gmm-apf", "planner_kwargs": {"start": None}}, r"\['start'\]"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):
