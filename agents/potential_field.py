@@ -73,7 +73,9 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from planners.gaussian import check_covariances, log_gaussian, precision_cholesky
 from planners.occupancy import Circle, Obstacle, Quadrature, as_points
+from planners.potentials import grid_log_densities
 
 __all__ = [
     "PlannedMixture",
@@ -457,7 +459,9 @@ def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any)
     """γ_ni ∝ w_i φ(x_n | μ_i, Σ_i): which planned Gaussian component each agent follows, (N, K)."""
     X = as_points(positions, "positions")
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
-    logp = _log_gaussian_2d(X, means, covariances) + np.log(np.maximum(w, 1e-300))[None, :]
+    mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
+    cov = check_covariances(covariances, mu.shape[0])
+    logp = log_gaussian(X, mu, cov) + np.log(np.maximum(w, 1e-300))[None, :]
     logp -= logp.max(axis=1, keepdims=True)
     gamma = np.exp(logp)
     return gamma / gamma.sum(axis=1, keepdims=True)
@@ -568,27 +572,6 @@ def saturate(velocity: Any, max_speed: float) -> np.ndarray:
 # -- the controller ------------------------------------------------------------------------
 
 
-def _log_gaussian_2d(X: np.ndarray, means: Any, covariances: Any) -> np.ndarray:
-    """The log density log φ(x_n | μ_k, Σ_k) of 2-D Gaussians in closed form, shape (n, K).
-
-    A loop over the K components (not over points); faster than a batched einsum for the
-    many grid points the controller evaluates each step.
-    """
-    mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
-    cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    out = np.empty((X.shape[0], mu.shape[0]))
-    for k in range(mu.shape[0]):
-        (a, b), (_, c) = cov[k]
-        det = a * c - b * b
-        if not det > 0:
-            raise ValueError(f"covariances[{k}] is not positive definite: {cov[k].tolist()}")
-        dx = X[:, 0] - mu[k, 0]
-        dy = X[:, 1] - mu[k, 1]
-        quad = (c * dx * dx - 2.0 * b * dx * dy + a * dy * dy) / det
-        out[:, k] = -0.5 * quad - math.log(2.0 * math.pi) - 0.5 * math.log(det)
-    return out
-
-
 def _skewing_on(reference: Any, grid: Quadrature) -> np.ndarray:
     """Q of the reference's own occupancy map at the grid points, shape (M,).
 
@@ -624,7 +607,8 @@ def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
         # p = Q Σ_i w_i φ_i / c_i (the BRF-SNMM), with Q cached on the grid: no signed
         # distances per step.
         w = np.asarray(reference.weights_, dtype=np.float64)
-        log_terms = _log_gaussian_2d(grid.points, reference.means_, reference.covariances_)
+        means = np.asarray(reference.means_, dtype=np.float64)
+        log_terms = log_gaussian(grid.points, means, np.asarray(reference.covariances_))
         log_terms += np.log(w)[None, :] - np.asarray(reference.log_normalizers_)[None, :]
         top = log_terms.max(axis=1, keepdims=True)
         p = np.exp(top[:, 0]) * np.exp(log_terms - top).sum(axis=1) * _skewing_on(reference, grid)
@@ -676,6 +660,7 @@ class PlannedMixture:
             )
         if not (np.isfinite(w).all() and np.isfinite(mu).all() and np.isfinite(cov).all()):
             raise ValueError("PlannedMixture parameters hold NaN or infinite values")
+        cov = check_covariances(cov, k, "PlannedMixture.covariances")
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "means", mu)
         object.__setattr__(self, "covariances", cov)
@@ -723,19 +708,30 @@ class PlannedMixture:
         """P on the grid's cell centres, normalised on that grid, shape grid.shape.
 
         c_i = Σ_grid φ_i Q ΔA (the paper's quadrature), Q the grid's skewing function when
-        ``skewed`` and 1 otherwise.
+        ``skewed`` and 1 otherwise; evaluated by the planners' own
+        ``planners.potentials.grid_log_densities``.
+
+        Raises
+        ------
+        ValueError
+            If a component has no mass on the free part of the grid.
         """
-        free = grid.free if self.skewed else np.ones(grid.points.shape[0])
-        log_phi = _log_gaussian_2d(grid.points, self.means, self.covariances)
-        phi = np.exp(log_phi) * free[:, None]
-        c = phi.sum(axis=0) * grid.cell_area
-        if not np.all(c > 0):
-            bad = int(np.flatnonzero(~(c > 0))[0])
-            raise ValueError(
-                f"planned component {bad} (mean {self.means[bad].tolist()}) has no mass on "
-                "the free part of the grid"
-            )
-        return (phi @ (self.weights / c)).reshape(grid.shape)
+        if self.skewed:
+            keep = grid.free > 0
+            points, log_q = grid.points[keep], np.log(grid.free[keep])
+        else:
+            keep, points, log_q = slice(None), grid.points, None
+        _, f, _ = grid_log_densities(
+            points,
+            log_q,
+            grid.cell_area,
+            self.means,
+            precision_cholesky(self.covariances),
+            name="planned component",
+        )
+        out = np.zeros(grid.points.shape[0])
+        out[keep] = self.weights @ f
+        return out.reshape(grid.shape)
 
 
 class PotentialFieldController:

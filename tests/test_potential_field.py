@@ -187,6 +187,32 @@ def test_planned_density_on_grid_matches_score_samples():
     assert np.all(fast[~forest.occupancy.is_free(grid.points).reshape(grid.shape)] == 0)
 
 
+@pytest.mark.parametrize("skewed", [True, False])
+def test_planned_mixture_density_on_grid_matches_scipy(grid, skewed):
+    """p = Q Σ_i w_i φ_i / c_i on the grid, with φ_i from scipy and c_i = Σ φ_i Q ΔA."""
+    from scipy.stats import multivariate_normal
+
+    from agents.potential_field import PlannedMixture
+
+    w = np.array([0.3, 0.7])
+    mu = np.array([[4.0, 5.0], [6.5, 3.0]])
+    cov = np.array([[[1.0, 0.3], [0.3, 0.7]], [[0.8, -0.2], [-0.2, 1.5]]])
+    q = grid.free if skewed else np.ones(grid.points.shape[0])
+    phi = np.stack([multivariate_normal(mu[i], cov[i]).pdf(grid.points) * q for i in (0, 1)], 1)
+    expected = (phi / (phi.sum(axis=0) * grid.cell_area)) @ w
+    got = PlannedMixture(w, mu, cov, skewed=skewed).density_on_grid(grid)
+    np.testing.assert_allclose(got.ravel(), expected, rtol=1e-10, atol=1e-14)
+    with pytest.raises(ValueError, match="no free mass"):
+        PlannedMixture([1.0], [[500.0, 500.0]], [np.eye(2)]).density_on_grid(grid)
+
+
+def test_planned_mixture_rejects_a_covariance_that_is_not_positive_definite():
+    from agents.potential_field import PlannedMixture
+
+    with pytest.raises(ValueError, match=r"covariances\[1\] is not positive definite"):
+        PlannedMixture([0.5, 0.5], [[1.0, 1.0], [2.0, 2.0]], [np.eye(2), [[1.0, 2.0], [2.0, 1.0]]])
+
+
 def test_safety_filter_cuts_only_the_inward_speed():
     from agents.potential_field import safety_filter
 
