@@ -508,16 +508,18 @@ class ForestEnv(ParallelEnv):
         values = [actions[a] for a in self.possible_agents]
         try:
             A = np.array(values)
-            A = A.astype(np.float64) if A.dtype.kind in "fiu" else None
+            A = A.astype(np.float64) if A.dtype.kind in "biuf" else None
         except (TypeError, ValueError):
             A = None
         if A is None or A.shape != (self.n_agents, 2):
             for a, v in zip(self.possible_agents, values, strict=True):
                 try:
-                    shape = np.shape(np.asarray(v, dtype=np.float64))
+                    arr = np.asarray(v)
                 except (TypeError, ValueError):
-                    shape = None
-                if shape != (2,):
+                    arr = None
+                # Not cast to float first: that turns None into NaN and drops an imaginary
+                # part. Booleans are numbers here, as in gymnasium's Box.contains.
+                if arr is None or arr.shape != (2,) or arr.dtype.kind not in "biuf":
                     raise ValueError(
                         f"actions[{a!r}] must be 2 numbers (a velocity command of shape (2,)); "
                         f"got {v!r}"

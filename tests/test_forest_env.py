@@ -165,6 +165,9 @@ def _state(env):
         (lambda a: a.update(agent_4=np.zeros(3)), r"actions\['agent_4'\] must be 2 numbers"),
         (lambda a: a.update(agent_0="fast"), r"actions\['agent_0'\] must be 2 numbers"),
         (lambda a: a.update(agent_5=np.zeros((1, 2))), r"actions\['agent_5'\]"),
+        (lambda a: a.update(agent_7=[0.5, None]), r"actions\['agent_7'\]"),
+        (lambda a: a.update(agent_3=("1", "2")), r"actions\['agent_3'\]"),
+        (lambda a: a.update(agent_2=np.array([1j, 0.0])), r"actions\['agent_2'\]"),
     ],
 )
 def test_bad_actions_raise_and_leave_state_unchanged(edit, match):
