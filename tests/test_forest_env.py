@@ -352,6 +352,23 @@ def test_reference_plans_are_cached(di_env):
     assert other.trajectory is di_env.trajectory
 
 
+def test_plan_cache_tells_parameters_apart(di_env):
+    # A slower swarm needs its own re-timing: twice the control periods for the same path.
+    slow = forest_v0.parallel_env(n_agents=5, forest="forest-i", reference="snmm-di", max_speed=0.5)
+    slow.reset(seed=0)
+    assert slow.trajectory is not di_env.trajectory
+    assert slow.trajectory.means.shape[0] > 1.8 * di_env.trajectory.means.shape[0]
+    coarse = forest_v0.parallel_env(
+        n_agents=5,
+        forest="forest-i",
+        reference="snmm-di",
+        planner_kwargs={"step_length": 0.05},
+    )
+    coarse.reset(seed=0)
+    assert coarse.planned_trajectory is not di_env.planned_trajectory
+    assert coarse.planned_trajectory.n_steps < di_env.planned_trajectory.n_steps
+
+
 def test_pull_matches_finite_differences_of_the_reference_density(di_env):
     env = di_env
     obs, _ = env.reset(seed=1)
