@@ -86,3 +86,46 @@ def test_an_episode_that_cannot_start_is_a_message(capsys):
     assert evaluate.main([*args, "--max-steps", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: could not place 3000 agents")
+
+
+def test_row_numbers_match_an_independent_replay():
+    """Each measure of a row recomputed from the positions of a replay of the same episode."""
+    from scipy.linalg import sqrtm
+    from scipy.spatial.distance import cdist
+
+    from agents import PotentialFieldPolicy
+    from swarm_env.forest_env import CONTACT_TOLERANCE, GOAL_REGION_SIGMAS
+
+    env = evaluate.make_env("forest-i", "snmm-di", n_agents=60, max_steps=400)
+    row, _ = evaluate.run_episode(env, "baseline", 3, verbose=False)
+
+    obs, _ = env.reset(seed=3)
+    policy = PotentialFieldPolicy(env)
+    P = [np.array(env.positions)]
+    while env.agents:
+        obs, *_ = env.step(policy(obs))
+        P.append(np.array(env.positions))
+    P = np.array(P)  # (T + 1, n, 2)
+    forest, r = env.forest, env.config.agent_radius
+    lengths = np.linalg.norm(np.diff(P, axis=0), axis=2).sum(axis=0)
+    centre_gaps = np.array(
+        [np.linalg.norm(p[:, None] - forest.tree_centers[None], axis=2) for p in P[1:]]
+    )
+    tree_gap = (centre_gaps - forest.tree_radii).min(axis=2) - r  # (T, n)
+    pair = np.array([cdist(p, p) + np.diag(np.full(len(p), np.inf)) for p in P[1:]])
+    agent_gap = pair.min(axis=2) - 2 * r
+    g = forest.goal
+    d = P[-1] - g.means_[0]
+    maha = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(g.covariances_[0]), d))
+    m, C, S = P[-1].mean(axis=0), np.cov(P[-1].T), g.covariances_[0]
+    root = sqrtm(S)
+    w2 = np.sum((m - g.means_[0]) ** 2) + np.trace(C + S - 2 * np.real(sqrtm(root @ C @ root)))
+
+    assert row["episode_steps"] == len(P) - 1 < 400
+    assert row["success"] is bool(np.mean(maha <= GOAL_REGION_SIGMAS) >= 0.95) is True
+    assert row["length_mean"] == pytest.approx(lengths.mean(), rel=1e-9)
+    assert row["length_std"] == pytest.approx(lengths.std(), rel=1e-9)
+    assert row["tree_contacts"] == int(np.sum(tree_gap <= CONTACT_TOLERANCE)) > 0
+    assert row["agent_contacts"] == int(np.sum(agent_gap <= CONTACT_TOLERANCE)) > 0
+    assert row["max_tree_penetration"] == pytest.approx(max(0.0, -tree_gap.min()), abs=1e-12)
+    assert row["final_distance"] == pytest.approx(np.sqrt(w2), rel=1e-6)
