@@ -204,7 +204,7 @@ def passage_exists(
     return all(s and s == d for s in src for d in dst)
 
 
-def _mixture_parameters(model: SkewNormalMixture, name: str) -> dict[str, list]:
+def _mixture_parameters(model: SkewNormalMixture) -> dict[str, list]:
     return {
         "weights": np.asarray(model.weights_, dtype=np.float64).tolist(),
         "means": np.asarray(model.means_, dtype=np.float64).tolist(),
@@ -258,7 +258,9 @@ class Forest:
             raise ValueError(f"Forest.name must be a string; got {self.name!r}")
         radius = float(self.agent_radius) if _is_number(self.agent_radius) else float("nan")
         if not (math.isfinite(radius) and radius > 0):
-            raise ValueError(f"Forest.agent_radius must be a positive number; got {radius!r}")
+            raise ValueError(
+                f"Forest.agent_radius must be a positive number; got {self.agent_radius!r}"
+            )
         object.__setattr__(self, "agent_radius", radius)
         (x0, y0), (x1, y1) = self.bounds
         for i, tree in enumerate(self.trees):
@@ -400,8 +402,8 @@ class Forest:
             "bounds": [list(self.bounds[0]), list(self.bounds[1])],
             "agent_radius": self.agent_radius,
             "trees": [t.to_dict() for t in self.trees],
-            "start": _mixture_parameters(self.start, "start"),
-            "goal": _mixture_parameters(self.goal, "goal"),
+            "start": _mixture_parameters(self.start),
+            "goal": _mixture_parameters(self.goal),
         }
 
     @classmethod
@@ -579,7 +581,7 @@ def random_forest(
     n_trees : int, >= 0
     radius : float, > 0
         Tree radius, metres.
-    seed : int
+    seed : int, >= 0
         Seed of ``numpy.random.default_rng``.
     x_range : (float, float)
         Range of the tree centres' x, metres.
@@ -609,8 +611,8 @@ def random_forest(
         raise ValueError(f"n_trees must be an integer >= 0; got {n_trees!r}")
     if not _is_number(radius) or not (math.isfinite(float(radius)) and float(radius) > 0):
         raise ValueError(f"radius must be a positive number; got {radius!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise ValueError(f"seed must be an integer; got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
     if not _is_number(min_gap) or not (math.isfinite(float(min_gap)) and float(min_gap) >= 0):
         raise ValueError(f"min_gap must be a number >= 0; got {min_gap!r}")
     try:
@@ -650,7 +652,7 @@ def forest_ii() -> Forest:
     """Forest-II: 50 trees of radius 0.4 m at random (seed :data:`FOREST_II_SEED`).
 
     Centres in x in [9, 21] with gaps of at least :data:`FOREST_II_MIN_GAP` m between tree
-    surfaces, ten times an agent's diameter.
+    surfaces, five times an agent's diameter.
     """
     return random_forest(
         FOREST_II_TREES,

@@ -90,6 +90,7 @@ def test_random_forest_too_dense_is_rejected():
         ({"radius": 0.0}, "radius"),
         ({"radius": float("nan")}, "radius"),
         ({"seed": "a"}, "seed"),
+        ({"seed": -1}, r"seed must be an integer >= 0; got -1"),
         ({"min_gap": -1}, "min_gap"),
         ({"x_range": (5, 4)}, "x_range"),
     ],
@@ -187,6 +188,11 @@ def test_bad_forest_dict_rejected(edit, match):
     edit(data)
     with pytest.raises(ValueError, match=match):
         Forest.from_dict(data)
+
+
+def test_bad_agent_radius_is_named_with_its_value():
+    with pytest.raises(ValueError, match=r"Forest.agent_radius must be a positive number; got 'x'"):
+        Forest.from_parameters(trees=[], agent_radius="x")
 
 
 def test_forest_checks_mixture_map():
