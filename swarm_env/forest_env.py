@@ -453,8 +453,7 @@ class ForestEnv(ParallelEnv):
         self._path_length = np.zeros(n)
         self._tree_contacts = np.zeros(n, dtype=np.int64)
         self._agent_contacts = np.zeros(n, dtype=np.int64)
-        obs, touching_tree, touching_agent = self._observe()
-        self._touching = (touching_tree, touching_agent)
+        obs, _, _ = self._observe()
         infos = self._infos(self._goal_regions.inside(self.world.positions))
         if self.render_mode == "human":
             self.render()
@@ -571,7 +570,6 @@ class ForestEnv(ParallelEnv):
         obs, touching_tree, touching_agent = self._observe()
         self._tree_contacts += touching_tree
         self._agent_contacts += touching_agent
-        self._touching = (touching_tree, touching_agent)
 
         progress = (target_before - self._target_distance(after, self.t)) / (
             cfg.max_speed * cfg.control_period

@@ -39,6 +39,20 @@ def _interactive_backend() -> bool:
     )
 
 
+def _draw_goal_regions(ax: Any, forest: Forest, **style: Any) -> None:
+    """Dashed 2- and 3-sigma ellipses of each goal component (3 sigma: the success region)."""
+    for mean, cov in zip(forest.goal.means_, forest.goal.covariances_, strict=True):
+        vals, vecs = np.linalg.eigh(cov)
+        angle = np.degrees(np.arctan2(vecs[1, 0], vecs[0, 0]))
+        for sigmas in (2.0, 3.0):
+            w, h = 2 * sigmas * np.sqrt(vals)
+            ax.add_patch(
+                EllipsePatch(
+                    mean, w, h, angle=angle, fill=False, ls="--", color=GOAL_COLOUR, **style
+                )
+            )
+
+
 class ForestRenderer:
     """Draws a forest, its agents, the planned density and the goal region.
 
@@ -93,24 +107,7 @@ class ForestRenderer:
         )
         for tree in forest.trees:
             ax.add_patch(CirclePatch(tree.center, tree.radius, color=TREE_COLOUR, zorder=2))
-        for mean, cov in zip(forest.goal.means_, forest.goal.covariances_, strict=True):
-            vals, vecs = np.linalg.eigh(cov)
-            angle = np.degrees(np.arctan2(vecs[1, 0], vecs[0, 0]))
-            for sigmas in (2.0, 3.0):
-                w, h = 2 * sigmas * np.sqrt(vals)
-                ax.add_patch(
-                    EllipsePatch(
-                        mean,
-                        w,
-                        h,
-                        angle=angle,
-                        fill=False,
-                        ls="--",
-                        lw=1.0,
-                        color=GOAL_COLOUR,
-                        zorder=3,
-                    )
-                )
+        _draw_goal_regions(ax, forest, lw=1.0, zorder=3)
         # Agents drawn as markers of their true diameter in points.
         points_per_metre = (
             self.figure.get_figwidth() * 0.96 * 72.0 / (x1 - x0)
@@ -284,16 +281,7 @@ def forest_figure(
             ax.add_patch(CirclePatch(tree.center, tree.radius, color=TREE_COLOUR))
         X, _ = forest.start.sample(n_samples, random_state=seed)
         ax.scatter(X[:, 0], X[:, 1], s=1.5, c=AGENT_COLOUR, edgecolors="none")
-        for mean, cov in zip(forest.goal.means_, forest.goal.covariances_, strict=True):
-            vals, vecs = np.linalg.eigh(cov)
-            angle = np.degrees(np.arctan2(vecs[1, 0], vecs[0, 0]))
-            for sigmas in (2.0, 3.0):
-                w, h = 2 * sigmas * np.sqrt(vals)
-                ax.add_patch(
-                    EllipsePatch(
-                        mean, w, h, angle=angle, fill=False, ls="--", lw=0.8, color=GOAL_COLOUR
-                    )
-                )
+        _draw_goal_regions(ax, forest, lw=0.8)
     figure.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
