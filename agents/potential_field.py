@@ -701,8 +701,16 @@ class PlannedMixture:
 
     @classmethod
     def from_mixture(cls, mixture: Any) -> PlannedMixture:
-        """The parameters of a fitted ``SkewNormalMixture`` (skewed by its map)."""
-        return cls(mixture.weights_, mixture.means_, mixture.covariances_, skewed=True)
+        """The parameters of a fitted ``SkewNormalMixture``.
+
+        ``skewed`` is whether the mixture's own map blocks anything (on its quadrature grid):
+        False for a mixture on an obstacle-free map, such as GMM-APF's
+        ``trajectory.at(k)`` or ``env.reference``. A skewed density is then skewed by the
+        controller's map, which must be the same.
+        """
+        free = mixture.occupancy.quadrature(mixture.resolution).free
+        skewed = bool(np.any(free < 1.0))
+        return cls(mixture.weights_, mixture.means_, mixture.covariances_, skewed=skewed)
 
     def density_on_grid(self, grid: Quadrature) -> np.ndarray:
         """P on the grid's cell centres, normalised on that grid, shape grid.shape.

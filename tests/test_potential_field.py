@@ -206,6 +206,23 @@ def test_planned_mixture_density_on_grid_matches_scipy(grid, skewed):
         PlannedMixture([1.0], [[500.0, 500.0]], [np.eye(2)]).density_on_grid(grid)
 
 
+def test_planned_mixture_from_a_gmm_apf_mixture_is_not_skewed(grid):
+    """GMM-APF's densities live on the obstacle-free map: from_mixture must not put Q on them."""
+    from agents.potential_field import PlannedMixture
+    from planners import DensityTrajectory
+
+    occ = OccupancyMap([Circle((5.0, 5.0), 1.0)], bounds=BOUNDS)
+    means, covs = np.array([[[5.0, 4.5]]]), np.array([[[[1.0, 0.2], [0.2, 1.2]]]])
+    kwargs = {"weights": np.ones((1, 1)), "means": means, "covariances": covs, "occupancy": occ}
+    kwargs |= {"resolution": 0.1, "goal_weights": np.ones(1), "goal_means": means[0]}
+    gmm = DensityTrajectory(planner="gmm-apf", skewed=False, goal_covariances=covs[0], **kwargs)
+    snmm = DensityTrajectory(planner="snmm-apf", skewed=True, goal_covariances=covs[0], **kwargs)
+    for traj in (gmm, snmm):
+        expected = np.exp(traj.at(0).score_samples(grid.points)).reshape(grid.shape)
+        got = PlannedMixture.from_mixture(traj.at(0)).density_on_grid(grid)
+        np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-12)
+
+
 def test_planned_mixture_rejects_a_covariance_that_is_not_positive_definite():
     from agents.potential_field import PlannedMixture
 
