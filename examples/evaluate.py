@@ -20,7 +20,8 @@ agents, Success (the env's test: 95% of the agents within 3 standard deviations 
 before ``max_steps``), the episode's steps, tree and agent-agent contacts (agent-steps spent
 touching), the deepest penetration into a tree, and the final distance between the swarm
 and the goal: the 2-Wasserstein distance between the Gaussian fitted to the agents'
-positions and the goal (GMM-OT MW2 for a goal mixture), in metres.
+positions and the goal's Gaussian (its BRF-SN's μ, Σ, before the skewing; GMM-OT MW2 for
+a goal of several components), in metres.
 
 With ``--json PATH`` it writes a list of rows with the keys ``forest, reference, policy,
 seed, steps, planning_seconds, episode_steps, length_mean, length_std, success,
@@ -139,7 +140,8 @@ def swarm_goal_distance(positions: np.ndarray, goal: Any) -> float:
     """W2 between the Gaussian fitted to the positions and the goal mixture (MW2), metres.
 
     ``sqrt(Σ_j w_j W2^2(N(m, C), N(μ_j, Σ_j)))`` with (m, C) the positions' mean and
-    covariance; POT's ``ot.gmm.dist_bures_squared`` gives the Bures-Wasserstein terms.
+    covariance (ddof=1) and (w_j, μ_j, Σ_j) the goal's parameters (its Gaussians, before the
+    skewing by Q); POT's ``ot.gmm.dist_bures_squared`` gives the Bures-Wasserstein terms.
     """
     from ot.gmm import dist_bures_squared
 

@@ -12,7 +12,7 @@ goal) or ``max_steps`` runs out. Path Length is mean ± std over agents of the d
 travelled. The table is printed beside the paper's, and for every run a snapshot figure
 (agents and planned density at four times, as the paper's Figs. 4-8) is written to
 ``DIR/<forest>_<planner>.png`` (default ``results/experiment_b``). ``--quick`` runs only
-Forest-I with SNMM-DI (what ``make demo`` runs).
+Forest-I with SNMM-DI (what ``examples/demo.py --quick`` runs; ``make demo`` runs all six).
 
 Our Time is wall-clock seconds of our Python planners on this machine, the paper's minutes
 of MATLAB: compare ratios between planners, not absolute values.
