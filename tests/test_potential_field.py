@@ -36,6 +36,18 @@ def _direct_kde(grid, X, h):
     return np.exp(-0.5 * d2 / h**2).sum(axis=1) / (2 * np.pi * h * h * X.shape[0])
 
 
+def _finite_differences(u, X, eps):
+    """Central differences of the scalar u(X) in every coordinate of X, shape X.shape."""
+    fd = np.zeros_like(X)
+    for n in range(X.shape[0]):
+        for k in range(2):
+            Xp, Xm = X.copy(), X.copy()
+            Xp[n, k] += eps
+            Xm[n, k] -= eps
+            fd[n, k] = (u(Xp) - u(Xm)) / (2 * eps)
+    return fd
+
+
 def _direct_u_att(grid, X, planned, h):
     """U_Att = ∫ (p̂ - p)^2 as a plain grid sum of exact kernels (no binning, no filters)."""
     return np.sum((_direct_kde(grid, X, h) - planned.ravel()) ** 2) * grid.cell_area
@@ -55,16 +67,7 @@ def test_attraction_gradient_matches_finite_differences(grid):
     planned = _planned(grid)
     grad, potential = attraction_gradient(X, planned, grid, H)
     assert potential == pytest.approx(_direct_u_att(grid, X, planned, H), rel=0.01)
-    eps = 1e-4
-    fd = np.zeros_like(X)
-    for n in range(X.shape[0]):
-        for k in range(2):
-            Xp, Xm = X.copy(), X.copy()
-            Xp[n, k] += eps
-            Xm[n, k] -= eps
-            fd[n, k] = (
-                _direct_u_att(grid, Xp, planned, H) - _direct_u_att(grid, Xm, planned, H)
-            ) / (2 * eps)
+    fd = _finite_differences(lambda Y: _direct_u_att(grid, Y, planned, H), X, 1e-4)
     assert np.linalg.norm(grad - fd) < 0.02 * np.linalg.norm(fd)
     # and the descent direction agrees agent by agent
     cos = np.sum(grad * fd, axis=1) / (np.linalg.norm(grad, axis=1) * np.linalg.norm(fd, axis=1))
@@ -106,14 +109,7 @@ def test_avoidance_gradient_matches_finite_differences():
     X = _crowd(13)
     args = (OBSTACLES, BOUNDS, 0.05, 0.3, 0.02)
     grad = avoidance_gradient(X, *args)
-    eps = 1e-6
-    fd = np.zeros_like(X)
-    for n in range(X.shape[0]):
-        for k in range(2):
-            Xp, Xm = X.copy(), X.copy()
-            Xp[n, k] += eps
-            Xm[n, k] -= eps
-            fd[n, k] = (avoidance_potential(Xp, *args) - avoidance_potential(Xm, *args)) / (2 * eps)
+    fd = _finite_differences(lambda Y: avoidance_potential(Y, *args), X, 1e-6)
     assert np.count_nonzero(fd) > 100  # many agents are within rho_0 of something
     np.testing.assert_allclose(grad, fd, rtol=1e-4, atol=1e-3)
 
@@ -335,14 +331,7 @@ def test_u_mc_gradient_matches_finite_differences(grid):
         return g_att * _direct_u_att(grid, Y, planned, H) + g_ca * avoidance_potential(Y, *args)
 
     grad = g_att * attraction_gradient(X, planned, grid, H)[0] + g_ca * avoidance_gradient(X, *args)
-    eps = 1e-5
-    fd = np.zeros_like(X)
-    for n in range(X.shape[0]):
-        for k in range(2):
-            Xp, Xm = X.copy(), X.copy()
-            Xp[n, k] += eps
-            Xm[n, k] -= eps
-            fd[n, k] = (u_mc(Xp) - u_mc(Xm)) / (2 * eps)
+    fd = _finite_differences(u_mc, X, 1e-5)
     assert np.linalg.norm(grad - fd) < 0.02 * np.linalg.norm(fd)
 
 
