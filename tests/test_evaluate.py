@@ -129,3 +129,12 @@ def test_row_numbers_match_an_independent_replay():
     assert row["agent_contacts"] == int(np.sum(agent_gap <= CONTACT_TOLERANCE)) > 0
     assert row["max_tree_penetration"] == pytest.approx(max(0.0, -tree_gap.min()), abs=1e-12)
     assert row["final_distance"] == pytest.approx(np.sqrt(w2), rel=1e-6)
+
+
+def test_gif_of_the_first_episode(tmp_path):
+    from PIL import Image
+
+    path = tmp_path / "ep.gif"
+    assert evaluate.main([*TINY, "--max-steps", "10", "--gif", str(path), "--quiet"]) == 0
+    with Image.open(path) as gif:
+        assert gif.n_frames == 3  # the reset, then every 5th of the 10 steps
