@@ -9,6 +9,7 @@ draws off screen. :func:`write_gif` writes frames to a GIF with Pillow;
 
 from __future__ import annotations
 
+import numbers
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -164,6 +165,11 @@ class ForestRenderer:
         self.figure = None
 
 
+def _check_fps(fps: Any) -> None:
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not fps > 0:
+        raise ValueError(f"fps must be a positive number; got {fps!r}")
+
+
 def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
     """Write RGB frames to an animated GIF with Pillow.
 
@@ -181,8 +187,7 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0)
 
     if len(frames) == 0:
         raise ValueError("write_gif needs at least one frame")
-    if not fps > 0:
-        raise ValueError(f"fps must be positive; got {fps!r}")
+    _check_fps(fps)
     images = []
     for i, frame in enumerate(frames):
         arr = np.asarray(frame)
@@ -218,10 +223,10 @@ def record_episode(
         ``actions = policy(observations)``.
     path : str or Path
     seed : int, optional
-    every : int
+    every : int, >= 1
         Keep one frame every ``every`` control periods.
-    max_frames : int
-    fps : float
+    max_frames : int, >= 1
+    fps : float, > 0
 
     Returns
     -------
@@ -229,6 +234,10 @@ def record_episode(
     """
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError("record_episode needs an env made with render_mode='rgb_array'")
+    for name, value in (("every", every), ("max_frames", max_frames)):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
+    _check_fps(fps)  # before the episode is run, not after
     observations, _ = env.reset(seed=seed)
     frames = [env.render()]
     step = 0

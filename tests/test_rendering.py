@@ -40,6 +40,24 @@ def test_record_episode_needs_rgb_array(tmp_path):
         record_episode(env, lambda obs: obs, tmp_path / "x.gif")
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"every": 0}, "every must be an integer >= 1"),
+        ({"every": 1.5}, "every must be an integer >= 1"),
+        ({"max_frames": 0}, "max_frames must be an integer >= 1"),
+        ({"fps": "fast"}, "fps must be a positive number"),
+    ],
+)
+def test_record_episode_bad_arguments(tmp_path, kwargs, match):
+    env = forest_v0.parallel_env(n_agents=2, max_steps=3, render_mode="rgb_array")
+    with pytest.raises(ValueError, match=match):
+        record_episode(
+            env, lambda obs: dict.fromkeys(obs, np.zeros(2)), tmp_path / "x.gif", **kwargs
+        )
+    assert not (tmp_path / "x.gif").exists()
+
+
 def test_reference_density_is_drawn():
     renderer = ForestRenderer(forest_i())
     empty = renderer.draw(np.zeros((0, 2)))
