@@ -29,6 +29,7 @@ __all__ = [
     "CONTACT_TOLERANCE",
     "FORESTS",
     "GOAL_REGION_SIGMAS",
+    "START_CLEARANCE",
     "SUCCESS_BONUS",
     "TREE_CONTACT_PENALTY",
     "EnvConfig",
