@@ -3,8 +3,10 @@
 Usage::
 
     python examples/train_ppo.py [--forest forest-i] [--reference none] [--n-agents 20]
-        [--max-steps 300] [--timesteps 4096] [--seed 0] [--out results/ppo_forest.zip]
-        [--figure results/train_ppo.png] [--quiet]
+        [--max-steps 300] [--timesteps 4096] [--n-steps 128] [--batch-size N]
+        [--n-epochs 4] [--learning-rate 3e-4] [--gamma 0.99] [--reward tracking|env]
+        [--seed 0] [--out results/ppo_forest.zip] [--figure results/train_ppo.png]
+        [--curve-json PATH] [--checkpoint-every K] [--quiet]
 
 SuperSuit's ``pettingzoo_env_to_vec_env_v1`` turns the ParallelEnv into a vector env with
 one slot per agent (all agents share the observation and action spaces, so one network
@@ -12,12 +14,25 @@ acts for all of them), ``concat_vec_envs_v1`` makes it a stable-baselines3 ``Vec
 ``VecMonitor`` records episode returns. The default budget is a smoke-sized 4096
 agent-steps: enough to show the pipeline works, not to learn to cross a forest. The saved
 zip is what ``python examples/evaluate.py --policy PATH`` loads (same ``forest_v0``
-observation settings required). The figure shows the mean episode return per rollout.
+observation settings required). The figure shows the mean episode return per rollout;
+``--curve-json`` also writes it as ``[{"timesteps", "mean_return", "seconds"}, ...]``. Unless
+``--quiet``, one line per rollout reports agent-steps so far, the mean episode return over
+the last 100 agent-episodes, and the wall time.
+
+The training reward is by default not the env's own: see :func:`tracking_reward_env` for
+why (the env's progress term pays agents for trailing the plan). The run behind the README's
+PPO-against-baseline comparison (Forest-I, SNMM-DI; about 20 minutes here)::
+
+    python examples/train_ppo.py --reference snmm-di --n-agents 100 --max-steps 400 \
+        --n-steps 200 --batch-size 2000 --timesteps 6000000 --checkpoint-every 10 \
+        --out results/ppo_forest_i.zip
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -29,20 +44,115 @@ if str(ROOT) not in sys.path:
 
 from evaluate import resolve_forest, resolve_reference  # noqa: E402
 
+#: Training rewards ``--reward`` accepts.
+REWARDS = ("tracking", "env")
 
-def make_vec_env(forest: str, reference: str, n_agents: int, max_steps: int, seed: int) -> Any:
-    """The forest_v0 ParallelEnv as a monitored stable-baselines3 VecEnv of n_agents slots."""
+
+def tracking_reward_env(env: Any) -> Any:
+    """Wrap a ForestEnv so that its progress reward tracks the moving target.
+
+    The env's progress term is ``(D_{t+1}(x_t) - D_{t+1}(x_{t+1})) / (v dt)``: both distances
+    to the target of time t+1. Summed over an episode that is the distance closed plus every
+    step by which the planned region ran away from the agent, so an agent that trails the
+    plan collects up to 1 per step while one that keeps inside the region collects 0: PPO
+    learns to trail (a mean return of about 150 against about 20-40 for the pull-following
+    and baseline controllers, which succeed, on Forest-I with SNMM-DI). This wrapper
+    replaces it with the change of the distance to the moving target,
+
+        progress_t = (D_t(x_t) - D_{t+1}(x_{t+1})) / (v dt), clipped to [-1, 1],
+
+    which sums to ``D_0(x_0) - D_T(x_T)`` (up to the clipping): keeping up scores 0, falling
+    behind costs. ``D_t`` is the env's: :class:`swarm_env.reference.Regions` of the plan at
+    time index ``min(t, T - 1)`` (the goal without a reference). The contact penalties and
+    the success bonus are the env's (contacts from the infos' running counts).
+    """
+    from pettingzoo.utils import BaseParallelWrapper
+
+    from swarm_env.forest_env import (
+        AGENT_CONTACT_PENALTY,
+        GOAL_REGION_SIGMAS,
+        SUCCESS_BONUS,
+        TREE_CONTACT_PENALTY,
+    )
+    from swarm_env.reference import Regions
+
+    class TrackingReward(BaseParallelWrapper):
+        def _distance(self, t: int) -> Any:
+            base = self.env.unwrapped
+            trajectory = base.trajectory
+            if trajectory is None:
+                goal = base.forest.goal
+                regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
+            else:
+                k = min(t, trajectory.means.shape[0] - 1)
+                regions = Regions(
+                    trajectory.means[k], trajectory.covariances[k], GOAL_REGION_SIGMAS
+                )
+            return regions.outside_distance(base.positions)
+
+        def reset(self, seed: int | None = None, options: dict | None = None) -> Any:
+            obs, infos = self.env.reset(seed=seed, options=options)
+            self.before = self._distance(self.env.unwrapped.t)
+            self.contacts = {a: (0, 0) for a in infos}
+            self.index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
+            return obs, infos
+
+        def step(self, actions: dict) -> Any:
+            import numpy as np
+
+            agents = list(self.env.agents)
+            obs, _, terminations, truncations, infos = self.env.step(actions)
+            base = self.env.unwrapped
+            after = self._distance(base.t)
+            cfg = base.config
+            progress = np.clip(
+                (self.before - after) / (cfg.max_speed * cfg.control_period), -1.0, 1.0
+            )
+            self.before = after
+            success = any(terminations.values())
+            rewards = {}
+            for agent in agents:
+                tree, other = infos[agent]["tree_contacts"], infos[agent]["agent_contacts"]
+                tree0, other0 = self.contacts[agent]
+                self.contacts[agent] = (tree, other)
+                rewards[agent] = float(
+                    progress[self.index[agent]]
+                    - TREE_CONTACT_PENALTY * (tree - tree0)
+                    - AGENT_CONTACT_PENALTY * (other - other0)
+                    + (SUCCESS_BONUS if success else 0.0)
+                )
+            return obs, rewards, terminations, truncations, infos
+
+    return TrackingReward(env)
+
+
+def make_vec_env(
+    forest: str,
+    reference: str,
+    n_agents: int,
+    max_steps: int,
+    seed: int,
+    reward: str = "tracking",
+) -> Any:
+    """The forest_v0 ParallelEnv as a monitored stable-baselines3 VecEnv of n_agents slots.
+
+    ``reward`` is ``"tracking"`` (:func:`tracking_reward_env`) or ``"env"`` (the env's own).
+    """
     import supersuit as ss
     from stable_baselines3.common.vec_env import VecMonitor
 
     from swarm_env import forest_v0
 
+    if reward not in REWARDS:
+        raise ValueError(f"reward must be one of {list(REWARDS)}; got {reward!r}")
     env = forest_v0.parallel_env(
         n_agents=n_agents,
         forest=resolve_forest(forest),
         reference=resolve_reference(reference),
         max_steps=max_steps,
     )
+    if reward == "tracking":
+        env = tracking_reward_env(env)
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
     # Seed the env's own generator once (SuperSuit copies the env, so through the wrapper);
@@ -60,29 +170,45 @@ def train(
     seed: int = 0,
     n_steps: int = 128,
     verbose: bool = True,
-) -> tuple[Any, list[tuple[int, float]]]:
-    """Train PPO; return the model and (timesteps, mean episode return) after each rollout.
+    *,
+    batch_size: int | None = None,
+    n_epochs: int = 4,
+    learning_rate: float = 3e-4,
+    gamma: float = 0.99,
+    checkpoint: Path | None = None,
+    checkpoint_every: int = 10,
+    reward: str = "tracking",
+) -> tuple[Any, list[tuple[int, float, float]]]:
+    """Train PPO; return the model and (timesteps, mean episode return, seconds) per rollout.
 
     ``n_steps`` is PPO's rollout length per slot: one rollout holds ``n_steps * n_agents``
-    agent-steps.
+    agent-steps, split into minibatches of ``batch_size`` (default ``n_steps``) for
+    ``n_epochs`` passes. The mean episode return is over the last 100 agent-episodes
+    (stable-baselines3's ``ep_info_buffer``); seconds is wall time since training began.
+    ``reward`` picks the training reward (see :func:`make_vec_env`). With ``checkpoint`` set,
+    the model is saved there every ``checkpoint_every`` rollouts
+    (and its curve beside it as JSON), so a long run can be stopped early and still used.
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    vec = make_vec_env(forest, reference, n_agents, max_steps, seed)
+    vec = make_vec_env(forest, reference, n_agents, max_steps, seed, reward)
     # PPO(seed=...) would call vec.seed(), which SuperSuit's vector env lacks.
     set_random_seed(seed)
     model = PPO(
         "MlpPolicy",
         vec,
         n_steps=n_steps,
-        batch_size=n_steps,  # divides the rollout of n_steps * n_agents
-        n_epochs=4,
+        batch_size=n_steps if batch_size is None else batch_size,
+        n_epochs=n_epochs,
+        learning_rate=learning_rate,
+        gamma=gamma,
         device="cpu",
         verbose=0,
     )
-    curve: list[tuple[int, float]] = []
+    curve: list[tuple[int, float, float]] = []
+    t0 = time.perf_counter()
 
     class Curve(BaseCallback):
         def _on_step(self) -> bool:
@@ -92,7 +218,19 @@ def train(
             buffer = self.model.ep_info_buffer
             if buffer:
                 mean = sum(e["r"] for e in buffer) / len(buffer)
-                curve.append((int(self.model.num_timesteps), float(mean)))
+                seconds = time.perf_counter() - t0
+                curve.append((int(self.model.num_timesteps), float(mean), seconds))
+                if verbose:
+                    print(
+                        f"{self.model.num_timesteps} agent-steps  mean return {mean:.2f}  "
+                        f"{seconds:.0f} s",
+                        flush=True,
+                    )
+            self.rollouts = getattr(self, "rollouts", 0) + 1
+            if checkpoint is not None and self.rollouts % checkpoint_every == 0:
+                checkpoint.parent.mkdir(parents=True, exist_ok=True)
+                self.model.save(checkpoint)
+                write_curve(curve, checkpoint.with_suffix(".curve.json"))
 
     model.learn(total_timesteps=timesteps, callback=Curve(), progress_bar=False)
     vec.close()
@@ -101,7 +239,14 @@ def train(
     return model, curve
 
 
-def write_figure(curve: list[tuple[int, float]], path: Path) -> None:
+def write_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
+    """The learning curve as JSON: ``[{"timesteps", "mean_return", "seconds"}, ...]``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rows = [{"timesteps": t, "mean_return": r, "seconds": s} for t, r, s in curve]
+    path.write_text(json.dumps(rows, indent=1))
+
+
+def write_figure(curve: list[tuple[int, float, float]], path: Path) -> None:
     """Mean episode return per rollout against agent-steps."""
     import matplotlib
 
@@ -110,7 +255,7 @@ def write_figure(curve: list[tuple[int, float]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 3.2))
     if curve:
-        x, y = zip(*curve, strict=True)
+        x, y = [c[0] for c in curve], [c[1] for c in curve]
         ax.plot(x, y, marker="o")
     else:
         ax.text(0.5, 0.5, "no episode finished yet", ha="center", transform=ax.transAxes)
@@ -131,15 +276,52 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-steps", type=int, default=300)
     parser.add_argument("--timesteps", type=int, default=4096)
     parser.add_argument("--n-steps", type=int, default=128, help="PPO rollout length per agent")
+    parser.add_argument(
+        "--batch-size", type=int, default=None, help="PPO minibatch (default: --n-steps)"
+    )
+    parser.add_argument("--n-epochs", type=int, default=4)
+    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--gamma", type=float, default=0.99)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/ppo_forest.zip"))
     parser.add_argument("--figure", type=Path, default=Path("results/train_ppo.png"))
+    parser.add_argument("--curve-json", type=Path, default=None)
+    parser.add_argument(
+        "--reward",
+        choices=REWARDS,
+        default="tracking",
+        help="training reward: progress toward the moving target (default) or the env's own",
+    )
+    parser.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        help="save the model to --out every this many rollouts (0: only at the end)",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
-    for name in ("n_agents", "max_steps", "timesteps", "n_steps"):
+    if args.batch_size is None:
+        args.batch_size = args.n_steps
+    if args.checkpoint_every < 0:
+        print("error: --checkpoint-every must be >= 0", file=sys.stderr)
+        return 2
+    for name in ("n_agents", "max_steps", "timesteps", "n_steps", "batch_size", "n_epochs"):
         if getattr(args, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
             return 2
+    if args.batch_size > args.n_steps * args.n_agents:
+        print(
+            f"error: --batch-size {args.batch_size} exceeds a rollout of --n-steps x "
+            f"--n-agents = {args.n_steps * args.n_agents} agent-steps",
+            file=sys.stderr,
+        )
+        return 2
+    if not (math.isfinite(args.learning_rate) and args.learning_rate > 0):
+        print(f"error: --learning-rate must be > 0; got {args.learning_rate}", file=sys.stderr)
+        return 2
+    if not (0 < args.gamma <= 1):
+        print(f"error: --gamma must be in (0, 1]; got {args.gamma}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         model, curve = train(
@@ -151,6 +333,13 @@ def main(argv: list[str] | None = None) -> int:
             args.seed,
             args.n_steps,
             verbose=not args.quiet,
+            batch_size=args.batch_size,
+            n_epochs=args.n_epochs,
+            learning_rate=args.learning_rate,
+            gamma=args.gamma,
+            checkpoint=args.out if args.checkpoint_every > 0 else None,
+            checkpoint_every=max(args.checkpoint_every, 1),
+            reward=args.reward,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -158,6 +347,8 @@ def main(argv: list[str] | None = None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     model.save(args.out)
     write_figure(curve, args.figure)
+    if args.curve_json is not None:
+        write_curve(curve, args.curve_json)
     if not args.quiet:
         print(f"saved {args.out} and {args.figure} in {time.perf_counter() - t0:.1f} s")
         print(

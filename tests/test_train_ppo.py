@@ -1,0 +1,85 @@
+import numpy as np
+import pytest
+import train_ppo
+
+from swarm_env import forest_v0
+from swarm_env.forest_env import (
+    AGENT_CONTACT_PENALTY,
+    GOAL_REGION_SIGMAS,
+    SUCCESS_BONUS,
+    TREE_CONTACT_PENALTY,
+)
+
+
+def _outside(X, means, covariances, sigmas):
+    """min_i max(0, m_i(x) - s) * det(Σ_i)^(1/4), by a plain loop over components."""
+    best = np.full(X.shape[0], np.inf)
+    for mu, cov in zip(means, covariances, strict=True):
+        d = X - mu
+        m = np.sqrt(np.sum(d * np.linalg.solve(cov, d.T).T, axis=1))
+        best = np.minimum(best, np.maximum(m - sigmas, 0.0) * np.linalg.det(cov) ** 0.25)
+    return best
+
+
+def _drive(env, steps, rng):
+    """Commands toward +x with noise; yields (positions before, step results) each step."""
+    for _ in range(steps):
+        if not env.agents:
+            return
+        actions = {a: np.clip(rng.normal([0.8, 0.0], 0.5), -1, 1) for a in env.agents}
+        before = np.array(env.unwrapped.positions)
+        t = env.unwrapped.t
+        yield t, before, env.step(actions)
+
+
+def test_tracking_reward_is_the_change_of_distance_to_the_moving_plan():
+    env = train_ppo.tracking_reward_env(
+        forest_v0.parallel_env(n_agents=8, forest="forest-i", reference="snmm-di", max_steps=60)
+    )
+    env.reset(seed=3)
+    base = env.unwrapped
+    traj = base.trajectory
+    v_dt = base.config.max_speed * base.config.control_period
+    rng = np.random.default_rng(0)
+    contacts = np.zeros((8, 2))
+    checked = 0
+    for t, before, (_, rewards, terms, _, infos) in _drive(env, 60, rng):
+        after = base.positions
+        k0, k1 = min(t, len(traj.means) - 1), min(t + 1, len(traj.means) - 1)
+        d0 = _outside(before, traj.means[k0], traj.covariances[k0], GOAL_REGION_SIGMAS)
+        d1 = _outside(after, traj.means[k1], traj.covariances[k1], GOAL_REGION_SIGMAS)
+        now = np.array([[infos[a]["tree_contacts"], infos[a]["agent_contacts"]] for a in infos])
+        touch, contacts = now - contacts, now
+        expected = (
+            np.clip((d0 - d1) / v_dt, -1, 1)
+            - TREE_CONTACT_PENALTY * touch[:, 0]
+            - AGENT_CONTACT_PENALTY * touch[:, 1]
+            + SUCCESS_BONUS * any(terms.values())
+        )
+        got = np.array([rewards[a] for a in base.possible_agents])
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+        checked += 1
+    assert checked == 60
+
+
+def test_tracking_reward_equals_the_envs_when_the_target_does_not_move():
+    # Without a reference the target is the fixed goal: the two progress terms coincide.
+    kwargs = {"n_agents": 8, "forest": "forest-i", "reference": None, "max_steps": 40}
+    ours = train_ppo.tracking_reward_env(forest_v0.parallel_env(**kwargs))
+    theirs = forest_v0.parallel_env(**kwargs)
+    ours.reset(seed=5)
+    theirs.reset(seed=5)
+    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
+    steps = zip(_drive(ours, 40, rng_a), _drive(theirs, 40, rng_b), strict=True)
+    n = 0
+    for (_, _, a), (_, _, b) in steps:
+        assert a[1].keys() == b[1].keys()
+        np.testing.assert_allclose(list(a[1].values()), list(b[1].values()), atol=1e-9)
+        n += 1
+    assert n == 40
+
+
+def test_unknown_reward_is_refused():
+    with pytest.raises(ValueError, match="reward"):
+        train_ppo.make_vec_env("forest-i", "none", 4, 8, 0, reward="bogus")
+    assert train_ppo.main(["--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"]) == 2
