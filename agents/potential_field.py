@@ -203,8 +203,11 @@ def kde_on_grid(positions: Any, grid: Quadrature, bandwidth: float) -> np.ndarra
 
     Agents are deposited on the four nearest cell centres with bilinear (cloud-in-cell)
     weights and the counts are smoothed by a Gaussian of standard deviation h
-    (``scipy.ndimage.gaussian_filter``, zero outside the grid). Mass that falls off the grid
-    is lost, as it is for the integral over W.
+    (``scipy.ndimage.gaussian_filter``, zero outside the grid). An agent in the half cell
+    between the outermost cell centres and the wall is deposited on the two outermost rows
+    or columns with linearly extrapolated weights (one of them negative), which keep its
+    whole mass and its mean position. Agents outside the workspace are dropped, and kernel
+    mass beyond the walls is lost, as it is for the integral over W.
 
     Parameters
     ----------
@@ -223,17 +226,17 @@ def kde_on_grid(positions: Any, grid: Quadrature, bandwidth: float) -> np.ndarra
     X = as_points(positions, "positions")
     ny, nx = grid.shape
     u, v = _grid_coordinates(X, grid)
-    i0 = np.floor(u).astype(np.int64)
-    j0 = np.floor(v).astype(np.int64)
-    fu = u - i0
+    # the workspace is u in [-1/2, nx - 1/2], v in [-1/2, ny - 1/2] (cell centres at integers)
+    ok = (u >= -0.5) & (u <= nx - 0.5) & (v >= -0.5) & (v <= ny - 0.5)
+    u, v = u[ok], v[ok]
+    i0 = np.clip(np.floor(u), 0, nx - 2).astype(np.int64)
+    j0 = np.clip(np.floor(v), 0, ny - 2).astype(np.int64)
+    fu = u - i0  # in [-1/2, 3/2]: outside [0, 1] only in the half cell at a wall
     fv = v - j0
     counts = np.zeros(ny * nx)
     for di, wu in ((0, 1.0 - fu), (1, fu)):
         for dj, wv in ((0, 1.0 - fv), (1, fv)):
-            ii = i0 + di
-            jj = j0 + dj
-            ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-            counts += np.bincount(jj[ok] * nx + ii[ok], weights=(wu * wv)[ok], minlength=ny * nx)
+            counts += np.bincount((j0 + dj) * nx + i0 + di, weights=wu * wv, minlength=ny * nx)
     density = counts.reshape(ny, nx) / (X.shape[0] * grid.cell_area)
     return ndimage.gaussian_filter(density, _sigma(grid, bandwidth), mode="constant")
 
@@ -278,9 +281,11 @@ def attraction_gradient(
     gy = ndimage.gaussian_filter(residual, sigma, order=(1, 0), mode="constant") / dy
     u, v = _grid_coordinates(X, grid)
     coords = np.stack([v, u])
+    # "nearest": in the half cell between the outermost cell centres and a wall the field is
+    # that of the outermost centres ("constant" would give 0 there: no attraction at all)
     grad = np.empty_like(X)
-    grad[:, 0] = ndimage.map_coordinates(gx, coords, order=1, mode="constant", cval=0.0)
-    grad[:, 1] = ndimage.map_coordinates(gy, coords, order=1, mode="constant", cval=0.0)
+    grad[:, 0] = ndimage.map_coordinates(gx, coords, order=1, mode="nearest")
+    grad[:, 1] = ndimage.map_coordinates(gy, coords, order=1, mode="nearest")
     return grad * (2.0 / X.shape[0]), potential
 
 

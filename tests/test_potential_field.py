@@ -74,6 +74,27 @@ def test_attraction_gradient_matches_finite_differences(grid):
     assert cos.min() > 0.99
 
 
+def test_kde_and_attraction_at_the_walls(grid):
+    """Agents within half a cell of a wall (beyond the outermost cell centres) count fully."""
+    rng = np.random.default_rng(3)
+    near = np.clip(rng.normal([0.6, 4.0], [0.3, 0.5], size=(8, 2)), 0.01, None)  # inside W
+    at_walls = np.array([[0.02, 4.0], [0.03, 0.03], [5.0, 7.97], [9.98, 2.0]])
+    for x in at_walls:
+        fast = kde_on_grid(x[None], grid, H).ravel()
+        exact = _direct_kde(grid, x[None], H)
+        assert np.max(np.abs(fast - exact)) < 0.02 * exact.max()
+    X = np.vstack([near, at_walls])
+    planned = _planned(grid)
+    grad, potential = attraction_gradient(X, planned, grid, H)
+    assert potential == pytest.approx(_direct_u_att(grid, X, planned, H), rel=0.01)
+    fd = _finite_differences(lambda Y: _direct_u_att(grid, Y, planned, H), X, 1e-4)
+    assert np.linalg.norm(grad - fd) < 0.05 * np.linalg.norm(fd)
+    cos = np.sum(grad * fd, axis=1) / (np.linalg.norm(grad, axis=1) * np.linalg.norm(fd, axis=1))
+    assert cos.min() > 0.99
+    # outside the workspace an agent adds nothing
+    assert np.all(kde_on_grid(np.array([[-1.0, 4.0], [5.0, 9.0]]), grid, H) == 0)
+
+
 def test_attraction_pulls_a_lone_agent_toward_the_planned_mass(grid):
     planned = _planned(grid)  # mass around (6, 4)
     grad, _ = attraction_gradient(np.array([[5.0, 4.0]]), planned, grid, H)
