@@ -147,6 +147,8 @@ class PotentialFieldConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             try:
+                if isinstance(value, bool):  # float(True) is 1.0: a flag is not a number here
+                    raise TypeError(value)
                 v = float(value)
             except (TypeError, ValueError) as exc:
                 raise ValueError(
