@@ -220,11 +220,14 @@ class ForestEnv(ParallelEnv):
 
     Per agent and control period:
 
-    - progress: ``(D(x_t) - D(x_{t+1})) / (max_speed dt)`` clipped to [-1, 1], where ``D(x)`` is
-      how far x lies outside the target's region (the points within
-      :data:`GOAL_REGION_SIGMAS` standard deviations of one of its components, in units of
-      that component's geometric-mean standard deviation, roughly metres). The target is
-      the planned density at time t+1 with a reference, the goal without;
+    - progress: ``(D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` clipped to [-1, 1], where
+      ``D_t(x)`` is how far x lies outside the region of the target at time t (the points
+      within :data:`GOAL_REGION_SIGMAS` standard deviations of one of its components, in
+      units of that component's geometric-mean standard deviation, roughly metres). The
+      target is the planned density at time t with a reference (the last one after the
+      plan ends), the goal without. Over an episode the terms add up to ``D_0(x_0) -
+      D_T(x_T)`` (up to the clipping): keeping inside the moving region earns 0, closing
+      in earns, falling behind costs;
     - ``-TREE_CONTACT_PENALTY`` (0.5) when touching a tree, ``-AGENT_CONTACT_PENALTY``
       (0.1) when touching another agent (a gap below :data:`CONTACT_TOLERANCE`);
     - ``+SUCCESS_BONUS`` (10) on the step the swarm reaches the goal.
@@ -563,7 +566,10 @@ class ForestEnv(ParallelEnv):
         velocities = self._commands(actions)
         cfg = self.config
         before = self.world.positions.copy()
-        target_before = self._target_distance(before, self.t + 1)
+        # D_t(x_t): the distance to the target of this step's start, so that an agent the
+        # plan leaves behind loses what the plan gained on it (measured against the target
+        # of t + 1, standing still earned 0 and trailing the plan +1 a step).
+        target_before = self._target_distance(before, self.t)
         self.world.step(velocities)
         self.t += 1
         after = self.world.positions

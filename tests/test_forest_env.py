@@ -369,6 +369,40 @@ def test_plan_cache_tells_parameters_apart(di_env):
     assert coarse.planned_trajectory.n_steps < di_env.planned_trajectory.n_steps
 
 
+def _outside_distance(X, means, covariances, sigmas=GOAL_REGION_SIGMAS):
+    """D(x) written out: min over components of (Mahalanobis - sigmas)+ * det(Sigma)^(1/4)."""
+    out = []
+    for m, C in zip(means, covariances, strict=True):
+        d = X - m
+        maha = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(C), d))
+        out.append(np.maximum(maha - sigmas, 0.0) * np.linalg.det(C) ** 0.25)
+    return np.min(out, axis=0)
+
+
+def test_progress_is_measured_against_the_moving_plan(di_env):
+    # Agents that stand still while the planned region leaves them must lose reward: the
+    # progress term is D_t(x_t) - D_{t+1}(x_{t+1}). (It compared both positions with the
+    # target of t+1, which paid 0 for standing still and +1 a step for trailing the plan.)
+    env = forest_v0.parallel_env(
+        n_agents=5, forest="forest-i", reference="snmm-di", agent_collisions=False
+    )
+    env.reset(seed=0)
+    T = env.trajectory
+    assert T is di_env.trajectory  # the cached plan
+    X = env.positions.copy()
+    total = np.zeros(5)
+    for t in range(40):
+        _, rew, *_ = env.step(dict.fromkeys(env.agents, np.zeros(2)))
+        np.testing.assert_array_equal(env.positions, X)
+        D0 = _outside_distance(X, T.means[t], T.covariances[t])
+        D1 = _outside_distance(X, T.means[t + 1], T.covariances[t + 1])
+        expect = np.clip((D0 - D1) / 0.1, -1.0, 1.0)
+        got = np.array([rew[a] for a in env.possible_agents])
+        np.testing.assert_allclose(got, expect, atol=1e-9)
+        total += got
+    assert np.sum(total < -1.0) >= 3  # the agents the plan has left behind have paid
+
+
 def test_pull_matches_finite_differences_of_the_reference_density(di_env):
     env = di_env
     obs, _ = env.reset(seed=1)
