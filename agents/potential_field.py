@@ -467,8 +467,12 @@ def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any)
     X = as_points(positions, "positions")
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
-    cov = check_covariances(covariances, mu.shape[0])
-    logp = log_gaussian(X, mu, cov) + np.log(np.maximum(w, 1e-300))[None, :]
+    cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
+    try:  # Cholesky of the precisions: a covariance that is not SPD fails there, at no cost
+        log_phi = log_gaussian(X, mu, cov)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"covariances must be positive definite; got {cov.tolist()}") from exc
+    logp = log_phi + np.log(np.maximum(w, 1e-300))[None, :]
     logp -= logp.max(axis=1, keepdims=True)
     gamma = np.exp(logp)
     return gamma / gamma.sum(axis=1, keepdims=True)
