@@ -567,7 +567,11 @@ class OccupancyMap:
             return self._grid_distance(X)
         if not self.obstacles:
             return np.full(X.shape[0], np.inf)
-        return np.min([ob._signed_distance(X) for ob in self.obstacles], axis=0)
+        # A running minimum: memory stays O(n) however many obstacles there are.
+        out = self.obstacles[0]._signed_distance(X)
+        for ob in self.obstacles[1:]:
+            np.minimum(out, ob._signed_distance(X), out=out)
+        return out
 
     def free_probability(self, X: Any) -> np.ndarray:
         """The skewing function Q(x) = P(x is free), shape (n,), values in [0, 1].
