@@ -21,7 +21,8 @@ the last 100 agent-episodes, and the wall time.
 
 The training reward is by default not the env's own: see :func:`tracking_reward_env` for
 why (the env's progress term pays agents for trailing the plan). The run behind the README's
-PPO-against-baseline comparison (Forest-I, SNMM-DI; about 20 minutes here)::
+PPO-against-baseline comparison (Forest-I, SNMM-DI; 14 minutes on this 2-core machine
+while others used it, under 2 minutes when it was idle)::
 
     python examples/train_ppo.py --reference snmm-di --n-agents 100 --max-steps 400 \
         --n-steps 200 --batch-size 2000 --timesteps 6000000 --checkpoint-every 10 \
