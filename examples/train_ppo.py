@@ -4,7 +4,7 @@ Usage::
 
     python examples/train_ppo.py [--forest forest-i] [--reference none] [--n-agents 20]
         [--max-steps 300] [--timesteps 4096] [--n-steps 128] [--batch-size N]
-        [--n-epochs 4] [--learning-rate 3e-4] [--gamma 0.99] [--reward tracking|env]
+        [--n-epochs 4] [--learning-rate 3e-4] [--gamma 0.99]
         [--seed 0] [--out results/ppo_forest.zip] [--figure results/train_ppo.png]
         [--curve-json PATH] [--checkpoint-every K] [--quiet]
 
@@ -19,8 +19,8 @@ observation settings required). The figure shows the mean episode return per rol
 ``--quiet``, one line per rollout reports agent-steps so far, the mean episode return over
 the last 100 agent-episodes, and the wall time.
 
-The training reward is by default not the env's own: see :func:`tracking_reward_env` for
-why (the env's progress term pays agents for trailing the plan). The run behind the README's
+The reward is the env's own: progress toward the moving planned region, contact penalties,
+the success bonus (see ``help(swarm_env.ForestEnv)``). The run behind the README's
 PPO-against-baseline comparison (Forest-I, SNMM-DI; 14 minutes on this 2-core machine
 while others used it, under 2 minutes when it was idle)::
 
@@ -45,87 +45,6 @@ if str(ROOT) not in sys.path:
 
 from evaluate import resolve_forest, resolve_reference  # noqa: E402
 
-#: Training rewards ``--reward`` accepts.
-REWARDS = ("tracking", "env")
-
-
-def tracking_reward_env(env: Any) -> Any:
-    """Wrap a ForestEnv so that its progress reward tracks the moving target.
-
-    The env's progress term is ``(D_{t+1}(x_t) - D_{t+1}(x_{t+1})) / (v dt)``: both distances
-    to the target of time t+1. Summed over an episode that is the distance closed plus every
-    step by which the planned region ran away from the agent, so an agent that trails the
-    plan collects up to 1 per step while one that keeps inside the region collects 0: PPO
-    learns to trail (a mean return of about 150 against about 20-40 for the pull-following
-    and baseline controllers, which succeed, on Forest-I with SNMM-DI). This wrapper
-    replaces it with the change of the distance to the moving target,
-
-        progress_t = (D_t(x_t) - D_{t+1}(x_{t+1})) / (v dt), clipped to [-1, 1],
-
-    which sums to ``D_0(x_0) - D_T(x_T)`` (up to the clipping): keeping up scores 0, falling
-    behind costs. ``D_t`` is the env's: :class:`swarm_env.reference.Regions` of the plan at
-    time index ``min(t, T - 1)`` (the goal without a reference). The contact penalties and
-    the success bonus are the env's (contacts from the infos' running counts).
-    """
-    from pettingzoo.utils import BaseParallelWrapper
-
-    from swarm_env.forest_env import (
-        AGENT_CONTACT_PENALTY,
-        GOAL_REGION_SIGMAS,
-        SUCCESS_BONUS,
-        TREE_CONTACT_PENALTY,
-    )
-    from swarm_env.reference import Regions
-
-    class TrackingReward(BaseParallelWrapper):
-        def _distance(self, t: int) -> Any:
-            base = self.env.unwrapped
-            trajectory = base.trajectory
-            if trajectory is None:
-                goal = base.forest.goal
-                regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
-            else:
-                k = min(t, trajectory.means.shape[0] - 1)
-                regions = Regions(
-                    trajectory.means[k], trajectory.covariances[k], GOAL_REGION_SIGMAS
-                )
-            return regions.outside_distance(base.positions)
-
-        def reset(self, seed: int | None = None, options: dict | None = None) -> Any:
-            obs, infos = self.env.reset(seed=seed, options=options)
-            self.before = self._distance(self.env.unwrapped.t)
-            self.contacts = {a: (0, 0) for a in infos}
-            self.index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
-            return obs, infos
-
-        def step(self, actions: dict) -> Any:
-            import numpy as np
-
-            agents = list(self.env.agents)
-            obs, _, terminations, truncations, infos = self.env.step(actions)
-            base = self.env.unwrapped
-            after = self._distance(base.t)
-            cfg = base.config
-            progress = np.clip(
-                (self.before - after) / (cfg.max_speed * cfg.control_period), -1.0, 1.0
-            )
-            self.before = after
-            success = any(terminations.values())
-            rewards = {}
-            for agent in agents:
-                tree, other = infos[agent]["tree_contacts"], infos[agent]["agent_contacts"]
-                tree0, other0 = self.contacts[agent]
-                self.contacts[agent] = (tree, other)
-                rewards[agent] = float(
-                    progress[self.index[agent]]
-                    - TREE_CONTACT_PENALTY * (tree - tree0)
-                    - AGENT_CONTACT_PENALTY * (other - other0)
-                    + (SUCCESS_BONUS if success else 0.0)
-                )
-            return obs, rewards, terminations, truncations, infos
-
-    return TrackingReward(env)
-
 
 def make_vec_env(
     forest: str,
@@ -133,27 +52,19 @@ def make_vec_env(
     n_agents: int,
     max_steps: int,
     seed: int,
-    reward: str = "tracking",
 ) -> Any:
-    """The forest_v0 ParallelEnv as a monitored stable-baselines3 VecEnv of n_agents slots.
-
-    ``reward`` is ``"tracking"`` (:func:`tracking_reward_env`) or ``"env"`` (the env's own).
-    """
+    """The forest_v0 ParallelEnv as a monitored stable-baselines3 VecEnv of n_agents slots."""
     import supersuit as ss
     from stable_baselines3.common.vec_env import VecMonitor
 
     from swarm_env import forest_v0
 
-    if reward not in REWARDS:
-        raise ValueError(f"reward must be one of {list(REWARDS)}; got {reward!r}")
     env = forest_v0.parallel_env(
         n_agents=n_agents,
         forest=resolve_forest(forest),
         reference=resolve_reference(reference),
         max_steps=max_steps,
     )
-    if reward == "tracking":
-        env = tracking_reward_env(env)
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
     # Seed the env's own generator once (SuperSuit copies the env, so through the wrapper);
@@ -178,7 +89,6 @@ def train(
     gamma: float = 0.99,
     checkpoint: Path | None = None,
     checkpoint_every: int = 10,
-    reward: str = "tracking",
 ) -> tuple[Any, list[tuple[int, float, float]]]:
     """Train PPO; return the model and (timesteps, mean episode return, seconds) per rollout.
 
@@ -186,7 +96,7 @@ def train(
     agent-steps, split into minibatches of ``batch_size`` (default ``n_steps``) for
     ``n_epochs`` passes. The mean episode return is over the last 100 agent-episodes
     (stable-baselines3's ``ep_info_buffer``); seconds is wall time since training began.
-    ``reward`` picks the training reward (see :func:`make_vec_env`). With ``checkpoint`` set,
+    With ``checkpoint`` set,
     the model is saved there every ``checkpoint_every`` rollouts
     (and its curve beside it as JSON), so a long run can be stopped early and still used.
     """
@@ -194,7 +104,7 @@ def train(
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.utils import set_random_seed
 
-    vec = make_vec_env(forest, reference, n_agents, max_steps, seed, reward)
+    vec = make_vec_env(forest, reference, n_agents, max_steps, seed)
     # PPO(seed=...) would call vec.seed(), which SuperSuit's vector env lacks.
     set_random_seed(seed)
     model = PPO(
@@ -288,12 +198,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--figure", type=Path, default=Path("results/train_ppo.png"))
     parser.add_argument("--curve-json", type=Path, default=None)
     parser.add_argument(
-        "--reward",
-        choices=REWARDS,
-        default="tracking",
-        help="training reward: progress toward the moving target (default) or the env's own",
-    )
-    parser.add_argument(
         "--checkpoint-every",
         type=int,
         default=0,
@@ -340,7 +244,6 @@ def main(argv: list[str] | None = None) -> int:
             gamma=args.gamma,
             checkpoint=args.out if args.checkpoint_every > 0 else None,
             checkpoint_every=max(args.checkpoint_every, 1),
-            reward=args.reward,
         )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 import train_ppo
 
 from swarm_env import forest_v0
@@ -32,10 +31,10 @@ def _drive(env, steps, rng):
         yield t, before, env.step(actions)
 
 
-def test_tracking_reward_is_the_change_of_distance_to_the_moving_plan():
-    env = train_ppo.tracking_reward_env(
-        forest_v0.parallel_env(n_agents=8, forest="forest-i", reference="snmm-di", max_steps=60)
-    )
+def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
+    # PPO trains on the env's own reward: check it against a plain recomputation while the
+    # plan moves (an agent that trails the plan must not be paid for it).
+    env = forest_v0.parallel_env(n_agents=8, forest="forest-i", reference="snmm-di", max_steps=60)
     env.reset(seed=3)
     base = env.unwrapped
     traj = base.trajectory
@@ -62,24 +61,5 @@ def test_tracking_reward_is_the_change_of_distance_to_the_moving_plan():
     assert checked == 60
 
 
-def test_tracking_reward_equals_the_envs_when_the_target_does_not_move():
-    # Without a reference the target is the fixed goal: the two progress terms coincide.
-    kwargs = {"n_agents": 8, "forest": "forest-i", "reference": None, "max_steps": 40}
-    ours = train_ppo.tracking_reward_env(forest_v0.parallel_env(**kwargs))
-    theirs = forest_v0.parallel_env(**kwargs)
-    ours.reset(seed=5)
-    theirs.reset(seed=5)
-    rng_a, rng_b = np.random.default_rng(1), np.random.default_rng(1)
-    steps = zip(_drive(ours, 40, rng_a), _drive(theirs, 40, rng_b), strict=True)
-    n = 0
-    for (_, _, a), (_, _, b) in steps:
-        assert a[1].keys() == b[1].keys()
-        np.testing.assert_allclose(list(a[1].values()), list(b[1].values()), atol=1e-9)
-        n += 1
-    assert n == 40
-
-
-def test_unknown_reward_is_refused():
-    with pytest.raises(ValueError, match="reward"):
-        train_ppo.make_vec_env("forest-i", "none", 4, 8, 0, reward="bogus")
+def test_bad_training_options_are_refused():
     assert train_ppo.main(["--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"]) == 2
