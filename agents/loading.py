@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from agents._observations import live_agents
+
 __all__ = ["ALGORITHMS", "SB3Policy", "load_policy"]
 
 #: stable-baselines3 algorithms a policy file may come from.
@@ -39,11 +41,7 @@ class SB3Policy:
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """One action of shape (2,) float32 per agent in ``observations``."""
-        if not isinstance(observations, dict):
-            raise ValueError(
-                f"observations must be a dict of agent to observation; got {type(observations)}"
-            )
-        agents = list(observations)
+        agents = live_agents(observations)
         if not agents:
             return {}
         batch = np.stack([np.asarray(observations[a], dtype=np.float32) for a in agents])

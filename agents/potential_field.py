@@ -73,6 +73,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from agents._observations import live_agents
 from planners.gaussian import check_covariances, log_gaussian, precision_cholesky
 from planners.occupancy import Circle, Obstacle, Quadrature, as_points
 from planners.potentials import grid_log_densities
@@ -936,11 +937,7 @@ class PotentialFieldPolicy:
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """Actions for the agents in ``observations`` (the live agents), each shape (2,)."""
-        if not isinstance(observations, dict):
-            raise ValueError(
-                f"observations must be a dict of agent to observation; got {type(observations)}"
-            )
-        unknown = [a for a in observations if a not in self._index]
+        unknown = [a for a in live_agents(observations) if a not in self._index]
         if unknown:
             raise ValueError(f"observations name unknown agents {unknown[:5]}")
         A = self.actions()

@@ -6,6 +6,8 @@ from typing import Any
 
 import numpy as np
 
+from agents._observations import live_agents
+
 __all__ = ["RandomPolicy"]
 
 
@@ -26,11 +28,7 @@ class RandomPolicy:
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """One random command of shape (2,) float32 per agent in ``observations``."""
-        if not isinstance(observations, dict):
-            raise ValueError(
-                f"observations must be a dict of agent to observation; got {type(observations)}"
-            )
-        agents = list(observations)
+        agents = live_agents(observations)
         if not agents:
             return {}
         space = self.env.action_space(agents[0])
