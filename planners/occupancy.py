@@ -543,6 +543,11 @@ class OccupancyMap:
     # -- queries ------------------------------------------------------------------------
 
     @property
+    def is_grid(self) -> bool:
+        """Whether Q comes from a grid (:meth:`from_grid`) rather than from obstacles."""
+        return self._grid is not None
+
+    @property
     def area(self) -> float:
         """The workspace's area."""
         (x0, y0), (x1, y1) = self.bounds

@@ -279,10 +279,21 @@ class Forest:
                     f"Forest.{role} must be a planners.SkewNormalMixture; got {model!r}"
                 )
             occ = model.occupancy
-            if tuple(occ.obstacles) != self.trees or tuple(occ.bounds) != self.bounds:
+            if (
+                tuple(occ.obstacles) != self.trees
+                or tuple(occ.bounds) != self.bounds
+                or occ.softness != 0.0
+                or occ.is_grid
+            ):
                 raise ValueError(
                     f"Forest.{role} must be defined on this forest's occupancy map "
-                    "(its trees and bounds); build forests with Forest.from_parameters"
+                    "(its trees and bounds, binary Q); build forests with Forest.from_parameters"
+                )
+            # to_dict (which is also the plan cache's key) records no resolution: it is fixed.
+            if model.resolution != QUADRATURE_RESOLUTION:
+                raise ValueError(
+                    f"Forest.{role} must be normalised on the forest's grid "
+                    f"(resolution={QUADRATURE_RESOLUTION}); got resolution={model.resolution!r}"
                 )
             means = np.asarray(model.means_, dtype=np.float64)
             covs = np.asarray(model.covariances_, dtype=np.float64)

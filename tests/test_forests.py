@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from planners import Circle, SkewNormalMixture
+from planners import Circle, OccupancyMap, SkewNormalMixture
 from swarm_env import Forest, forest_i, forest_ii, load, random_forest
 from swarm_env.forests import (
     FOREST_II_MIN_GAP,
@@ -210,3 +210,26 @@ def test_random_forest_scale_keeps_densities():
     assert x.min() >= 18.0 and x.max() <= 42.0
     with pytest.raises(ValueError, match="scale"):
         random_forest(5, 0.4, seed=0, scale=0.0)
+
+
+def test_mixtures_on_a_soft_map_or_another_grid_are_refused():
+    # to_dict (also the plan cache's key) records neither softness nor resolution, so a
+    # forest whose mixtures differ there would save wrongly and share another's cached plan.
+    base = forest_i()
+    soft = OccupancyMap(base.trees, base.bounds, softness=0.1)
+    start = SkewNormalMixture.from_parameters(
+        base.start.weights_, base.start.means_, base.start.covariances_, occupancy=soft
+    )
+    with pytest.raises(ValueError, match="binary Q"):
+        Forest(bounds=base.bounds, trees=base.trees, start=start, goal=base.goal)
+    coarse = SkewNormalMixture.from_parameters(
+        base.goal.weights_,
+        base.goal.means_,
+        base.goal.covariances_,
+        occupancy=base.occupancy,
+        resolution=0.2,
+    )
+    with pytest.raises(ValueError, match="resolution"):
+        Forest(bounds=base.bounds, trees=base.trees, start=base.start, goal=coarse)
+    assert OccupancyMap.from_grid([[1, 1], [1, 1]], base.bounds).is_grid
+    assert not base.occupancy.is_grid
