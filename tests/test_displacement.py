@@ -6,30 +6,15 @@ import numpy as np
 import pytest
 from ot.gaussian import bures_wasserstein_distance
 from ot.gmm import gmm_ot_plan
+from small_forest import GOAL, OCC, START
 
 from planners import (
-    Circle,
     OccupancyMap,
     Rectangle,
     SkewNormalMixture,
     plan_displacement_interpolation,
 )
 from planners.transport import mixture_distances
-
-OCC = OccupancyMap(
-    [Circle((6.0, 2.5), 0.6), Circle((6.0, 5.5), 0.6), Circle((7.5, 4.0), 0.5)],
-    bounds=((0.0, 0.0), (12.0, 8.0)),
-)
-START = SkewNormalMixture.from_parameters(
-    [0.5, 0.5],
-    [[2.0, 2.5], [2.0, 5.5]],
-    [[[0.3, 0.05], [0.05, 0.4]], [[0.4, 0.0], [0.0, 0.3]]],
-    occupancy=OCC,
-    resolution=0.2,
-)
-GOAL = SkewNormalMixture.from_parameters(
-    [1.0], [[10.0, 4.0]], [[[0.3, 0.0], [0.0, 0.5]]], occupancy=OCC, resolution=0.2
-)
 
 
 def test_end_points_are_start_and_goal():
