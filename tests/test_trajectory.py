@@ -31,6 +31,22 @@ def plan():
     return plan_displacement_interpolation(START, GOAL, n_steps=25)
 
 
+def _like(plan, **changes):
+    """A DensityTrajectory with ``plan``'s arrays on the test map, some fields changed."""
+    fields = {
+        "planner": "snmm-di",
+        "weights": plan.weights,
+        "means": plan.means,
+        "covariances": plan.covariances,
+        "occupancy": OCC,
+        "resolution": 0.2,
+        "goal_weights": plan.goal_weights,
+        "goal_means": plan.goal_means,
+        "goal_covariances": plan.goal_covariances,
+    }
+    return DensityTrajectory(**{**fields, **changes})
+
+
 @pytest.mark.parametrize(("max_speed", "dt"), [(1.0, 0.1), (0.3, 0.25), (5.0, 1.0)])
 def test_retime_bounds_the_speed_and_keeps_the_path(plan, max_speed, dt):
     timed = plan.retime(max_speed, dt)
@@ -92,18 +108,7 @@ def test_density_grid_integrates_to_one_and_matches_scipy(plan):
 
 
 def test_gmm_obstacle_mass_matches_brute_force(plan):
-    gmm = DensityTrajectory(
-        planner="gmm-apf",
-        weights=plan.weights,
-        means=plan.means,
-        covariances=plan.covariances,
-        occupancy=OCC,
-        resolution=0.2,
-        goal_weights=plan.goal_weights,
-        goal_means=plan.goal_means,
-        goal_covariances=plan.goal_covariances,
-        skewed=False,
-    )
+    gmm = _like(plan, planner="gmm-apf", skewed=False)
     mass = gmm.obstacle_mass()
     quad = OCC.quadrature(0.2)
     k = 12
@@ -148,31 +153,13 @@ def test_at_checks_its_index_and_fields_are_read_only(plan):
     with pytest.raises(ValueError):
         plan.means[0, 0, 0] = 1.0
     with pytest.raises(ValueError, match="planner must be one of"):
-        DensityTrajectory(
-            planner="rrt",
-            weights=plan.weights,
-            means=plan.means,
-            covariances=plan.covariances,
-            occupancy=OCC,
-            resolution=0.2,
-            goal_weights=plan.goal_weights,
-            goal_means=plan.goal_means,
-            goal_covariances=plan.goal_covariances,
-        )
+        _like(plan, planner="rrt")
 
 
 def test_construction_copies_the_callers_arrays(plan):
     means = np.array(plan.means)
-    traj = DensityTrajectory(
-        planner="snmm-di",
-        weights=np.array(plan.weights),
-        means=means,
-        covariances=np.array(plan.covariances),
-        occupancy=OCC,
-        resolution=0.2,
-        goal_weights=plan.goal_weights,
-        goal_means=plan.goal_means,
-        goal_covariances=plan.goal_covariances,
+    traj = _like(
+        plan, weights=np.array(plan.weights), means=means, covariances=np.array(plan.covariances)
     )
     assert means.flags.writeable and not traj.means.flags.writeable
     means[0, 0, 0] = -1.0
@@ -222,18 +209,7 @@ def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
 
 def test_non_finite_distances_are_rejected(plan):
     with pytest.raises(ValueError, match="distances must be finite"):
-        DensityTrajectory(
-            planner="snmm-di",
-            weights=plan.weights,
-            means=plan.means,
-            covariances=plan.covariances,
-            occupancy=OCC,
-            resolution=0.2,
-            goal_weights=plan.goal_weights,
-            goal_means=plan.goal_means,
-            goal_covariances=plan.goal_covariances,
-            distances=np.full(plan.n_steps + 1, np.nan),
-        )
+        _like(plan, distances=np.full(plan.n_steps + 1, np.nan))
 
 
 def test_a_zero_resolution_is_an_error_not_the_default(plan):
