@@ -3,10 +3,12 @@
 from planners.apf import APFSettings, plan_gmm_apf, plan_snmm_apf
 from planners.displacement import plan_displacement_interpolation
 from planners.occupancy import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
+from planners.registry import PLANNERS, get_planner
 from planners.snmm import SkewNormalMixture
 from planners.trajectory import DensityTrajectory
 
 __all__ = [
+    "PLANNERS",
     "APFSettings",
     "Circle",
     "DensityTrajectory",
@@ -15,6 +17,7 @@ __all__ = [
     "Polygon",
     "Rectangle",
     "SkewNormalMixture",
+    "get_planner",
     "plan_displacement_interpolation",
     "plan_gmm_apf",
     "plan_snmm_apf",

@@ -2,16 +2,26 @@
 
 from swarm_env import forest_v0
 from swarm_env.forest_env import ForestEnv
-from swarm_env.forests import Forest, forest_i, forest_ii, load, random_forest
+from swarm_env.forests import (
+    FORESTS,
+    Forest,
+    forest_i,
+    forest_ii,
+    load,
+    make_forest,
+    random_forest,
+)
 from swarm_env.rendering import record_episode, write_gif
 
 __all__ = [
+    "FORESTS",
     "Forest",
     "ForestEnv",
     "forest_i",
     "forest_ii",
     "forest_v0",
     "load",
+    "make_forest",
     "random_forest",
     "record_episode",
     "write_gif",

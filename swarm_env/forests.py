@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -31,9 +33,11 @@ from scipy import ndimage
 
 from planners.occupancy import Circle, Ellipse, OccupancyMap
 from planners.snmm import SkewNormalMixture
+from planners.validation import check_choice
 
 __all__ = [
     "AGENT_RADIUS",
+    "FORESTS",
     "FOREST_II_MIN_GAP",
     "FOREST_II_SEED",
     "GOAL_COVARIANCE",
@@ -50,6 +54,7 @@ __all__ = [
     "forest_i",
     "forest_ii",
     "load",
+    "make_forest",
     "passage_exists",
     "random_forest",
 ]
@@ -673,3 +678,14 @@ def forest_ii() -> Forest:
         min_gap=FOREST_II_MIN_GAP,
         name="forest-ii",
     )
+
+
+#: Named forests: name -> a function of no arguments that builds the layout.
+FORESTS: Mapping[str, Callable[[], Forest]] = MappingProxyType(
+    {"forest-i": forest_i, "forest-ii": forest_ii}
+)
+
+
+def make_forest(name: Any) -> Forest:
+    """The forest registered as ``name``; a ValueError naming the choices if none."""
+    return FORESTS[check_choice(name, "forest", FORESTS)]()
