@@ -4,21 +4,33 @@ The paper's potential-field controller, a random floor, and trained stable-basel
 policies loaded from a file.
 """
 
+from agents.attraction import attraction_gradient, kde_on_grid, planned_density_on_grid
+from agents.avoidance import avoidance_gradient, avoidance_potential, nearest_surface
+from agents.config import PotentialFieldConfig
+from agents.controller import PotentialFieldController
+from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
-from agents.potential_field import (
-    PlannedMixture,
-    PotentialFieldConfig,
-    PotentialFieldController,
-    PotentialFieldPolicy,
-)
+from agents.potential_field_policy import PotentialFieldPolicy
 from agents.random_policy import RandomPolicy
+from agents.safety import limit_step, safety_filter, saturate
 
 __all__ = [
-    "PlannedMixture",
     "PotentialFieldConfig",
     "PotentialFieldController",
     "PotentialFieldPolicy",
     "RandomPolicy",
     "SB3Policy",
+    "attraction_gradient",
+    "avoidance_gradient",
+    "avoidance_potential",
+    "feedforward",
+    "kde_on_grid",
+    "limit_step",
     "load_policy",
+    "mean_flow",
+    "nearest_surface",
+    "planned_density_on_grid",
+    "responsibilities",
+    "safety_filter",
+    "saturate",
 ]

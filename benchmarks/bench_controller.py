@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from agents import PlannedMixture, PotentialFieldPolicy  # noqa: E402
+from agents import PotentialFieldPolicy  # noqa: E402
+from planners import PlannedMixture  # noqa: E402
 from swarm_env import forest_v0  # noqa: E402
 from swarm_env.forests import forest_ii  # noqa: E402
 

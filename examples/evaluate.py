@@ -46,7 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
-from agents import PlannedMixture, PotentialFieldPolicy, RandomPolicy, load_policy  # noqa: E402
+from agents import PotentialFieldPolicy, RandomPolicy, load_policy  # noqa: E402
+from planners import PlannedMixture  # noqa: E402
 
 REFERENCES = ("snmm-di", "snmm-apf", "gmm-apf", "none")
 NAMED_FORESTS = ("forest-i", "forest-ii")

@@ -3,6 +3,7 @@
 from planners.apf import APFSettings, plan_gmm_apf, plan_snmm_apf
 from planners.displacement import plan_displacement_interpolation
 from planners.occupancy import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
+from planners.planned_mixture import PlannedMixture
 from planners.registry import PLANNERS, get_planner
 from planners.snmm import SkewNormalMixture
 from planners.trajectory import DensityTrajectory
@@ -14,6 +15,7 @@ __all__ = [
     "DensityTrajectory",
     "Ellipse",
     "OccupancyMap",
+    "PlannedMixture",
     "Polygon",
     "Rectangle",
     "SkewNormalMixture",

@@ -37,7 +37,7 @@ def test_table_has_every_cell_of_the_paper():
 
 
 def test_snapshot_figure_from_positions(tmp_path):
-    from agents import PlannedMixture
+    from planners import PlannedMixture
     from swarm_env.forests import forest_ii
 
     forest = forest_ii()

@@ -1,0 +1,198 @@
+"""The paper's collision-avoidance potential U_CA and the nearest surfaces it needs.
+
+The paper (Section IV-C) repels each agent from the nearest obstacle surface or other agent:
+
+    U_CA(t) = Σ_n φ(ρ_n),   φ(ρ) = (1/ρ - 1/ρ_0)^2 1[ρ <= ρ_0],
+
+with ρ_n the distance from agent n to the nearest surface. Its gradient (derived here; the
+paper gives none) is
+
+    ∂U_CA/∂x_n = Σ_m φ'(ρ_m) ∂ρ_m/∂x_n,   φ'(ρ) = -2 (1/ρ - 1/ρ_0) / ρ^2,
+
+where ρ_m depends on x_n when n is agent m itself or agent m's nearest neighbour.
+
+Our readings where the paper is silent: ρ_n is measured surface to surface: agent disc to
+tree surface (centre distance minus tree radius minus agent radius), agent disc to agent
+disc (centre distance minus twice the radius), and agent disc to the workspace walls. Below
+``rho_min`` the potential continues linearly (the repulsion saturates instead of
+diverging), so overlapping discs still get a finite push apart. The nearest agents cost
+O(N log N) (a k-d tree); no Python loop over agents.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planners.obstacles import Circle, Obstacle
+from planners.validation import check_points
+
+__all__ = ["avoidance_gradient", "avoidance_potential", "nearest_surface"]
+
+
+def _split_obstacles(obstacles: Any) -> tuple[np.ndarray, np.ndarray, list[Obstacle]]:
+    circles = [ob for ob in obstacles if isinstance(ob, Circle)]
+    others = [ob for ob in obstacles if not isinstance(ob, Circle)]
+    for i, ob in enumerate(others):
+        if not isinstance(ob, Obstacle):
+            raise ValueError(f"obstacles[{i}] must be a planners obstacle; got {ob!r}")
+    centers = np.array([c.center for c in circles], dtype=np.float64).reshape(-1, 2)
+    radii = np.array([c.radius for c in circles], dtype=np.float64)
+    return centers, radii, others
+
+
+def nearest_surface(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    agents: bool = True,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ρ_n, its gradient in x_n and the nearest agent (or -1), surface to surface.
+
+    ρ_n = min( min_trees (|x_n - c| - R - r), min_m≠n (|x_n - x_m| - 2 r), walls - r ),
+    r the agent radius. Circles are handled in closed form; other obstacle shapes through
+    their signed distance with a central-difference gradient (step 1e-5 m).
+
+    Parameters
+    ----------
+    positions : array-like, shape (N, 2)
+    obstacles : sequence of planners obstacles (trees)
+    bounds : ((x_min, y_min), (x_max, y_max)) or None
+        The walls; None for no walls.
+    agent_radius : float, >= 0
+    agents : bool, default True
+        Whether other agents count as surfaces (False: trees and walls only).
+    start : (rho, grad, neighbour), optional
+        The result of an ``agents=False`` call for the same positions, obstacles and
+        bounds: then only the other agents are added (the controller needs both).
+
+    Returns
+    -------
+    rho : ndarray, shape (N,)
+        Distance to the nearest surface, metres (negative when overlapping).
+    grad : ndarray, shape (N, 2)
+        ∂ρ_n/∂x_n, a unit vector pointing away from the nearest surface.
+    neighbour : ndarray of int, shape (N,)
+        Index m of the nearest agent when that agent is the nearest surface, else -1;
+        then ∂ρ_n/∂x_m = -grad[n].
+    """
+    X = check_points(positions, "positions")
+    n = X.shape[0]
+    r = float(agent_radius)
+    if not (math.isfinite(r) and r >= 0):
+        raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
+    if start is None:
+        rho = np.full(n, np.inf)
+        grad = np.zeros((n, 2))
+        neighbour = np.full(n, -1, dtype=np.int64)
+    else:
+        rho, grad, neighbour = (np.array(a) for a in start)
+        if rho.shape != (n,) or grad.shape != (n, 2) or neighbour.shape != (n,):
+            raise ValueError("start must be an earlier result for the same positions")
+
+    def take(candidate: np.ndarray, direction: np.ndarray, who: np.ndarray | None) -> None:
+        better = candidate < rho
+        rho[better] = candidate[better]
+        grad[better] = direction[better]
+        neighbour[better] = -1 if who is None else who[better]
+
+    centers, radii, others = _split_obstacles(obstacles if start is None else ())
+    if centers.shape[0]:
+        diff = X[:, None, :] - centers[None, :, :]
+        dist = np.sqrt(np.einsum("ntd,ntd->nt", diff, diff))
+        k = np.argmin(dist - radii[None, :], axis=1)
+        rows = np.arange(n)
+        d = dist[rows, k]
+        unit = diff[rows, k] / np.maximum(d, 1e-12)[:, None]
+        take(d - radii[k] - r, unit, None)
+    h = 1e-5
+    for ob in others:
+        sd = ob.signed_distance(X)
+        ex, ey = np.array([h, 0.0]), np.array([0.0, h])
+        gx = (ob.signed_distance(X + ex) - ob.signed_distance(X - ex)) / (2 * h)
+        gy = (ob.signed_distance(X + ey) - ob.signed_distance(X - ey)) / (2 * h)
+        take(sd - r, np.stack([gx, gy], axis=1), None)
+    if bounds is not None and start is None:
+        (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
+        walls = np.stack([X[:, 0] - x0, x1 - X[:, 0], X[:, 1] - y0, y1 - X[:, 1]], axis=1)
+        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+        k = np.argmin(walls, axis=1)
+        take(walls[np.arange(n), k] - r, normals[k], None)
+    if agents and n > 1:
+        dist, idx = cKDTree(X).query(X, k=2)
+        # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
+        other = idx[:, 0] != np.arange(n)
+        m = np.where(other, idx[:, 0], idx[:, 1])
+        d = np.where(other, dist[:, 0], dist[:, 1])
+        diff = X - X[m]
+        unit = diff / np.maximum(d, 1e-12)[:, None]
+        take(d - 2 * r, unit, m)
+    return rho, grad, neighbour
+
+
+def _phi(rho: np.ndarray, rho_0: float, rho_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """φ(ρ) = (1/ρ - 1/ρ_0)^2 1[ρ <= ρ_0], continued linearly below rho_min; and φ'(ρ)."""
+    rc = np.maximum(rho, rho_min)
+    inside = rho <= rho_0
+    core = np.where(inside, 1.0 / rc - 1.0 / rho_0, 0.0)
+    value = core**2
+    slope = -2.0 * core / rc**2
+    value = np.where(rho < rho_min, value + slope * (rho - rho_min), value)
+    return value, slope
+
+
+def avoidance_potential(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    rho_0: float,
+    rho_min: float,
+) -> float:
+    """U_CA = Σ_n (1/ρ_n - 1/ρ_0)^2 1[ρ_n <= ρ_0] (the paper's collision-avoidance term).
+
+    Below ``rho_min`` each term continues linearly in ρ (see module notes).
+
+    Returns
+    -------
+    float
+        U_CA, in 1/m^2.
+    """
+    rho, _, _ = nearest_surface(positions, obstacles, bounds, agent_radius)
+    return float(np.sum(_phi(rho, rho_0, rho_min)[0]))
+
+
+def avoidance_gradient(
+    positions: Any,
+    obstacles: Any,
+    bounds: Any,
+    agent_radius: float,
+    rho_0: float,
+    rho_min: float,
+    surface: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """∂U_CA/∂x_n = Σ_m φ'(ρ_m) ∂ρ_m/∂x_n, including the neighbours whose nearest is n.
+
+    ``surface`` may pass a ready :func:`nearest_surface` result for these positions.
+
+    Returns
+    -------
+    ndarray, shape (N, 2)
+        The gradient, in 1/m^3.
+    """
+    X = check_points(positions, "positions")
+    if surface is None:
+        surface = nearest_surface(X, obstacles, bounds, agent_radius)
+    rho, grad_rho, neighbour = surface
+    _, slope = _phi(rho, rho_0, rho_min)
+    own = slope[:, None] * grad_rho
+    out = own.copy()
+    pair = (neighbour >= 0) & (slope != 0)
+    if pair.any():
+        np.add.at(out, neighbour[pair], -own[pair])
+    return out

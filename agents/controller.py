@@ -1,0 +1,165 @@
+"""The paper's microscopic control: each agent descends U_MC = g_Att U_Att + g_CA U_CA.
+
+The paper (Section IV-C, eqs. for U_MC, U_Att and U_CA) steers every agent down the potential
+
+    U_MC(t) = g_Att U_Att(t) + g_CA U_CA(t),
+
+with U_Att the attraction of a kernel density estimate of the agents to the planned density
+(:mod:`agents.attraction`) and U_CA the repulsion from the nearest obstacle or agent surface
+(:mod:`agents.avoidance`). :class:`PotentialFieldController` commands, for every agent n,
+
+    v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n + g_ff Σ_i γ_ni dμ_i/dt,
+
+where the last two terms are our additions beyond the paper (:mod:`agents.flow`): a mean flow
+toward the planned components for agents left far behind, and a feed-forward of the plan's
+own velocity. The attraction is scaled by N so that a gain means the same thing for 30 or
+3000 agents. The repulsion is step-limited, the descent velocity (m/s) is saturated at top
+speed keeping its direction and passed through a safety filter, and divided by the top speed,
+which is the env's action space [-1, 1]^2 (:mod:`agents.safety`; the paper's control is
+continuous, ours discrete). All agents are computed together: no loop over agents.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from agents.attraction import attraction_gradient, planned_density_on_grid
+from agents.avoidance import avoidance_gradient, nearest_surface
+from agents.config import PotentialFieldConfig
+from agents.flow import feedforward, mean_flow
+from agents.safety import limit_step, safety_filter, saturate
+from planners import PlannedMixture
+from planners.validation import check_points
+
+__all__ = ["PotentialFieldController"]
+
+
+class PotentialFieldController:
+    """The microscopic controller on a known map: positions and a planned density in, commands out.
+
+    Parameters
+    ----------
+    obstacles : sequence of planners obstacles
+        The trees.
+    bounds : ((x_min, y_min), (x_max, y_max))
+        The walled workspace; its quadrature grid carries U_Att.
+    agent_radius : float, >= 0
+        Radius of an agent's disc, metres.
+    max_speed : float, > 0
+        Top speed, m/s: a descent velocity of this size is a command of norm 1.
+    control_period : float, > 0
+        Seconds between commands (for the safety filter).
+    config : PotentialFieldConfig, optional
+    occupancy : OccupancyMap, optional
+        The map whose quadrature grid to use; built from ``obstacles`` and ``bounds`` if
+        omitted.
+    """
+
+    def __init__(
+        self,
+        obstacles: Any,
+        bounds: Any,
+        agent_radius: float,
+        max_speed: float,
+        control_period: float,
+        config: PotentialFieldConfig | None = None,
+        occupancy: Any = None,
+    ) -> None:
+        from planners.occupancy import OccupancyMap
+
+        self.config = PotentialFieldConfig() if config is None else config
+        if not isinstance(self.config, PotentialFieldConfig):
+            raise ValueError(f"config must be a PotentialFieldConfig; got {config!r}")
+        self.obstacles = tuple(obstacles)
+        self.occupancy = OccupancyMap(self.obstacles, bounds) if occupancy is None else occupancy
+        self.bounds = self.occupancy.bounds
+        r = float(agent_radius)
+        if not (math.isfinite(r) and r >= 0):
+            raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
+        self.agent_radius = r
+        s = float(max_speed)
+        if not (math.isfinite(s) and s > 0):
+            raise ValueError(f"max_speed must be a positive number; got {max_speed!r}")
+        self.max_speed = s
+        dt = float(control_period)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"control_period must be a positive number; got {control_period!r}")
+        self.control_period = dt
+        self.grid = self.occupancy.quadrature(self.config.resolution)
+
+    def velocities(self, positions: Any, reference: Any) -> np.ndarray:
+        """The descent velocity of every agent, before saturation, shape (N, 2), m/s.
+
+        ``reference`` is the planned density now: a :class:`PlannedMixture` or a fitted
+        ``planners.SkewNormalMixture``.
+
+        v_n = -g_Att N ∂U_Att/∂x_n - g_CA ∂U_CA/∂x_n + g_flow flow_n + g_ff Σ_i γ_ni dμ_i/dt
+        (the equation of the module docstring).
+        """
+        X = check_points(positions, "positions")
+        return self._velocities(X, reference, self._surfaces(X))
+
+    def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
+        """Nearest tree-or-wall surfaces, and nearest surfaces including other agents."""
+        fixed = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, agents=False)
+        full = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, start=fixed)
+        return fixed, full
+
+    def _velocities(self, X: np.ndarray, reference: Any, surfaces: tuple) -> np.ndarray:
+        c = self.config
+        v = np.zeros_like(X)
+        if isinstance(reference, PlannedMixture):
+            weights, means, covariances = reference.weights, reference.means, reference.covariances
+        else:
+            weights, means = reference.weights_, reference.means_
+            covariances = reference.covariances_
+        if c.attraction_gain > 0:
+            planned = (
+                reference.density_on_grid(self.grid)
+                if isinstance(reference, PlannedMixture)
+                else planned_density_on_grid(reference, self.grid)
+            )
+            grad, _ = attraction_gradient(X, planned, self.grid, c.bandwidth)
+            v -= c.attraction_gain * X.shape[0] * grad
+        if c.avoidance_gain > 0:
+            repulsion = -c.avoidance_gain * avoidance_gradient(
+                X,
+                self.obstacles,
+                self.bounds,
+                self.agent_radius,
+                c.rho_0,
+                c.rho_min,
+                surface=surfaces[1],
+            )
+            v += limit_step(repulsion, surfaces[1][0], c.rho_0, self.control_period)
+        if c.flow_gain > 0:
+            v += c.flow_gain * mean_flow(X, weights, means, covariances, c.flow_radius)
+        mean_velocities = getattr(reference, "mean_velocities", None)
+        if c.feedforward_gain > 0 and mean_velocities is not None:
+            v += c.feedforward_gain * feedforward(X, weights, means, covariances, mean_velocities)
+        return v
+
+    def commands(self, positions: Any, reference: Any) -> np.ndarray:
+        """Actions in [-1, 1]^2, shape (N, 2) float32.
+
+        The descent velocity is saturated at top speed keeping its direction, passed
+        through :func:`safety_filter`, and divided by the top speed.
+        """
+        X = check_points(positions, "positions")
+        surfaces = self._surfaces(X)
+        v = self._velocities(X, reference, surfaces)
+        v = saturate(v, self.max_speed) * self.max_speed
+        v = safety_filter(
+            v,
+            X,
+            self.obstacles,
+            self.bounds,
+            self.agent_radius,
+            self.control_period,
+            self.config.safety_margin,
+            surface=surfaces[0],
+        )
+        return saturate(v, self.max_speed)

@@ -1,0 +1,80 @@
+"""PotentialFieldPolicy (agents.potential_field_policy) driving forest_v0 to the goal."""
+
+import numpy as np
+import pytest
+
+
+def _run(env, seed=0):
+    """Run the baseline to the end; return (terminated, deepest tree penetration in m)."""
+    from agents import PotentialFieldPolicy
+    from swarm_env.world import tree_gaps
+
+    obs, _ = env.reset(seed=seed)
+    policy = PotentialFieldPolicy(env)
+    forest = env.forest
+    deepest, terminated = 0.0, False
+    while env.agents:
+        obs, _, term, _, _ = env.step(policy(obs))
+        terminated = terminated or any(term.values())
+        if len(forest.trees):
+            gap = tree_gaps(env.positions, forest.tree_centers, forest.tree_radii).min()
+            deepest = max(deepest, env.config.agent_radius - float(gap))
+    return terminated, deepest
+
+
+def _env(**kwargs):
+    from swarm_env import forest_v0
+
+    return forest_v0.parallel_env(**kwargs)
+
+
+def test_policy_answers_the_live_agents_in_the_action_box():
+    from agents import PotentialFieldPolicy
+
+    env = _env(n_agents=20, forest="forest-i", max_steps=5)
+    obs, _ = env.reset(seed=0)
+    policy = PotentialFieldPolicy(env)
+    actions = policy(obs)
+    assert list(actions) == env.agents
+    space = env.action_space(env.agents[0])
+    assert all(space.contains(a) for a in actions.values())
+    assert all(np.linalg.norm(a) <= 1 + 1e-6 for a in actions.values())
+    with pytest.raises(ValueError, match="unknown agents"):
+        policy({"agent_999": obs["agent_0"]})
+    with pytest.raises(ValueError, match="dict"):
+        policy([obs["agent_0"]])
+
+
+def test_no_tree_world_reaches_the_goal():
+    from swarm_env.forests import Forest
+
+    env = _env(n_agents=100, forest=Forest.from_parameters(trees=[], name="empty"), max_steps=500)
+    terminated, _ = _run(env)
+    assert terminated  # the env's success test: 95% within 3 sigma of the goal
+
+
+def test_forest_i_snmm_di_small_swarm_succeeds_without_entering_trees():
+    env = _env(n_agents=60, forest="forest-i", reference="snmm-di", max_steps=600)
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("forest", ["forest-i", "forest-ii"])
+def test_table_i_swarm_of_300_with_snmm_di(forest):
+    env = _env(n_agents=300, forest=forest, reference="snmm-di")
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [7301, 7302, 7303])
+def test_random_forests_with_snmm_di(seed):
+    from swarm_env.forests import random_forest
+
+    env = _env(n_agents=300, forest=random_forest(40, 0.5, seed), reference="snmm-di")
+    terminated, deepest = _run(env)
+    assert terminated
+    assert deepest < 0.01
