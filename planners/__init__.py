@@ -2,7 +2,8 @@
 
 from planners.apf import APFSettings, plan_gmm_apf, plan_snmm_apf
 from planners.displacement import plan_displacement_interpolation
-from planners.occupancy import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
+from planners.obstacles import Circle, Ellipse, Polygon, Rectangle
+from planners.occupancy import OccupancyMap
 from planners.planned_mixture import PlannedMixture
 from planners.registry import PLANNERS, get_planner
 from planners.snmm import SkewNormalMixture

@@ -23,7 +23,8 @@ from tqdm.auto import tqdm
 
 from planners import brfsn
 from planners.gaussian import check_covariances, precision_cholesky
-from planners.occupancy import OccupancyMap, as_points
+from planners.occupancy import OccupancyMap
+from planners.validation import check_points
 
 __all__ = [
     "MAX_REJECTION_DRAWS",
@@ -367,7 +368,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
     # -- fitting ------------------------------------------------------------------------
 
     def _check_training_data(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
-        X = as_points(X)
+        X = check_points(X)
         K = self.n_components
         if X.shape[0] < K:
             raise ValueError(
@@ -625,7 +626,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
 
     def _joint(self, X: Any) -> np.ndarray:
         check_is_fitted(self, ["weights_", "means_", "covariances_", "log_normalizers_"])
-        X = as_points(X)
+        X = check_points(X)
         return brfsn.component_log_densities(
             X,
             self.occupancy,
@@ -658,7 +659,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         ValueError
             If X holds no points (the mean is undefined).
         """
-        X = as_points(X)
+        X = check_points(X)
         if X.shape[0] == 0:
             raise ValueError("X holds no points; the mean log-likelihood needs at least one")
         return float(np.mean(self.score_samples(X)))
@@ -680,12 +681,12 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
 
     def bic(self, X: Any) -> float:
         """Bayesian information criterion, ``-2 log L + p ln n`` with p = 6K - 1."""
-        X = as_points(X)
+        X = check_points(X)
         return -2.0 * self.score(X) * X.shape[0] + self._n_parameters() * math.log(X.shape[0])
 
     def aic(self, X: Any) -> float:
         """Akaike information criterion, ``-2 log L + 2 p`` with p = 6K - 1."""
-        X = as_points(X)
+        X = check_points(X)
         return -2.0 * self.score(X) * X.shape[0] + 2.0 * self._n_parameters()
 
     # -- sampling -----------------------------------------------------------------------

@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from planners.occupancy import Circle, Ellipse, OccupancyMap
+from planners.obstacles import Circle, Ellipse
+from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_choice
 

@@ -27,7 +27,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from planners.occupancy import Circle
+from planners.obstacles import Circle
 
 __all__ = [
     "AGENT_MASS",

@@ -7,7 +7,8 @@ from scipy.stats import multivariate_normal as mvn
 
 from planners import brfsn
 from planners.gaussian import log_gaussian, precision_cholesky
-from planners.occupancy import Circle, OccupancyMap, Rectangle
+from planners.obstacles import Circle, Rectangle
+from planners.occupancy import OccupancyMap
 
 # The grid's cell edges fall on the rectangle's edges (bounds and rectangle on a 0.1 lattice),
 # so the binary Q is integrated without a staircase error.

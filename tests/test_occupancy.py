@@ -1,89 +1,12 @@
-"""Obstacles and the skewing function, against independent geometric computations.
-
-Distances are compared with the distance to a densely sampled boundary (a k-d tree query),
-and inside/outside with matplotlib's point-in-path test or the shape's inequality.
-"""
+"""The skewing function Q(x) and the quadrature grid, against closed forms."""
 
 import json
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from matplotlib.path import Path
-from scipy.spatial import cKDTree
 
 from planners import Circle, Ellipse, OccupancyMap, Polygon, Rectangle
-from planners.occupancy import as_points, obstacle_from_dict
-
-
-def _boundary(ob, n=200_001):
-    """Densely sampled boundary of an obstacle, shape (n, 2), and an inside test."""
-    t = np.linspace(0.0, 2 * np.pi, n)
-    if isinstance(ob, Circle):
-        pts = np.asarray(ob.center) + ob.radius * np.stack([np.cos(t), np.sin(t)], 1)
-        return pts, lambda X: np.hypot(*(X - ob.center).T) < ob.radius
-    if isinstance(ob, Ellipse):
-        a, b = ob.semi_axes
-        c, s = math.cos(ob.angle), math.sin(ob.angle)
-        local = np.stack([a * np.cos(t), b * np.sin(t)], 1)
-        pts = np.asarray(ob.center) + local @ np.array([[c, s], [-s, c]])
-
-        def inside(X):
-            d = X - ob.center
-            u, v = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
-            return (u / a) ** 2 + (v / b) ** 2 < 1
-
-        return pts, inside
-    if isinstance(ob, Rectangle):
-        (x0, y0), (x1, y1) = ob.lower, ob.upper
-        V = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    else:
-        V = np.asarray(ob.vertices)
-    E = np.roll(V, -1, axis=0) - V
-    per_edge = n // len(V)
-    s = np.linspace(0, 1, per_edge, endpoint=False)
-    pts = (V[:, None, :] + s[None, :, None] * E[:, None, :]).reshape(-1, 2)
-    path = Path(V)
-    return pts, lambda X: path.contains_points(X)
-
-
-SHAPES = [
-    Circle((1.0, 2.0), 0.7),
-    Rectangle((0.0, 0.0), (2.0, 1.0)),
-    Polygon([(0, 0), (3, 0.5), (2, 2), (0.2, 1.5)]),
-    Polygon([(0, 0), (0.2, 1.5), (2, 2), (3, 0.5)]),  # clockwise: reoriented
-    Ellipse((0.5, -0.5), (2.0, 0.6), 0.4),
-    Ellipse((0.0, 0.0), (0.5, 1.5), -1.1),  # major axis along the second semi-axis
-]
-
-
-@pytest.mark.parametrize("ob", SHAPES, ids=lambda o: type(o).__name__)
-def test_signed_distance_matches_dense_boundary(ob):
-    rng = np.random.default_rng(0)
-    (x0, y0), (x1, y1) = ob.bounding_box()
-    X = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1], size=(2000, 2))
-    pts, inside = _boundary(ob)
-    dist, _ = cKDTree(pts).query(X)
-    expected = np.where(inside(X), -dist, dist)
-    got = ob.signed_distance(X)
-    # The dense boundary is a polyline; its distance errs by at most ~spacing^2 / radius.
-    np.testing.assert_allclose(got, expected, atol=2e-4)
-
-
-@pytest.mark.parametrize("ob", SHAPES, ids=lambda o: type(o).__name__)
-def test_json_round_trip(ob):
-    again = obstacle_from_dict(json.loads(json.dumps(ob.to_dict())))
-    assert again == ob
-
-
-def test_bounding_box_contains_shape():
-    for ob in SHAPES:
-        pts, _ = _boundary(ob, n=4001)
-        (x0, y0), (x1, y1) = ob.bounding_box()
-        assert pts[:, 0].min() >= x0 - 1e-9 and pts[:, 0].max() <= x1 + 1e-9
-        assert pts[:, 1].min() >= y0 - 1e-9 and pts[:, 1].max() <= y1 + 1e-9
 
 
 def test_binary_skewing_function():
@@ -126,7 +49,13 @@ def test_from_grid_reproduces_grid_and_interpolates():
 
 
 def test_occupancy_json_round_trip():
-    occ = OccupancyMap(SHAPES, ((-3, -3), (5, 5)), softness=0.1)
+    shapes = [
+        Circle((1.0, 2.0), 0.7),
+        Rectangle((0.0, 0.0), (2.0, 1.0)),
+        Polygon([(0, 0), (3, 0.5), (2, 2), (0.2, 1.5)]),
+        Ellipse((0.5, -0.5), (2.0, 0.6), 0.4),
+    ]
+    occ = OccupancyMap(shapes, ((-3, -3), (5, 5)), softness=0.1)
     again = OccupancyMap.from_dict(json.loads(json.dumps(occ.to_dict())))
     assert again.obstacles == occ.obstacles and again.bounds == occ.bounds
     assert again.softness == occ.softness
@@ -135,80 +64,21 @@ def test_occupancy_json_round_trip():
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: Circle((0, 0), -1), "Circle.radius"),
-        (lambda: Circle((0, np.nan), 1), "Circle.center"),
-        (lambda: Rectangle((1, 0), (0, 1)), "Rectangle.lower"),
-        (lambda: Polygon([(0, 0), (1, 1)]), "Polygon.vertices"),
-        (lambda: Polygon([(0, 0), (2, 0), (1, 0.2), (1, 2)]), "convex"),
-        (lambda: Polygon([(0, 0), (2, 0), (0, 2), (2, 2)]), "convex"),
-        (lambda: Ellipse((0, 0), (1, 0), 0.0), "semi_axes"),
-        (lambda: Ellipse((0, 0), (1, 1), "north"), "Ellipse.angle"),
         (lambda: OccupancyMap([], ((0, 0), (0, 1))), "bounds"),
+        (lambda: OccupancyMap([], ((0, 0), (1, True))), "OccupancyMap.bounds"),
         (lambda: OccupancyMap([], ((0, 0), (1, 1)), softness=-1), "softness"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1)), softness=True), "softness"),
         (lambda: OccupancyMap(["tree"], ((0, 0), (1, 1))), r"obstacles\[0\]"),
         (lambda: OccupancyMap.from_grid([[0.5, 2.0], [0, 1]], ((0, 0), (1, 1))), r"\[0, 1\]"),
-        (lambda: obstacle_from_dict({"kind": "blob"}), "unknown obstacle kind"),
-        (lambda: obstacle_from_dict({"kind": "circle", "centre": [0, 0]}), "bad fields"),
+        (lambda: OccupancyMap.from_grid([[0.5, np.nan], [0, 1]], ((0, 0), (1, 1))), "finite"),
+        (lambda: OccupancyMap.from_grid([0.5, 0.5], ((0, 0), (1, 1))), "probabilities"),
         (lambda: OccupancyMap.from_dict({"bounds": [[0, 0], [1, 1]], "walls": 1}), "walls"),
-        (lambda: as_points([[0, 0], [np.inf, 1]]), "non-finite"),
-        (lambda: as_points(np.zeros((3, 3))), r"\(n, 2\)"),
-        (lambda: as_points("abc"), "numeric"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1))).quadrature(0.0), "resolution"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1))).quadrature(True), "resolution"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1))).free_probability([[0, np.nan]]), "X holds"),
+        (lambda: OccupancyMap([], ((0, 0), (1, 1))).in_bounds([[0, 0, 0]]), r"\(n, 2\)"),
     ],
 )
 def test_bad_input_names_the_field(make, match):
     with pytest.raises(ValueError, match=match):
         make()
-
-
-_coord = st.floats(-5, 5, allow_nan=False)
-_size = st.floats(0.1, 3, allow_nan=False)
-_shapes = st.one_of(
-    st.builds(Circle, st.tuples(_coord, _coord), _size),
-    st.builds(
-        lambda c, w, h: Rectangle(c, (c[0] + w, c[1] + h)), st.tuples(_coord, _coord), _size, _size
-    ),
-    st.builds(Ellipse, st.tuples(_coord, _coord), st.tuples(_size, _size), st.floats(-3, 3)),
-    st.builds(
-        lambda c, r, k, phase: Polygon(
-            [
-                (
-                    c[0] + r * math.cos(phase + 2 * math.pi * j / k),
-                    c[1] + r * math.sin(phase + 2 * math.pi * j / k),
-                )
-                for j in range(k)
-            ]
-        ),
-        st.tuples(_coord, _coord),
-        _size,
-        st.integers(3, 8),
-        st.floats(0, 6),
-    ),
-)
-
-
-@settings(max_examples=40, deadline=None)
-@given(ob=_shapes, seed=st.integers(0, 2**32 - 1))
-def test_property_signed_distance_is_1_lipschitz_and_sign_matches_inside(ob, seed):
-    rng = np.random.default_rng(seed)
-    X = rng.uniform(-9, 9, size=(300, 2))
-    Y = X + rng.normal(scale=0.3, size=X.shape)
-    dX, dY = ob.signed_distance(X), ob.signed_distance(Y)
-    assert np.all(np.abs(dX - dY) <= np.linalg.norm(X - Y, axis=1) + 1e-9)
-    _, inside = _boundary(ob, n=20_001)
-    clear = np.abs(dX) > 1e-6
-    np.testing.assert_array_equal((dX < 0)[clear], inside(X)[clear])
-
-
-@pytest.mark.parametrize(
-    "vertices",
-    [
-        [(0, 0), (2, 0), (1, 0.2), (1, 2)],  # counter-clockwise, reflex at vertex 2
-        [(0, 0), (1, 2), (1, 0.2), (2, 0)],  # clockwise, reflex at vertex 2
-        [(1, 0.2), (1, 2), (0, 0), (2, 0)],  # reflex at vertex 0
-    ],
-)
-def test_non_convex_polygon_names_the_reflex_vertex(vertices):
-    with pytest.raises(ValueError, match=r"the turn at vertex (\d+)") as info:
-        Polygon(vertices)
-    reflex = next(i for i, v in enumerate(vertices) if tuple(v) == (1, 0.2))
-    assert f"the turn at vertex {reflex} " in str(info.value)

@@ -390,7 +390,7 @@ def test_estimator_protocol(occ, data):
         (np.array([[5.0, 5.0], [np.nan, 3.0]]), "non-finite"),
         (np.array([[5.0, 5.0], [6.0, np.inf]]), "non-finite"),
         (np.zeros((4, 3)), r"shape \(n, 2\)"),
-        ("abc", "numeric"),
+        ("abc", "real numbers"),
         (np.array([[5.0, 5.0]]), "fewer than n_components=2"),
         (np.array([[5.0, 5.0]] * 3), r"1 distinct point\(s\) among its 3 samples, fewer than"),
     ],
