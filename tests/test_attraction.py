@@ -27,7 +27,7 @@ def test_kde_matches_exact_kernels_and_integrates_to_one(grid):
     assert np.max(np.abs(fast - exact)) < 0.02 * exact.max()
 
 
-def test_attraction_gradient_matchesfinite_differences(grid):
+def test_attraction_gradient_matches_finite_differences(grid):
     rng = np.random.default_rng(11)
     X = rng.normal([4.0, 4.0], [0.8, 0.6], size=(20, 2))
     planned = planned_gaussian(grid)
@@ -67,7 +67,7 @@ def test_attraction_pulls_a_lone_agent_toward_the_planned_mass(grid):
     assert -grad[0, 0] > 0  # descent moves it in +x
 
 
-def test_bad_positions_andplanned_gaussian(grid):
+def test_bad_positions_and_planned(grid):
     with pytest.raises(ValueError, match="positions"):
         attraction_gradient(np.array([[np.nan, 1.0]]), planned_gaussian(grid), grid, H)
     with pytest.raises(ValueError, match="shape"):

@@ -25,7 +25,7 @@ def test_nearest_surface_matches_brute_force():
         np.testing.assert_array_equal(a, b)
 
 
-def test_avoidance_gradient_matchesfinite_differences():
+def test_avoidance_gradient_matches_finite_differences():
     X = crowd(13)
     args = (OBSTACLES, BOUNDS, 0.05, 0.3, 0.02)
     grad = avoidance_gradient(X, *args)

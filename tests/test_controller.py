@@ -22,7 +22,7 @@ def grid():
     return one_tree_grid()
 
 
-def test_u_mc_gradient_matchesfinite_differences(grid):
+def test_u_mc_gradient_matches_finite_differences(grid):
     """∂U_MC/∂x_n = g_Att ∂U_Att/∂x_n + g_CA ∂U_CA/∂x_n against FD of a direct U_MC."""
     g_att, g_ca = 3.0, 2e-7  # both terms of comparable size here
     rng = np.random.default_rng(14)
