@@ -1,7 +1,11 @@
 """Controllers that act in swarm_env.
 
 The paper's potential-field controller, a random floor, and trained stable-baselines3
-policies loaded from a file.
+policies loaded from a file. All three follow one protocol (:class:`agents.protocol.Policy`):
+``actions = policy(observations)``, a dict of agent to observation in, a dict of agent to
+action of shape (2,) out, for exactly the live agents given; each is built for one env
+(``PotentialFieldPolicy(env)``, ``RandomPolicy(env, seed)``, ``load_policy(path, env)``).
+The module :mod:`agents.protocol` states what each reads from the env beyond observations.
 """
 
 from agents.attraction import attraction_gradient, kde_on_grid, planned_density_on_grid
@@ -11,10 +15,12 @@ from agents.controller import PotentialFieldController
 from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
 from agents.potential_field_policy import PotentialFieldPolicy
+from agents.protocol import Policy
 from agents.random_policy import RandomPolicy
 from agents.safety import limit_step, safety_filter, saturate
 
 __all__ = [
+    "Policy",
     "PotentialFieldConfig",
     "PotentialFieldController",
     "PotentialFieldPolicy",

@@ -10,11 +10,15 @@ paths.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from planners.validation import check_float
+
 __all__ = ["PotentialFieldConfig"]
+
+#: The fields that may be 0 (a gain of 0 switches its term off); the others must be > 0.
+_MAY_BE_ZERO = ("attraction_gain", "avoidance_gain", "flow_gain", "feedforward_gain")
 
 
 @dataclass(frozen=True)
@@ -67,26 +71,12 @@ class PotentialFieldConfig:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            try:
-                if isinstance(value, bool):  # float(True) is 1.0: a flag is not a number here
-                    raise TypeError(value)
-                v = float(value)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(
-                    f"PotentialFieldConfig.{f.name} must be a number; got {value!r}"
-                ) from exc
-            nonneg = f.name in (
-                "attraction_gain",
-                "avoidance_gain",
-                "flow_gain",
-                "feedforward_gain",
+            v = check_float(
+                getattr(self, f.name),
+                f"PotentialFieldConfig.{f.name}",
+                low=0.0,
+                low_open=f.name not in _MAY_BE_ZERO,
             )
-            if not math.isfinite(v) or (v < 0 if nonneg else v <= 0):
-                kind = ">= 0" if nonneg else "> 0"
-                raise ValueError(
-                    f"PotentialFieldConfig.{f.name} must be a finite number {kind}; got {value!r}"
-                )
             object.__setattr__(self, f.name, v)
         if self.rho_min >= self.rho_0:
             raise ValueError(

@@ -21,7 +21,6 @@ continuous, ours discrete). All agents are computed together: no loop over agent
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -32,7 +31,7 @@ from agents.config import PotentialFieldConfig
 from agents.flow import feedforward, mean_flow
 from agents.safety import limit_step, safety_filter, saturate
 from planners import PlannedMixture
-from planners.validation import check_points
+from planners.validation import check_float, check_points
 
 __all__ = ["PotentialFieldController"]
 
@@ -76,18 +75,9 @@ class PotentialFieldController:
         self.obstacles = tuple(obstacles)
         self.occupancy = OccupancyMap(self.obstacles, bounds) if occupancy is None else occupancy
         self.bounds = self.occupancy.bounds
-        r = float(agent_radius)
-        if not (math.isfinite(r) and r >= 0):
-            raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
-        self.agent_radius = r
-        s = float(max_speed)
-        if not (math.isfinite(s) and s > 0):
-            raise ValueError(f"max_speed must be a positive number; got {max_speed!r}")
-        self.max_speed = s
-        dt = float(control_period)
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"control_period must be a positive number; got {control_period!r}")
-        self.control_period = dt
+        self.agent_radius = check_float(agent_radius, "agent_radius", low=0.0)
+        self.max_speed = check_float(max_speed, "max_speed", low=0.0, low_open=True)
+        self.control_period = check_float(control_period, "control_period", low=0.0, low_open=True)
         self.grid = self.occupancy.quadrature(self.config.resolution)
 
     def velocities(self, positions: Any, reference: Any) -> np.ndarray:

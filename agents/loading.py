@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
+from planners.validation import check_bool, check_choice
 
 __all__ = ["ALGORITHMS", "SB3Policy", "load_policy"]
 
@@ -37,7 +38,7 @@ class SB3Policy:
 
     def __init__(self, model: Any, deterministic: bool = True) -> None:
         self.model = model
-        self.deterministic = bool(deterministic)
+        self.deterministic = check_bool(deterministic, "deterministic")
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """One action of shape (2,) float32 per agent in ``observations``."""
@@ -90,8 +91,7 @@ def load_policy(path: str | Path, env: Any, algorithm: str = "ppo") -> SB3Policy
         spaces do not fit the environment's.
     """
     path = Path(path)
-    if algorithm not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {ALGORITHMS}; got {algorithm!r}")
+    check_choice(algorithm, "algorithm", ALGORITHMS)
     if not path.is_file():
         raise ValueError(f"policy file {str(path)!r} does not exist")
     if not zipfile.is_zipfile(path):

@@ -21,11 +21,14 @@ __all__ = ["PotentialFieldPolicy"]
 class PotentialFieldPolicy:
     """The paper's microscopic controller as a policy for ``swarm_env.forest_v0``.
 
-    ``policy = PotentialFieldPolicy(env)``, then every step ``actions = policy(observations)``.
-    The KDE term needs every agent's position, so the policy reads the env's global state
-    (``env.positions``) and the planned density now (``env.trajectory`` at ``env.t``; the
-    forest's goal when the env has no reference); the observations only give the live
-    agents' names. All agents are computed together: no loop over agents.
+    ``policy = PotentialFieldPolicy(env)``, then every step ``actions = policy(observations)``
+    (the :class:`agents.protocol.Policy` protocol). The KDE term needs every agent's position,
+    so the policy reads the env's global state (``env.positions``, rows in
+    ``env.possible_agents`` order) and the planned density now (``env.trajectory`` at
+    ``env.t``; the forest's goal when the env has no reference), and at construction
+    ``env.forest`` (``trees``, ``bounds``, ``occupancy``, ``goal``) and
+    ``env.config.agent_radius``, ``max_speed``, ``control_period``; the observations only give
+    the live agents' names. All agents are computed together: no loop over agents.
 
     Parameters
     ----------

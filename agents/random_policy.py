@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
+from planners.validation import check_seed
 
 __all__ = ["RandomPolicy"]
 
@@ -18,12 +19,14 @@ class RandomPolicy:
     ----------
     env : ParallelEnv
         The environment; its ``action_space(agent)`` bounds the commands.
-    seed : int or numpy.random.Generator, optional
-        Same seed, same sequence of actions.
+    seed : int >= 0 or numpy.random.Generator, optional
+        Same seed, same sequence of actions (a bool is not a seed).
     """
 
     def __init__(self, env: Any, seed: int | np.random.Generator | None = None) -> None:
         self.env = env
+        if not isinstance(seed, np.random.Generator):
+            seed = check_seed(seed)
         self.rng = np.random.default_rng(seed)
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:

@@ -14,7 +14,7 @@ def test_config_validation_names_the_field():
         PotentialFieldConfig(rho_0=0.1, rho_min=0.2)
     with pytest.raises(ValueError, match="flow_gain"):
         PotentialFieldConfig(flow_gain="fast")
-    with pytest.raises(ValueError, match="feedforward_gain must be a number; got True"):
+    with pytest.raises(ValueError, match="feedforward_gain must be a finite number >= 0; got True"):
         PotentialFieldConfig(feedforward_gain=True)
     with pytest.raises(ValueError, match="gain_att"):
         PotentialFieldConfig.from_dict({"gain_att": 1.0})

@@ -65,3 +65,15 @@ def test_feedforward_follows_the_plans_mean_velocity():
     X = np.array([[2.5, 4.5], [3.0, 3.0]])
     np.testing.assert_allclose(controller.velocities(X, planned), [[0.6, 0.8], [0.6, 0.8]])
     np.testing.assert_allclose(controller.commands(X, planned), [[0.3, 0.4], [0.3, 0.4]], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("agent_radius", True), ("agent_radius", -0.1), ("max_speed", 0.0), ("control_period", "0.1")],
+)
+def test_controller_refuses_a_bad_physical_parameter(field, value):
+    from agents import PotentialFieldController
+
+    kwargs = {"agent_radius": 0.05, "max_speed": 2.0, "control_period": 0.1} | {field: value}
+    with pytest.raises(ValueError, match=f"{field} must be a finite number"):
+        PotentialFieldController([], BOUNDS, **kwargs)

@@ -1,0 +1,49 @@
+"""The seam every policy in ``agents`` follows: observations in, actions out, for the live agents.
+
+A policy is a callable
+
+    policy(observations: dict[agent, obs]) -> dict[agent, action],
+
+where ``observations`` is what ``swarm_env.forest_v0``'s ``reset`` or ``step`` returned
+(the live agents only, a ParallelEnv dict) and the answer holds one action of shape (2,) in
+the action box [-1, 1]^2 for exactly the agents given, in their order. A policy refuses
+anything but a dict (``agents._observations.live_agents`` is the one check). It is built for
+one env:
+
+- ``PotentialFieldPolicy(env, config=None)``: the paper's controller;
+- ``RandomPolicy(env, seed=None)``: uniform commands in ``env.action_space(agent)``;
+- ``load_policy(path, env, algorithm="ppo")`` returns an ``SB3Policy``: a trained shared
+  stable-baselines3 model, checked against ``env``'s per-agent spaces when loaded
+  (``SB3Policy(model)`` wraps a model already in hand).
+
+What a policy reads beyond the observations:
+
+- ``SB3Policy`` nothing: it sees only the observations, as it was trained.
+- ``RandomPolicy`` only ``env.action_space(agent)``, the bounds of its commands.
+- ``PotentialFieldPolicy`` the env's global state, because the KDE attraction needs every
+  agent's position (including those not in ``observations``) and the planned density now:
+  ``env.positions`` (all agents, ``env.possible_agents`` order) and ``env.possible_agents``
+  (to map names to rows), ``env.trajectory`` at ``env.t`` (the re-timed plan and the control
+  period reached; the forest's goal when ``env.trajectory`` is None), ``env.forest``
+  (``trees``, ``bounds``, ``occupancy``, ``goal``: the map the controller avoids and its
+  quadrature grid) and ``env.config.agent_radius``, ``max_speed`` and ``control_period``
+  (the agents' discs, the speed a command of norm 1 means, and the period the safety filter
+  plans for).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Policy"]
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Anything callable as ``policy(observations) -> actions`` (see the module docstring)."""
+
+    def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
+        """One action of shape (2,) per agent in ``observations``, in the same order."""
+        ...
