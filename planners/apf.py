@@ -27,6 +27,11 @@ Two limits keep the iterates a path rather than jumps: each mean moves at most
 ``max_mean_step`` metres per iteration, and each precision factor changes by at most the
 fraction ``max_chol_step`` of its norm per iteration (far from the goal both potentials
 favour inflating the covariances toward the goal, and this limit keeps that in check).
+
+Every setting of both planners (the potential's weights γ_SN, γ_CS, γ_Rep and η, the
+learning rates, the step limits, the budget, the goal tolerance and the grid) lives in one
+frozen :class:`APFSettings`, validated once and passed as the planners' ``settings``
+argument: ``plan_snmm_apf(start, goal, APFSettings(max_steps=500))``.
 """
 
 from __future__ import annotations
@@ -41,11 +46,12 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
-from planners._inputs import check_budget, check_positive, planner_inputs
+from planners._inputs import planner_inputs
 from planners.gaussian import precision_cholesky
 from planners.potentials import GridPotential, PotentialValue, cholesky_to_covariance
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
+from planners.validation import check_bool, check_float, check_int
 
 __all__ = ["APFSettings", "PlannerDivergenceWarning", "plan_gmm_apf", "plan_snmm_apf"]
 
@@ -58,32 +64,56 @@ class PlannerDivergenceWarning(UserWarning):
     """The descent left the workspace (a mean far outside it or a covariance wider than it)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class APFSettings:
-    """Settings shared by SNMM-APF and GMM-APF (the same for both, for a fair comparison).
+    """Every setting of SNMM-APF and GMM-APF, validated once (keyword arguments only).
+
+    One object serves both planners, so that they are compared under the same settings.
+    The potential is
+
+        U = γ_SN U_SN + γ_CS U_CS + γ_Rep 1(U_Rep >= η) ln U_Rep,
+
+    the last term GMM-APF's only (eq. GMM_potential): SNMM-APF's BRF-SN components carry
+    no mass over obstacles, so it has no repulsive term and :func:`plan_snmm_apf` refuses
+    settings whose ``gamma_rep`` or ``eta`` differ from the defaults rather than ignore them.
+    Change one setting with ``APFSettings(max_steps=500)`` or
+    ``dataclasses.replace(settings, max_steps=500)``.
 
     Attributes
     ----------
-    gamma_sn, gamma_cs : float, >= 0
-        γ_SN and γ_CS of eq. potential.
-    learning_rate_mean : float, > 0
-        λ_μ (m^2 per unit of potential gradient).
-    learning_rate_chol : float, > 0
-        λ_L.
-    max_mean_step : float, > 0
+    gamma_sn, gamma_cs : float, >= 0, default 1
+        γ_SN and γ_CS of eq. potential (not both 0).
+    gamma_rep : float, >= 0, default 1
+        γ_Rep of eq. GMM_potential (the paper: 1); 0 switches the repulsion off. GMM-APF only.
+    eta : float, in [0, 1], default 0.05
+        η of eq. GMM_potential, the tolerated mass over obstacles (the paper: 5%). GMM-APF
+        only.
+    learning_rate_mean : float, > 0, default 0.05
+        λ_μ of eq. update_mu (m^2 per unit of potential gradient).
+    learning_rate_chol : float, > 0, default 0.01
+        λ_L of eq. update_Sigma.
+    max_mean_step : float, > 0, default 0.1
         Largest move of a mean per iteration, metres.
-    max_chol_step : float, > 0
+    max_chol_step : float, > 0, default 0.0015
         Largest relative change ``|ΔL_i| / |L_i|`` (Frobenius) per iteration.
-    max_steps : int, >= 1
+    max_steps : int, >= 1, default 3000
         Step budget (the paper: 3000).
-    tol : float, > 0
+    tol : float, > 0, default 0.01
         Goal reached when the relative L2 density distance δ to the goal is at most this.
-    resolution : float or None
-        Quadrature grid cell size; None takes the start mixture's.
+    resolution : float > 0 or None, default None
+        Quadrature grid cell size, metres; None takes the start mixture's.
+
+    Raises
+    ------
+    ValueError
+        Naming the field and the value, for a value out of range, a non-number (a bool is
+        not a number) or a non-integer ``max_steps``.
     """
 
     gamma_sn: float = 1.0
     gamma_cs: float = 1.0
+    gamma_rep: float = 1.0
+    eta: float = 0.05
     learning_rate_mean: float = 0.05
     learning_rate_chol: float = 0.01
     max_mean_step: float = 0.1
@@ -93,12 +123,14 @@ class APFSettings:
     resolution: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("gamma_sn", "gamma_cs"):
-            object.__setattr__(
-                self, name, check_positive(getattr(self, name), name, allow_zero=True)
-            )
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        for name in ("gamma_sn", "gamma_cs", "gamma_rep"):
+            put(name, check_float(getattr(self, name), f"APFSettings.{name}", low=0.0))
         if self.gamma_sn == 0 and self.gamma_cs == 0:
-            raise ValueError("gamma_sn and gamma_cs cannot both be 0")
+            raise ValueError("APFSettings.gamma_sn and APFSettings.gamma_cs cannot both be 0")
+        put("eta", check_float(self.eta, "APFSettings.eta", low=0.0, high=1.0))
         for name in (
             "learning_rate_mean",
             "learning_rate_chol",
@@ -106,13 +138,29 @@ class APFSettings:
             "max_chol_step",
             "tol",
         ):
-            object.__setattr__(self, name, check_positive(getattr(self, name), name))
-        object.__setattr__(self, "max_steps", check_budget(self.max_steps, "max_steps"))
+            value = check_float(getattr(self, name), f"APFSettings.{name}", low=0.0, low_open=True)
+            put(name, value)
+        put("max_steps", check_int(self.max_steps, "APFSettings.max_steps", low=1))
         if self.resolution is not None:
-            object.__setattr__(self, "resolution", check_positive(self.resolution, "resolution"))
+            put(
+                "resolution",
+                check_float(self.resolution, "APFSettings.resolution", low=0.0, low_open=True),
+            )
 
 
-_D = APFSettings()
+_DEFAULT = APFSettings()
+
+
+def _check_settings(settings: Any) -> APFSettings:
+    """``settings`` itself, or the defaults for None; anything else is a ValueError."""
+    if settings is None:
+        return _DEFAULT
+    if not isinstance(settings, APFSettings):
+        raise ValueError(
+            f"settings must be an APFSettings or None; got {type(settings).__name__} "
+            f"{settings!r:.200} (write APFSettings(max_steps=500), for example)"
+        )
+    return settings
 
 
 def _value(v: PotentialValue, potential: GridPotential, rep_on: bool) -> float:
@@ -243,16 +291,17 @@ def _plan(
     *,
     skewed: bool,
     gamma_rep: float,
-    eta: float,
     verbose: bool,
 ) -> DensityTrajectory:
+    """Validate the inputs, descend, and wrap the iterates in a DensityTrajectory."""
+    verbose = check_bool(verbose, "verbose")
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, settings.resolution)
     quad = occupancy.quadrature(resolution)
     # One BLAS thread: a threaded BLAS sums the grid integrals in an order that depends on
     # the thread count, and the accept/reject steps of the descent turn those last-bit
-    # differences into different plans (1014 vs 1002 steps on Forest-I with 2 and 1
-    # threads). The products are too small (K x M) to gain from threads.
+    # differences into different plans. The products are too small (K x M) to gain from
+    # threads.
     with threadpool_limits(limits=1, user_api="blas"):
         potential = GridPotential(
             quad,
@@ -264,7 +313,7 @@ def _plan(
             gamma_sn=settings.gamma_sn,
             gamma_cs=settings.gamma_cs,
             gamma_rep=gamma_rep,
-            eta=eta,
+            eta=settings.eta,
         )
         run = _descend(
             potential,
@@ -299,19 +348,7 @@ def _plan(
 
 
 def plan_snmm_apf(
-    start: Any,
-    goal: Any,
-    *,
-    gamma_sn: float = _D.gamma_sn,
-    gamma_cs: float = _D.gamma_cs,
-    learning_rate_mean: float = _D.learning_rate_mean,
-    learning_rate_chol: float = _D.learning_rate_chol,
-    max_mean_step: float = _D.max_mean_step,
-    max_chol_step: float = _D.max_chol_step,
-    max_steps: int = _D.max_steps,
-    tol: float = _D.tol,
-    resolution: float | None = _D.resolution,
-    verbose: bool = True,
+    start: Any, goal: Any, settings: APFSettings | None = None, *, verbose: bool = True
 ) -> DensityTrajectory:
     """SNMM-APF: descend U = γ_SN U_SN + γ_CS U_CS over BRF-SN components (eq. potential).
 
@@ -321,10 +358,9 @@ def plan_snmm_apf(
         The start BRF-SNMM; its weights stay fixed.
     goal : SkewNormalMixture
         The goal (the paper's one BRF-SN; a mixture goal works too).
-    gamma_sn, gamma_cs, learning_rate_mean, learning_rate_chol, max_mean_step, \
-    max_chol_step, max_steps, tol, resolution
-        The fields of :class:`APFSettings` (see there): γ_SN = γ_CS = 1, λ_μ = 0.05,
-        λ_L = 0.01, 0.1 m and 0.15% per step at most, 3000 steps, δ <= 1%, the start's grid.
+    settings : APFSettings or None
+        The planner's settings; None takes the defaults (the paper's). Its ``gamma_rep``
+        and ``eta`` must keep their defaults: SNMM-APF has no repulsive term.
     verbose : bool, default True
         Show a tqdm progress bar.
 
@@ -338,45 +374,31 @@ def plan_snmm_apf(
     Raises
     ------
     ValueError
-        On bad settings or a bad start or goal (malformed or non-finite parameters,
-        different dimensions or maps, a goal inside an obstacle).
+        If ``settings`` is not an APFSettings or sets ``gamma_rep`` or ``eta``; on a bad
+        start or goal (malformed or non-finite parameters, different dimensions or maps, a
+        goal inside an obstacle).
     """
-    settings = APFSettings(
-        gamma_sn=gamma_sn,
-        gamma_cs=gamma_cs,
-        learning_rate_mean=learning_rate_mean,
-        learning_rate_chol=learning_rate_chol,
-        max_mean_step=max_mean_step,
-        max_chol_step=max_chol_step,
-        max_steps=max_steps,
-        tol=tol,
-        resolution=resolution,
-    )
-    return _plan(
-        "snmm-apf", start, goal, settings, skewed=True, gamma_rep=0.0, eta=0.05, verbose=verbose
-    )
+    settings = _check_settings(settings)
+    changed = [
+        f"{name}={getattr(settings, name)!r}"
+        for name in ("gamma_rep", "eta")
+        if getattr(settings, name) != getattr(_DEFAULT, name)
+    ]
+    if changed:
+        raise ValueError(
+            f"SNMM-APF has no repulsive term (its BRF-SN components carry no mass over "
+            f"obstacles), so APFSettings {', '.join(changed)} would have no effect; they are "
+            "GMM-APF's. Leave gamma_rep and eta at their defaults for plan_snmm_apf."
+        )
+    return _plan("snmm-apf", start, goal, settings, skewed=True, gamma_rep=0.0, verbose=verbose)
 
 
 def plan_gmm_apf(
-    start: Any,
-    goal: Any,
-    *,
-    gamma_rep: float = 1.0,
-    eta: float = 0.05,
-    gamma_sn: float = _D.gamma_sn,
-    gamma_cs: float = _D.gamma_cs,
-    learning_rate_mean: float = _D.learning_rate_mean,
-    learning_rate_chol: float = _D.learning_rate_chol,
-    max_mean_step: float = _D.max_mean_step,
-    max_chol_step: float = _D.max_chol_step,
-    max_steps: int = _D.max_steps,
-    tol: float = _D.tol,
-    resolution: float | None = _D.resolution,
-    verbose: bool = True,
+    start: Any, goal: Any, settings: APFSettings | None = None, *, verbose: bool = True
 ) -> DensityTrajectory:
     """GMM-APF: the same potentials with Q ≡ 1, plus γ_Rep 1(U_Rep >= η) ln U_Rep.
 
-    The paper's eq. GMM_potential.
+    The paper's eq. GMM_potential, with γ_Rep and η from ``settings``.
 
     Parameters
     ----------
@@ -384,14 +406,8 @@ def plan_gmm_apf(
         The start mixture; its parameters are read as a Gaussian mixture.
     goal : SkewNormalMixture
         The goal; its parameters are read as a Gaussian.
-    gamma_rep : float, default 1
-        γ_Rep (the paper: 1).
-    eta : float, default 0.05
-        η, the tolerated mass over obstacles (the paper: 5%).
-    gamma_sn, gamma_cs, learning_rate_mean, learning_rate_chol, max_mean_step, \
-    max_chol_step, max_steps, tol, resolution
-        The fields of :class:`APFSettings` (see there): γ_SN = γ_CS = 1, λ_μ = 0.05,
-        λ_L = 0.01, 0.1 m and 0.15% per step at most, 3000 steps, δ <= 1%, the start's grid.
+    settings : APFSettings or None
+        The planner's settings; None takes the defaults (the paper's: γ_Rep = 1, η = 5%).
     verbose : bool, default True
         Show a tqdm progress bar.
 
@@ -403,30 +419,16 @@ def plan_gmm_apf(
     Raises
     ------
     ValueError
-        As :func:`plan_snmm_apf`, and for ``gamma_rep < 0`` or ``eta`` outside [0, 1].
+        If ``settings`` is not an APFSettings; on a bad start or goal as
+        :func:`plan_snmm_apf`.
     """
-    gamma_rep = check_positive(gamma_rep, "gamma_rep", allow_zero=True)
-    eta = check_positive(eta, "eta", allow_zero=True)
-    if eta > 1:
-        raise ValueError(f"eta must be in [0, 1]; got {eta!r}")
-    settings = APFSettings(
-        gamma_sn=gamma_sn,
-        gamma_cs=gamma_cs,
-        learning_rate_mean=learning_rate_mean,
-        learning_rate_chol=learning_rate_chol,
-        max_mean_step=max_mean_step,
-        max_chol_step=max_chol_step,
-        max_steps=max_steps,
-        tol=tol,
-        resolution=resolution,
-    )
+    settings = _check_settings(settings)
     return _plan(
         "gmm-apf",
         start,
         goal,
         settings,
         skewed=False,
-        gamma_rep=gamma_rep,
-        eta=eta,
+        gamma_rep=settings.gamma_rep,
         verbose=verbose,
     )

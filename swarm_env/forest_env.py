@@ -18,6 +18,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from scipy.spatial import cKDTree
 
+from planners.registry import PLANNERS
 from swarm_env import reference as reference_module
 from swarm_env.forests import Forest, forest_i, forest_ii
 from swarm_env.reference import Regions
@@ -119,9 +120,9 @@ class EnvConfig:
             raise ValueError(
                 f"forest must be one of {sorted(FORESTS)} or a Forest; got {self.forest!r}"
             )
-        if self.reference is not None and self.reference not in reference_module.PLANNERS:
+        if self.reference is not None and self.reference not in PLANNERS:
             raise ValueError(
-                f"reference must be None or one of {sorted(reference_module.PLANNERS)}; "
+                f"reference must be None or one of {sorted(PLANNERS)}; "
                 f"got {self.reference!r}"
             )
         if self.render_mode not in ForestEnv.metadata["render_modes"] + [None]:

@@ -9,20 +9,17 @@ at given positions, the direction in which the planned density grows fastest.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import json
 from typing import Any
 
 import numpy as np
 
-__all__ = ["PLANNERS", "PullField", "Regions", "clear_cache", "plan"]
+from planners.apf import APFSettings
+from planners.registry import PLANNERS, get_planner
 
-#: Reference names and the planner function in :mod:`planners` each one calls.
-PLANNERS = {
-    "snmm-di": "plan_displacement_interpolation",
-    "snmm-apf": "plan_snmm_apf",
-    "gmm-apf": "plan_gmm_apf",
-}
+__all__ = ["PullField", "Regions", "clear_cache", "plan"]
 
 _CACHE: dict[str, tuple[Any, Any, PullField]] = {}
 #: Components whose normalisers are integrated at once (bounds memory: chunk x grid).
@@ -171,21 +168,15 @@ def _log_normalizers(occupancy, resolution, means, covariances) -> np.ndarray:
     return out.reshape(T, K)
 
 
-def _planner(name: str):
-    import planners
-
-    func = getattr(planners, PLANNERS[name], None)
-    if func is None:
-        raise ValueError(
-            f"reference={name!r} needs planners.{PLANNERS[name]}, which this installation "
-            "of planners does not provide"
-        )
-    return func
-
-
 def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:
-    """Unknown planner arguments are a ValueError naming them (not the planner's TypeError)."""
-    parameters = inspect.signature(_planner(name)).parameters
+    """Unknown planner arguments are a ValueError naming them (not the planner's TypeError).
+
+    ``planner_kwargs`` are keyword arguments of ``planners.PLANNERS[name]``: for SNMM-APF and
+    GMM-APF ``settings`` (an :class:`~planners.APFSettings`) and ``verbose``. A setting given
+    on its own (``max_steps=500``) is refused with the spelling that works.
+    """
+    func = get_planner(name)
+    parameters = inspect.signature(func).parameters
     known = {
         p
         for p, spec in parameters.items()
@@ -194,10 +185,29 @@ def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:
     }
     unknown = sorted(set(planner_kwargs) - known, key=str)
     if unknown:
+        hint = ""
+        fields = {f.name for f in dataclasses.fields(APFSettings)}
+        settings_fields = [k for k in unknown if k in fields]
+        if "settings" in known and settings_fields:
+            spelled = ", ".join(f"{k}={planner_kwargs[k]!r}" for k in settings_fields)
+            hint = f"; APF settings travel as one object: {{'settings': APFSettings({spelled})}}"
         raise ValueError(
-            f"planner_kwargs {unknown} are not arguments of planners.{PLANNERS[name]} "
-            f"(reference={name!r}); expected some of {sorted(known)}"
+            f"planner_kwargs {unknown} are not arguments of planners.{func.__name__} "
+            f"(reference={name!r}); expected some of {sorted(known)}{hint}"
         )
+    settings = planner_kwargs.get("settings")
+    if "settings" in known and settings is not None and not isinstance(settings, APFSettings):
+        raise ValueError(
+            f"planner_kwargs['settings'] must be an APFSettings or None (reference={name!r}); "
+            f"got {type(settings).__name__} {settings!r:.200}"
+        )
+
+
+def _key_value(value: Any) -> Any:
+    """JSON for the plan cache's key: a settings dataclass by its fields, else its repr."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {type(value).__name__: dataclasses.asdict(value)}
+    return repr(value)
 
 
 def plan(
@@ -216,13 +226,14 @@ def plan(
     ----------
     forest : Forest
     name : str
-        A key of :data:`PLANNERS`.
+        A key of :data:`planners.PLANNERS`.
     max_speed : float
         The agents' top speed, m/s: no planned component mean moves faster.
     dt : float
         The control period, s: the re-timed trajectory has one density per control period.
     planner_kwargs : dict
-        Passed to the planner; a name it does not take is a ValueError.
+        Passed to the planner; a name it does not take is a ValueError. The APF planners
+        take their settings as one object: ``{"settings": APFSettings(max_steps=500)}``.
     sigmas : float
         Mahalanobis radius of the planned components' regions (used for rewards).
     verbose : bool
@@ -249,10 +260,10 @@ def plan(
             "sigmas": sigmas,
         },
         sort_keys=True,
-        default=repr,
+        default=_key_value,
     )
     if key not in _CACHE:
-        func = _planner(name)
+        func = get_planner(name)
         kwargs = dict(planner_kwargs)
         if "verbose" in inspect.signature(func).parameters:
             kwargs.setdefault("verbose", verbose)

@@ -1,4 +1,6 @@
-"""SNMM-APF and GMM-APF: reaching the goal, the repulsive term, bad input, determinism."""
+"""SNMM-APF and GMM-APF: reaching the goal, the repulsive term, settings, determinism."""
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -52,6 +54,15 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
     assert plan.means[-1, :, 0].min() > 8.0
 
 
+def test_default_settings_give_the_plans_of_before(snmm_plan):
+    # Step counts and final distances of the default plans on the small three-tree layout,
+    # recorded from the planners before the settings became one object.
+    assert snmm_plan.n_steps == 2779
+    assert snmm_plan.final_distance == pytest.approx(0.009996618111957194, rel=1e-9)
+    explicit = plan_snmm_apf(START, GOAL, APFSettings(max_steps=3000), verbose=False)
+    np.testing.assert_array_equal(explicit.means, snmm_plan.means)
+
+
 def test_snmm_apf_is_deterministic(snmm_plan):
     again = plan_snmm_apf(START, GOAL, verbose=False)
     np.testing.assert_array_equal(again.means, snmm_plan.means)
@@ -60,7 +71,10 @@ def test_snmm_apf_is_deterministic(snmm_plan):
 
 def test_gmm_apf_repulsion_lowers_the_mass_over_trees():
     with_rep = plan_gmm_apf(START, GOAL, verbose=False)
-    without = plan_gmm_apf(START, GOAL, gamma_rep=0.0, verbose=False)
+    without = plan_gmm_apf(START, GOAL, APFSettings(gamma_rep=0.0), verbose=False)
+    # The default plan, recorded as for SNMM-APF above.
+    assert with_rep.n_steps == 2797
+    assert with_rep.final_distance == pytest.approx(0.009995805862215762, rel=1e-9)
     assert with_rep.planner == "gmm-apf" and not with_rep.skewed
     assert with_rep.converged and without.converged
     assert with_rep.obstacle_mass().max() < without.obstacle_mass().max()
@@ -72,11 +86,11 @@ def test_gmm_apf_repulsion_lowers_the_mass_over_trees():
 
 
 def test_step_budget_and_progress_bar(capsys):
-    plan = plan_snmm_apf(START, GOAL, max_steps=5, verbose=False)
+    plan = plan_snmm_apf(START, GOAL, APFSettings(max_steps=5), verbose=False)
     assert plan.n_steps == 5 and not plan.converged and plan.termination == "max_steps"
     assert plan.final_distance == pytest.approx(plan.distances[-1])
     assert capsys.readouterr().err == ""
-    plan_snmm_apf(START, GOAL, max_steps=3, verbose=True)
+    plan_snmm_apf(START, GOAL, APFSettings(max_steps=3), verbose=True)
     assert "snmm-apf" in capsys.readouterr().err
 
 
@@ -87,7 +101,7 @@ def test_start_at_the_goal_takes_no_step():
 
 def test_divergence_is_a_warning_not_a_nan():
     with pytest.warns(PlannerDivergenceWarning, match="diverged"):
-        plan = plan_gmm_apf(START, GOAL, gamma_rep=5.0, verbose=False)
+        plan = plan_gmm_apf(START, GOAL, APFSettings(gamma_rep=5.0), verbose=False)
     assert not plan.converged
     assert np.isfinite(plan.means).all() and np.isfinite(plan.covariances).all()
 
@@ -95,31 +109,76 @@ def test_divergence_is_a_warning_not_a_nan():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"max_steps": 0}, "max_steps"),
-        ({"max_steps": 2.5}, "max_steps"),
-        ({"learning_rate_mean": -1.0}, "learning_rate_mean"),
-        ({"tol": float("nan")}, "tol"),
+        ({"max_steps": 0}, "APFSettings.max_steps"),
+        ({"max_steps": 2.5}, "APFSettings.max_steps"),
+        ({"max_steps": 3000.0}, "APFSettings.max_steps"),
+        ({"learning_rate_mean": -1.0}, "APFSettings.learning_rate_mean"),
+        ({"max_chol_step": 0}, "APFSettings.max_chol_step"),
+        ({"tol": float("nan")}, "APFSettings.tol"),
         ({"gamma_sn": 0.0, "gamma_cs": 0.0}, "cannot both be 0"),
-        ({"resolution": 0.0}, "resolution"),
+        ({"resolution": 0.0}, "APFSettings.resolution"),
+        ({"resolution": "0.1"}, "APFSettings.resolution"),
+        ({"gamma_rep": -1.0}, "APFSettings.gamma_rep"),
+        ({"gamma_rep": float("inf")}, "APFSettings.gamma_rep"),
+        ({"eta": 1.5}, "APFSettings.eta"),
+        ({"eta": -0.01}, "APFSettings.eta"),
+        # A bool is not a number, nor a step budget.
+        ({"max_steps": True}, "APFSettings.max_steps"),
+        ({"tol": True}, "APFSettings.tol"),
+        ({"gamma_rep": False}, "APFSettings.gamma_rep"),
+        ({"eta": True}, "APFSettings.eta"),
     ],
 )
-def test_bad_settings(kwargs, message):
+def test_bad_settings_name_the_field_and_value(kwargs, message):
+    with pytest.raises(ValueError, match=message) as info:
+        APFSettings(**kwargs)
+    if len(kwargs) == 1:
+        assert f"got {next(iter(kwargs.values()))!r}" in str(info.value)
+    # dataclasses.replace goes through the same checks.
     with pytest.raises(ValueError, match=message):
-        plan_snmm_apf(START, GOAL, verbose=False, **kwargs)
-    with pytest.raises(ValueError, match=message):
-        plan_gmm_apf(START, GOAL, verbose=False, **kwargs)
+        dataclasses.replace(APFSettings(), **kwargs)
 
 
-def test_unknown_setting_is_an_error():
-    with pytest.raises(TypeError, match="learning_rate"):
-        plan_snmm_apf(START, GOAL, learning_rate=0.1)
+def test_settings_are_one_frozen_validated_object():
+    s = APFSettings(max_steps=10, eta=np.float64(0.1), gamma_rep=1)
+    assert s.max_steps == 10 and s.gamma_sn == 1.0
+    assert type(s.eta) is float and type(s.gamma_rep) is float
+    assert dataclasses.replace(s, max_steps=20).max_steps == 20
+    assert APFSettings() == APFSettings(gamma_rep=1.0, eta=0.05, max_steps=3000)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.max_steps = 5
+    with pytest.raises(TypeError):
+        APFSettings(1.0)  # keyword arguments only
 
 
-def test_bad_gmm_settings_and_goal_in_a_tree():
-    with pytest.raises(ValueError, match="eta"):
-        plan_gmm_apf(START, GOAL, eta=1.5, verbose=False)
-    with pytest.raises(ValueError, match="gamma_rep"):
-        plan_gmm_apf(START, GOAL, gamma_rep=-1.0, verbose=False)
+@pytest.mark.parametrize("planner", [plan_snmm_apf, plan_gmm_apf])
+@pytest.mark.parametrize("old", ["max_steps", "gamma_sn", "tol", "resolution", "gamma_rep", "eta"])
+def test_the_settings_object_is_the_only_way_in(planner, old):
+    # A setting given on its own is refused, naming it (Python's TypeError).
+    with pytest.raises(TypeError, match=old):
+        planner(START, GOAL, verbose=False, **{old: 1})
+
+
+@pytest.mark.parametrize("settings", [{"max_steps": 5}, 5, "default", APFSettings])
+def test_settings_must_be_an_apf_settings(settings):
+    for planner in (plan_snmm_apf, plan_gmm_apf):
+        with pytest.raises(ValueError, match="settings must be an APFSettings or None"):
+            planner(START, GOAL, settings, verbose=False)
+
+
+def test_a_non_boolean_verbose_is_refused():
+    with pytest.raises(ValueError, match="verbose"):
+        plan_snmm_apf(START, GOAL, verbose="yes")
+
+
+@pytest.mark.parametrize("change", [{"gamma_rep": 0.0}, {"gamma_rep": 2.0}, {"eta": 0.1}])
+def test_snmm_apf_refuses_a_repulsion_it_does_not_have(change):
+    ((name, value),) = change.items()
+    with pytest.raises(ValueError, match=rf"no repulsive term.*{name}={value!r}"):
+        plan_snmm_apf(START, GOAL, APFSettings(**change), verbose=False)
+
+
+def test_goal_in_a_tree():
     in_tree = SkewNormalMixture.from_parameters(
         [1.0], [[7.5, 4.0]], [[[1.0, 0.0], [0.0, 1.0]]], occupancy=OCC, resolution=0.2
     )
@@ -129,11 +188,40 @@ def test_bad_gmm_settings_and_goal_in_a_tree():
         plan_gmm_apf(START, in_tree, verbose=False)
 
 
-def test_settings_are_validated_once():
-    s = APFSettings(max_steps=10)
-    assert s.max_steps == 10 and s.gamma_sn == 1.0
-    with pytest.raises(ValueError, match="max_chol_step"):
-        APFSettings(max_chol_step=0)
+@pytest.mark.parametrize(
+    ("reference", "planner_kwargs", "message"),
+    [
+        ("snmm-apf", {"max_steps": 5}, r"\['max_steps'\].*'settings': APFSettings\(max_steps=5\)"),
+        ("gmm-apf", {"gamma_rep": 0.0, "eta": 0.1}, r"APFSettings\(eta=0.1, gamma_rep=0.0\)"),
+        ("gmm-apf", {"settings": {"max_steps": 5}}, r"planner_kwargs\['settings'\] must be"),
+        ("snmm-di", {"settings": APFSettings()}, r"\['settings'\] are not arguments"),
+    ],
+)
+def test_env_planner_kwargs_take_the_settings_object(reference, planner_kwargs, message):
+    from swarm_env import forest_v0
+
+    with pytest.raises(ValueError, match=message):
+        forest_v0.parallel_env(n_agents=3, reference=reference, planner_kwargs=planner_kwargs)
+
+
+def test_equal_settings_objects_share_a_cached_plan():
+    from swarm_env import forest_i
+    from swarm_env.reference import clear_cache, plan
+
+    forest = forest_i()
+
+    def planned(**settings):
+        kwargs = {"settings": APFSettings(**settings)}
+        return plan(forest, "snmm-apf", max_speed=1.0, dt=0.1, planner_kwargs=kwargs, sigmas=3.0)
+
+    clear_cache()
+    try:
+        first = planned(max_steps=2)
+        assert planned(max_steps=2) is first  # an equal, distinct object: the same key
+        other = planned(max_steps=3)
+        assert other is not first and other[0].n_steps == 3 and first[0].n_steps == 2
+    finally:
+        clear_cache()
 
 
 @pytest.mark.slow
@@ -156,7 +244,7 @@ def test_gmm_apf_on_the_paper_forests_stays_within_budget(name):
     plan = plan_gmm_apf(forest.start, forest.goal, verbose=False)
     assert plan.n_steps <= 3000 and np.isfinite(plan.final_distance)
     # What the repulsive term cannot prevent: plain Gaussians put more than the tolerated
-    # η = 5% of their mass over the trees on the way (we measured 31% and 12%).
+    # η = 5% of their mass over the trees on the way.
     assert plan.obstacle_mass().max() > 0.05
 
 
@@ -170,6 +258,9 @@ def test_the_plan_does_not_depend_on_the_blas_thread_count():
     plans = []
     for threads in (1, 2):
         with threadpool_limits(limits=threads, user_api="blas"):
-            plans.append(plan_snmm_apf(forest.start, forest.goal, max_steps=40, verbose=False))
+            plan = plan_snmm_apf(
+                forest.start, forest.goal, APFSettings(max_steps=40), verbose=False
+            )
+            plans.append(plan)
     np.testing.assert_array_equal(plans[0].means, plans[1].means)
     np.testing.assert_array_equal(plans[0].covariances, plans[1].covariances)
