@@ -31,6 +31,7 @@ from agents.config import PotentialFieldConfig
 from agents.flow import feedforward, mean_flow
 from agents.safety import limit_step, safety_filter, saturate
 from planners import PlannedMixture
+from planners.occupancy import OccupancyMap
 from planners.validation import check_float, check_points
 
 __all__ = ["PotentialFieldController"]
@@ -67,8 +68,6 @@ class PotentialFieldController:
         config: PotentialFieldConfig | None = None,
         occupancy: Any = None,
     ) -> None:
-        from planners.occupancy import OccupancyMap
-
         self.config = PotentialFieldConfig() if config is None else config
         if not isinstance(self.config, PotentialFieldConfig):
             raise ValueError(f"config must be a PotentialFieldConfig; got {config!r}")
