@@ -16,7 +16,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: $(VENV)/.installed
-	$(PY) examples/demo.py
+	$(VENV)/bin/snmm-swarm demo
 
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

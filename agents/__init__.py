@@ -12,6 +12,15 @@ from agents.attraction import attraction_gradient, kde_on_grid, planned_density_
 from agents.avoidance import avoidance_gradient, avoidance_potential, nearest_surface
 from agents.config import PotentialFieldConfig
 from agents.controller import PotentialFieldController
+from agents.evaluation import (
+    ROW_KEYS,
+    make_env,
+    make_policy,
+    resolve_forest,
+    resolve_reference,
+    run_episode,
+    swarm_goal_distance,
+)
 from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
 from agents.potential_field_policy import PotentialFieldPolicy
@@ -20,6 +29,7 @@ from agents.random_policy import RandomPolicy
 from agents.safety import limit_step, safety_filter, saturate
 
 __all__ = [
+    "ROW_KEYS",
     "Policy",
     "PotentialFieldConfig",
     "PotentialFieldController",
@@ -33,10 +43,16 @@ __all__ = [
     "kde_on_grid",
     "limit_step",
     "load_policy",
+    "make_env",
+    "make_policy",
     "mean_flow",
     "nearest_surface",
     "planned_density_on_grid",
+    "resolve_forest",
+    "resolve_reference",
     "responsibilities",
+    "run_episode",
     "safety_filter",
     "saturate",
+    "swarm_goal_distance",
 ]

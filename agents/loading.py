@@ -1,6 +1,6 @@
 """Loading a trained policy from a file: the seam where learned controllers come in.
 
-:func:`load_policy` turns a stable-baselines3 zip (as written by ``examples/train_ppo.py``)
+:func:`load_policy` turns a stable-baselines3 zip (as written by ``snmm-swarm train``)
 into a callable with the same interface as the baseline controller,
 ``actions = policy(observations)``. A shared policy acts for every agent: the live agents'
 observations are stacked into one batch of shape (n_agents, obs_dim) and predicted at once.

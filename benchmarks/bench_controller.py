@@ -8,7 +8,7 @@ Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table]``
    same density (positions drawn from one Gaussian whose covariance grows with N, so the
    area per agent is fixed; the env cannot start 3,000 agents in the paper's start region)
    with the same planned density (target: 3,000 agents cost <= 12x 300 agents).
-3. The wall time of the whole Table I, ``examples/experiment_b.py`` in a subprocess
+3. The wall time of the whole Table I, ``snmm-swarm table-i`` in a subprocess
    (target < 600 s on this 2-core machine); ``--skip-table`` leaves it out.
 """
 
@@ -18,18 +18,13 @@ import argparse
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from agents import PotentialFieldPolicy  # noqa: E402
-from planners import PlannedMixture  # noqa: E402
-from swarm_env import forest_v0  # noqa: E402
-from swarm_env.forests import forest_ii  # noqa: E402
+from agents import PotentialFieldPolicy
+from planners import PlannedMixture
+from swarm_env import forest_v0
+from swarm_env.forests import forest_ii
 
 
 def in_env(steps: int) -> tuple[float, float]:
@@ -71,12 +66,11 @@ def alone(n_agents: int, repeats: int) -> float:
 
 
 def table_i() -> float:
-    """Wall seconds of the whole Table I run."""
+    """Wall seconds of the whole Table I run (its figures go to results/experiment_b)."""
     t = time.perf_counter()
     subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "experiment_b.py"), "--quiet"],
+        [sys.executable, "-m", "snmm_swarm", "table-i", "--quiet"],
         check=True,
-        cwd=ROOT,
         stdout=subprocess.DEVNULL,
     )
     return time.perf_counter() - t
@@ -102,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     if not args.skip_table:
         wall = table_i()
-        rows.append(("Table I, examples/experiment_b.py (6 runs)", wall, "s"))
+        rows.append(("Table I, snmm-swarm table-i (6 runs)", wall, "s"))
         rows.append(("  ratio to the 600 s target (target < 1)", wall / 600.0, "x"))
     width = max(len(r[0]) for r in rows)
     print(f"{'measure':<{width}}  {'value':>9}")

@@ -12,17 +12,14 @@ Usage: ``python benchmarks/bench_planners.py [--repeats R] [--resolution M]``
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "examples"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
+from threadpoolctl import threadpool_limits
 
-import plan as plan_script  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
+from planners import PLANNERS
+from snmm_swarm import plan as plan_command
+from snmm_swarm.table_i import PAPER
+from swarm_env import FORESTS
 
 TARGETS_SECONDS = {"snmm-di": 1.0, "snmm-apf": 60.0}  # on Forest-I, this 2-core machine
 
@@ -34,16 +31,16 @@ def main(argv=None):
     args = parser.parse_args(argv)
     rows = []
     with threadpool_limits(limits=1):
-        for forest_name in ("forest-i", "forest-ii"):
-            forest = plan_script.make_forest(forest_name, 0)
+        for forest_name in FORESTS:
+            forest = plan_command.forest_for(forest_name)
             res = args.resolution or forest.start.resolution
             forest.occupancy.quadrature(res)  # build the cached grid outside the timings
             times = {}
-            for planner in plan_script.PLANNERS:
+            for planner in PLANNERS:
                 runs = []
                 for _ in range(args.repeats):
                     t0 = time.perf_counter()
-                    traj = plan_script.plan(forest, planner, resolution=res, verbose=False)
+                    traj = plan_command.plan(forest, planner, resolution=res, verbose=False)
                     runs.append(time.perf_counter() - t0)
                 times[planner] = statistics.median(runs)
                 rows.append(
@@ -67,11 +64,11 @@ def main(argv=None):
     print(header)
     for row in rows:
         if row[1] == "ratio":
-            paper = {"forest-i": 54.69 / 64.25, "forest-ii": 57.18 / 22.35}[row[0]]
+            paper = PAPER[(row[0], "snmm-apf")][1] / PAPER[(row[0], "gmm-apf")][1]
             print(f"{row[0]:<10}SNMM-APF / GMM-APF time: {row[2]:.2f} (paper: {paper:.2f})")
             continue
         forest_name, planner, steps, t, ok, dist, mass, stop = row
-        p_steps, p_min = plan_script.PAPER_TABLE[(forest_name, planner)]
+        p_steps, p_min = PAPER[(forest_name, planner)][:2]
         print(
             f"{forest_name:<10}{planner:<10}{steps:>6}{t:>10.3f}{p_steps:>12}{p_min:>12.2f}"
             f"{ok!s:>9}{dist:>10.1e}{mass:>11.3f}  {stop}"

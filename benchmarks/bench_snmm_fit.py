@@ -8,21 +8,14 @@ Usage: ``python benchmarks/bench_snmm_fit.py [--repeats R]``
 
 import argparse
 import statistics
-import sys
 import time
 import warnings
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "examples"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
+from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
-import experiment_a  # noqa: E402
-from sklearn.mixture import GaussianMixture  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
-
-from planners import SkewNormalMixture  # noqa: E402
+from planners import SkewNormalMixture
+from snmm_swarm import experiment_a
 
 
 def timed(fn, repeats):

@@ -1,9 +1,9 @@
-import evaluate
 import gymnasium
 import numpy as np
 import pytest
 
 from agents import RandomPolicy, SB3Policy, load_policy
+from snmm_swarm.cli import main
 from swarm_env import forest_v0
 
 SMALL = {"n_agents": 6, "forest": "forest-i", "reference": None, "max_steps": 10}
@@ -50,8 +50,9 @@ def test_loaded_policy_acts_for_every_agent(env, tmp_path):
     assert all(np.array_equal(actions[a], again[a]) for a in actions)  # deterministic
     env.step(actions)  # the env accepts them
     # and the harness runs it end to end
-    rc = evaluate.main(
+    rc = main(
         [
+            "evaluate",
             "--forest",
             "forest-i",
             "--reference",
@@ -102,8 +103,9 @@ def test_bad_file_through_the_harness_is_a_message(tmp_path, capsys):
         gymnasium.spaces.Box(-1, 1, (5,), np.float32),
         gymnasium.spaces.Box(-1, 1, (2,), np.float32),
     )
-    rc = evaluate.main(
+    rc = main(
         [
+            "evaluate",
             "--forest",
             "forest-i",
             "--reference",
@@ -132,14 +134,14 @@ def test_random_policy_is_seeded_and_in_the_box(env):
 
 
 def test_train_ppo_writes_a_policy_the_harness_loads(tmp_path):
-    import train_ppo
-
     out, fig = tmp_path / "ppo.zip", tmp_path / "curve.png"
-    args = ["--n-agents", "6", "--max-steps", "16", "--timesteps", "192", "--n-steps", "32"]
-    assert train_ppo.main([*args, "--out", str(out), "--figure", str(fig), "--quiet"]) == 0
+    args = ["train", "--n-agents", "6", "--max-steps", "16", "--timesteps", "192"]
+    args += ["--n-steps", "32"]
+    assert main([*args, "--out", str(out), "--figure", str(fig), "--quiet"]) == 0
     assert out.is_file() and fig.is_file()
-    rc = evaluate.main(
+    rc = main(
         [
+            "evaluate",
             "--forest",
             "forest-i",
             "--reference",

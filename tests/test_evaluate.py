@@ -1,23 +1,26 @@
 import json
 
-import evaluate
 import numpy as np
 import pytest
 
+from agents import evaluation
 from planners import OccupancyMap, SkewNormalMixture
+from snmm_swarm.cli import main
 
 TINY = ["--forest", "forest-i", "--reference", "none", "--n-agents", "12", "--max-steps", "25"]
 
 
+def evaluate(*args):
+    return main(["evaluate", *TINY, *args])
+
+
 def test_main_writes_rows_with_the_documented_keys(tmp_path, capsys):
     out = tmp_path / "rows.json"
-    assert (
-        evaluate.main([*TINY, "--episodes", "2", "--seed", "3", "--json", str(out), "--quiet"]) == 0
-    )
+    assert evaluate("--episodes", "2", "--seed", "3", "--json", str(out), "--quiet") == 0
     rows = json.loads(out.read_text())
     assert len(rows) == 2
     for seed, row in zip((3, 4), rows, strict=True):
-        assert set(evaluate.ROW_KEYS) <= set(row)
+        assert set(evaluation.ROW_KEYS) <= set(row)
         assert row["seed"] == seed
         assert row["forest"] == "forest-i" and row["reference"] == "none"
         assert row["policy"] == "baseline"
@@ -31,17 +34,17 @@ def test_main_writes_rows_with_the_documented_keys(tmp_path, capsys):
 
 
 def test_same_seed_same_row():
-    env = evaluate.make_env("forest-i", "none", n_agents=10, max_steps=15)
-    a, _ = evaluate.run_episode(env, "baseline", 5, verbose=False)
-    b, _ = evaluate.run_episode(env, "baseline", 5, verbose=False)
-    c, _ = evaluate.run_episode(env, "random", 5, verbose=False)
+    env = evaluation.make_env("forest-i", "none", n_agents=10, max_steps=15)
+    a, _ = evaluation.run_episode(env, "baseline", 5, verbose=False)
+    b, _ = evaluation.run_episode(env, "baseline", 5, verbose=False)
+    c, _ = evaluation.run_episode(env, "random", 5, verbose=False)
     assert a == b
     assert c["length_mean"] != a["length_mean"]
 
 
 def test_snapshots_at_requested_steps():
-    env = evaluate.make_env("forest-i", "none", n_agents=10, max_steps=12)
-    _, snaps = evaluate.run_episode(env, "random", 1, snapshot_steps=(0, 5), verbose=False)
+    env = evaluation.make_env("forest-i", "none", n_agents=10, max_steps=12)
+    _, snaps = evaluation.run_episode(env, "random", 1, snapshot_steps=(0, 5), verbose=False)
     assert [s[0] for s in snaps] == [0, 5, 12]
     assert all(s[1].shape == (10, 2) for s in snaps)
 
@@ -49,18 +52,54 @@ def test_snapshots_at_requested_steps():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--forest", "forest-iii"], "unknown forest 'forest-iii'"),
-        (["--forest", "random-x"], "unknown forest 'random-x'"),
-        (["--reference", "snmm-xx"], "unknown planner 'snmm-xx'"),
-        (["--policy", "no/such/policy.zip"], "does not exist"),
-        (["--episodes", "0"], "--episodes"),
+        (["--forest", "forest-iii"], "argument --forest: unknown forest 'forest-iii'"),
+        (["--forest", "random-x"], "argument --forest: unknown forest 'random-x'"),
+        (["--reference", "snmm-xx"], "argument --reference: invalid choice: 'snmm-xx'"),
+        (["--policy", "no/such/policy.zip"], "'no/such/policy.zip' does not exist"),
+        (["--episodes", "0"], "argument --episodes: must be an integer >= 1; got 0"),
     ],
 )
 def test_bad_arguments_give_a_message_and_status_2(args, message, capsys):
-    assert evaluate.main([*TINY, *args, "--quiet"]) == 2
+    assert evaluate(*args, "--quiet") == 2
     err = capsys.readouterr().err
     assert message in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("forest-iii", "unknown forest 'forest-iii'"),
+        ("random--1", "unknown forest 'random--1'"),
+        (3, "forest must be a name or a path"),
+    ],
+)
+def test_resolve_forest_refuses_unknown_names(name, message):
+    with pytest.raises(ValueError, match=message):
+        evaluation.resolve_forest(name)
+
+
+def test_resolve_forest_forms(tmp_path):
+    from swarm_env import FORESTS, forest_ii
+
+    assert [evaluation.resolve_forest(n) for n in FORESTS] == list(FORESTS)
+    forest = evaluation.resolve_forest("random-7")
+    assert len(forest.trees) == evaluation.RANDOM_FOREST_TREES
+    assert set(forest.tree_radii) == {evaluation.RANDOM_FOREST_RADIUS}
+    path = tmp_path / "f2.json"
+    forest_ii().save(path)
+    loaded = evaluation.resolve_forest(str(path))
+    np.testing.assert_array_equal(loaded.tree_centers, forest_ii().tree_centers)
+
+
+def test_references_are_the_registered_planners_and_none():
+    from planners import PLANNERS
+
+    assert evaluation.REFERENCES == (*PLANNERS, "none")
+    assert [evaluation.resolve_reference(n) for n in PLANNERS] == list(PLANNERS)
+    assert evaluation.resolve_reference("none") is None
+    with pytest.raises(ValueError, match="unknown planner 'rrt'"):
+        evaluation.resolve_reference("rrt")
 
 
 def test_swarm_goal_distance_closed_form():
@@ -71,21 +110,22 @@ def test_swarm_goal_distance_closed_form():
     # four points whose sample mean and (ddof=1) covariance are exactly the goal's
     a, b = np.sqrt(1.5), np.sqrt(3.0)
     X = np.array([[a, 0.0], [-a, 0.0], [0.0, b], [0.0, -b]]) + np.array([20.0, 10.0])
-    assert evaluate.swarm_goal_distance(X, goal) == pytest.approx(0.0, abs=1e-6)
-    assert evaluate.swarm_goal_distance(X + np.array([3.0, 4.0]), goal) == pytest.approx(
+    assert evaluation.swarm_goal_distance(X, goal) == pytest.approx(0.0, abs=1e-6)
+    assert evaluation.swarm_goal_distance(X + np.array([3.0, 4.0]), goal) == pytest.approx(
         5.0, rel=1e-9
     )
     # a point swarm: W2^2 = |m - mu|^2 + tr(Sigma)
     P = np.full((5, 2), [20.0, 10.0])
-    assert evaluate.swarm_goal_distance(P, goal) == pytest.approx(np.sqrt(3.0), rel=1e-6)
+    assert evaluation.swarm_goal_distance(P, goal) == pytest.approx(np.sqrt(3.0), rel=1e-6)
 
 
 def test_an_episode_that_cannot_start_is_a_message(capsys):
     """More agents than the start region holds: the env's ValueError at reset, no traceback."""
     args = ["--forest", "forest-i", "--reference", "none", "--n-agents", "3000"]
-    assert evaluate.main([*args, "--max-steps", "1", "--quiet"]) == 2
+    assert main(["evaluate", *args, "--max-steps", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: could not place 3000 agents")
+    assert err.startswith("snmm-swarm evaluate: error: could not place 3000 agents")
+    assert err.count("\n") == 1
 
 
 def test_row_numbers_match_an_independent_replay():
@@ -96,8 +136,8 @@ def test_row_numbers_match_an_independent_replay():
     from agents import PotentialFieldPolicy
     from swarm_env.forest_env import CONTACT_TOLERANCE, GOAL_REGION_SIGMAS
 
-    env = evaluate.make_env("forest-i", "snmm-di", n_agents=60, max_steps=400)
-    row, _ = evaluate.run_episode(env, "baseline", 3, verbose=False)
+    env = evaluation.make_env("forest-i", "snmm-di", n_agents=60, max_steps=400)
+    row, _ = evaluation.run_episode(env, "baseline", 3, verbose=False)
 
     obs, _ = env.reset(seed=3)
     policy = PotentialFieldPolicy(env)
@@ -135,6 +175,6 @@ def test_gif_of_the_first_episode(tmp_path):
     from PIL import Image
 
     path = tmp_path / "ep.gif"
-    assert evaluate.main([*TINY, "--max-steps", "10", "--gif", str(path), "--quiet"]) == 0
+    assert evaluate("--max-steps", "10", "--gif", str(path), "--quiet") == 0
     with Image.open(path) as gif:
         assert gif.n_frames == 3  # the reset, then every 5th of the 10 steps

@@ -2,15 +2,18 @@
 
 import json
 
-import experiment_a
 import numpy as np
 import pytest
+
+from snmm_swarm import experiment_a
+from snmm_swarm.cli import main
 
 
 def test_experiment_a_writes_json_and_figure(tmp_path):
     out, fig = tmp_path / "a.json", tmp_path / "a.png"
-    status = experiment_a.main(
+    status = main(
         [
+            "experiment-a",
             "--seed",
             "1",
             "--max-components",

@@ -1,13 +1,27 @@
 import json
 
-import experiment_b
 import numpy as np
+
+from planners import PLANNERS
+from snmm_swarm import table_i
+from snmm_swarm.cli import main
+from swarm_env import FORESTS
 
 
 def test_quick_run_writes_table_json_and_snapshots(tmp_path, capsys):
     out, figs = tmp_path / "b.json", tmp_path / "figs"
-    rc = experiment_b.main(
-        ["--quick", "--n-agents", "40", "--json", str(out), "--figures", str(figs), "--quiet"]
+    rc = main(
+        [
+            "table-i",
+            "--quick",
+            "--n-agents",
+            "40",
+            "--json",
+            str(out),
+            "--figures",
+            str(figs),
+            "--quiet",
+        ]
     )
     assert rc == 0
     data = json.loads(out.read_text())
@@ -30,10 +44,10 @@ def test_quick_run_writes_table_json_and_snapshots(tmp_path, capsys):
 
 
 def test_table_has_every_cell_of_the_paper():
-    assert set(experiment_b.PAPER) == {
-        (f, p) for f in experiment_b.FORESTS for p in experiment_b.PLANNERS
-    }
-    assert experiment_b.PAPER[("forest-ii", "gmm-apf")][4] is False  # the paper's failure
+    assert set(table_i.PAPER) == {(f, p) for f in FORESTS for p in PLANNERS}
+    assert set(table_i.cells()) == set(table_i.PAPER)
+    assert table_i.cells(quick=True) == [("forest-i", "snmm-di")]
+    assert table_i.PAPER[("forest-ii", "gmm-apf")][4] is False  # the paper's failure
 
 
 def test_snapshot_figure_from_positions(tmp_path):
@@ -45,16 +59,18 @@ def test_snapshot_figure_from_positions(tmp_path):
     X = np.random.default_rng(0).uniform([1, 1], [29, 19], size=(30, 2))
     snaps = [(t, X, planned if t else None) for t in (0, 10, 20, 30, 40)]
     path = tmp_path / "snap.png"
-    experiment_b.snapshot_figure(forest, snaps, "test", path, 0.1)
+    table_i.snapshot_figure(forest, snaps, "test", path, 0.1)
     assert path.stat().st_size > 1000
 
 
 def test_bad_agent_count_is_a_message(capsys):
-    assert experiment_b.main(["--quick", "--n-agents", "1", "--quiet"]) == 2
-    assert "--n-agents" in capsys.readouterr().err
+    assert main(["table-i", "--quick", "--n-agents", "1", "--quiet"]) == 2
+    assert "argument --n-agents: must be an integer >= 2; got 1" in capsys.readouterr().err
 
 
 def test_a_run_that_cannot_start_is_a_message(capsys, tmp_path):
     args = ["--quick", "--n-agents", "3000", "--figures", str(tmp_path), "--quiet"]
-    assert experiment_b.main(args) == 2
-    assert capsys.readouterr().err.startswith("error: could not place 3000 agents")
+    assert main(["table-i", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("snmm-swarm table-i: error: could not place 3000 agents")
+    assert err.count("\n") == 1

@@ -1,9 +1,10 @@
-"""examples/plan.py run with tiny settings."""
+"""snmm-swarm plan run with tiny settings."""
 
 import json
 
-import plan as plan_script
 import pytest
+
+from snmm_swarm.cli import main
 
 KEYS = {
     "forest",
@@ -18,8 +19,8 @@ KEYS = {
 
 def test_snmm_di_writes_summary_and_figure(tmp_path, capsys):
     out, fig = tmp_path / "di.json", tmp_path / "di.png"
-    argv = ["--forest", "forest-i", "--planner", "snmm-di", "--resolution", "0.25"]
-    assert plan_script.main([*argv, "--json", str(out), "--figure", str(fig)]) == 0
+    argv = ["plan", "--forest", "forest-i", "--planner", "snmm-di", "--resolution", "0.25"]
+    assert main([*argv, "--json", str(out), "--figure", str(fig)]) == 0
     record = json.loads(out.read_text())
     assert set(record) == KEYS
     assert record["forest"] == "forest-i" and record["planner"] == "snmm-di"
@@ -34,7 +35,8 @@ def test_snmm_di_writes_summary_and_figure(tmp_path, capsys):
 @pytest.mark.parametrize("planner", ["snmm-apf", "gmm-apf"])
 def test_apf_planners_run_quietly_on_a_random_forest(tmp_path, capsys, planner):
     out = tmp_path / "apf.json"
-    argv = ["--forest", "random", "--seed", "3", "--planner", planner, "--resolution", "0.5"]
+    argv = ["plan", "--forest", "random", "--seed", "3", "--planner", planner]
+    argv += ["--resolution", "0.5"]
     argv += [
         "--max-steps",
         "15",
@@ -44,7 +46,7 @@ def test_apf_planners_run_quietly_on_a_random_forest(tmp_path, capsys, planner):
         "--figure",
         str(tmp_path / "f.png"),
     ]
-    assert plan_script.main(argv) == 0
+    assert main(argv) == 0
     record = json.loads(out.read_text())
     assert record["steps"] == 15 and record["converged"] is False
     assert record["final_distance"] > 0.01
@@ -57,14 +59,15 @@ def test_apf_planners_run_quietly_on_a_random_forest(tmp_path, capsys, planner):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--forest", "forest-iii"], "invalid choice: 'forest-iii'"),
-        (["--planner", "rrt"], "invalid choice: 'rrt'"),
-        (["--max-steps", "0"], "--max-steps must be >= 1"),
-        (["--resolution", "-1"], "--resolution must be positive"),
+        (["--forest", "forest-iii"], "argument --forest: invalid choice: 'forest-iii'"),
+        (["--planner", "rrt"], "argument --planner: invalid choice: 'rrt'"),
+        (["--max-steps", "0"], "argument --max-steps: must be an integer >= 1; got 0"),
+        (["--resolution", "-1"], "argument --resolution: must be a finite number > 0; got -1"),
+        (["--resolution", "inf"], "argument --resolution: must be a finite number > 0; got inf"),
+        (["--dpi", "0"], "argument --dpi: must be an integer >= 1; got 0"),
+        (["--seed", "-1"], "argument --seed: must be an integer >= 0; got -1"),
     ],
 )
 def test_bad_arguments_are_clear_messages(argv, message, capsys):
-    with pytest.raises(SystemExit) as info:
-        plan_script.main(argv)
-    assert info.value.code == 2
+    assert main(["plan", *argv]) == 2
     assert message in capsys.readouterr().err

@@ -25,3 +25,36 @@ def test_readme_python_examples_run(tmp_path, monkeypatch):
     assert (tmp_path / "snmm.json").exists()
     assert namespace["plan"].converged
     assert namespace["frame"].ndim == 3 and namespace["frame"].shape[2] == 3
+
+
+def _shell_commands() -> list[list[str]]:
+    """The ``snmm-swarm`` command lines of the README's sh blocks, split into words."""
+    import shlex
+
+    commands = []
+    for block in re.findall(r"```sh\n(.*?)```", README.read_text(), flags=re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            if words and words[0] == "snmm-swarm":
+                commands.append(words[1:])
+    return commands
+
+
+def test_readme_commands_parse(tmp_path, monkeypatch):
+    """Every ``snmm-swarm ...`` line in the README names a subcommand and options that exist."""
+    from snmm_swarm.cli import SUBCOMMANDS, build_parser
+
+    monkeypatch.chdir(tmp_path)
+    commands = _shell_commands()
+    assert {argv[0] for argv in commands} >= {"experiment-a", "plan", "table-i", "evaluate"}
+    parser = build_parser()
+    for argv in commands:
+        if "--policy" in argv:  # a policy file the README's train line writes first
+            policy = Path(argv[argv.index("--policy") + 1])
+            if policy.suffix == ".zip":
+                policy.parent.mkdir(parents=True, exist_ok=True)
+                policy.touch()
+        args = parser.parse_args(argv)  # a bad line exits here with status 2
+        assert args.command in SUBCOMMANDS
+    listed = re.findall(r"^\| `snmm-swarm ([a-z-]+)` \|", README.read_text(), flags=re.M)
+    assert listed == list(SUBCOMMANDS)

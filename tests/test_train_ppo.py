@@ -1,6 +1,6 @@
 import numpy as np
-import train_ppo
 
+from snmm_swarm.cli import main
 from swarm_env import forest_v0
 from swarm_env.forest_env import (
     AGENT_CONTACT_PENALTY,
@@ -61,5 +61,7 @@ def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
     assert checked == 60
 
 
-def test_bad_training_options_are_refused():
-    assert train_ppo.main(["--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"]) == 2
+def test_bad_training_options_are_refused(capsys):
+    argv = ["train", "--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"]
+    assert main(argv) == 2
+    assert "--batch-size 10000 exceeds a rollout" in capsys.readouterr().err

@@ -1,0 +1,161 @@
+"""Typed command-line arguments: argparse ``type=`` functions over ``planners.validation``.
+
+Each function takes the text the user typed and returns the value, or raises
+``argparse.ArgumentTypeError`` with a message that quotes the value; argparse prefixes the
+argument's name, so every bad argument is refused in one line, before any work starts:
+``snmm-swarm plan: error: argument --resolution: must be a finite number > 0; got inf``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from planners.validation import check_float, check_int
+from snmm_swarm.output import check_output_dir, check_output_file
+
+__all__ = [
+    "figure_file",
+    "float_in",
+    "forest_name",
+    "gif_file",
+    "int_at_least",
+    "output_dir",
+    "output_file",
+    "policy_name",
+    "seed",
+]
+
+
+def _refuse(exc: ValueError) -> argparse.ArgumentTypeError:
+    # planners.validation names the field first ("value must be ..."); argparse names the
+    # argument instead, so the message starts at "must".
+    message = str(exc)
+    return argparse.ArgumentTypeError(
+        message[message.find("must") :] if "must" in message else message
+    )
+
+
+def int_at_least(low: int) -> Callable[[str], int]:
+    """A ``type=`` for an integer >= ``low`` (``1.5``, ``True``, ``1e3`` are refused)."""
+
+    def parse(text: str) -> int:
+        try:
+            value: Any = int(text)
+        except ValueError:
+            value = text
+        try:
+            return check_int(value, "value", low=low)
+        except ValueError as exc:
+            raise _refuse(exc) from None
+
+    parse.__name__ = f"int_at_least_{low}"
+    return parse
+
+
+def seed(text: str) -> int:
+    """A ``type=`` for a seed: an integer >= 0."""
+    return int_at_least(0)(text)
+
+
+def float_in(
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> Callable[[str], float]:
+    """A ``type=`` for a finite number within bounds (``inf``, ``nan`` are refused)."""
+
+    def parse(text: str) -> float:
+        try:
+            value: Any = float(text)
+        except ValueError:
+            value = text
+        try:
+            return check_float(
+                value, "value", low=low, high=high, low_open=low_open, high_open=high_open
+            )
+        except ValueError as exc:
+            raise _refuse(exc) from None
+
+    parse.__name__ = "float_in"
+    return parse
+
+
+def output_file(text: str) -> Path:
+    """A ``type=`` for a result file: writable, not a directory, its directory creatable."""
+    try:
+        return check_output_file(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def output_dir(text: str) -> Path:
+    """A ``type=`` for a directory of result files: a writable directory, or creatable."""
+    try:
+        return check_output_dir(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def figure_file(text: str) -> Path:
+    """A ``type=`` for a figure: :func:`output_file` in a format matplotlib writes."""
+    path = output_file(text)
+    formats = _figure_formats()
+    suffix = path.suffix.removeprefix(".").lower()
+    if suffix and suffix not in formats:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: matplotlib cannot write .{suffix} files; use one of "
+            f"{', '.join('.' + f for f in sorted(formats))}"
+        )
+    return path
+
+
+def _figure_formats() -> set[str]:
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return set(FigureCanvasBase.get_supported_filetypes())
+
+
+def gif_file(text: str) -> Path:
+    """A ``type=`` for an animation: :func:`output_file` ending in ``.gif``."""
+    path = output_file(text)
+    if path.suffix.lower() != ".gif":
+        raise argparse.ArgumentTypeError(f"{text!r} must end in .gif")
+    return path
+
+
+def forest_name(text: str) -> str:
+    """A ``type=`` for a forest: a registered name, ``random-SEED`` or a forest ``.json``.
+
+    The file is read later (``agents.evaluation.resolve_forest``); here it must exist.
+    """
+    from swarm_env import FORESTS
+
+    if text in FORESTS:
+        return text
+    if text.startswith("random-") and text.removeprefix("random-").isdigit():
+        return text
+    if text.endswith(".json"):
+        if Path(text).is_file():
+            return text
+        raise argparse.ArgumentTypeError(f"forest file {text!r} does not exist")
+    raise argparse.ArgumentTypeError(
+        f"unknown forest {text!r}: use one of {', '.join(FORESTS)}, random-SEED (an integer "
+        "seed >= 0) or the path of a forest .json file"
+    )
+
+
+def policy_name(text: str) -> str:
+    """A ``type=`` for a policy: ``baseline``, ``random`` or an existing policy file."""
+    from agents.evaluation import POLICIES
+
+    if text in POLICIES or Path(text).is_file():
+        return text
+    raise argparse.ArgumentTypeError(
+        f"policy file {text!r} does not exist (use {' or '.join(POLICIES)} or the path of a "
+        "trained policy .zip)"
+    )

@@ -1,0 +1,145 @@
+"""Evaluate a controller on forest_v0: the paper's Table I columns and more, per episode.
+
+Usage::
+
+    snmm-swarm evaluate --forest forest-i --reference snmm-di --policy baseline
+        [--episodes E] [--seed S] [--n-agents N] [--max-steps T] [--json PATH] [--gif PATH]
+        [--quiet]
+
+``--policy`` is ``baseline`` (the paper's potential-field controller,
+:class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`) or the path
+of a trained stable-baselines3 zip (:func:`agents.load_policy`, e.g. from
+``snmm-swarm train``). ``--forest`` is a registered forest (``forest-i``, ``forest-ii``),
+``random-SEED`` or the path of a forest JSON written by ``Forest.save``. ``--reference`` is
+a registered planner (``snmm-di``, ``snmm-apf``, ``gmm-apf``) or ``none`` (the agents then
+follow the goal density directly). See :mod:`agents.evaluation` for the columns.
+
+Episode ``e`` is seeded ``seed + e``. With ``--json PATH`` the rows are written as a list of
+objects with the keys of ``agents.evaluation.ROW_KEYS`` plus ``max_tree_penetration``;
+with ``--gif PATH`` the first episode is drawn.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.evaluation import POLICIES, make_env, make_policy, run_episode
+from snmm_swarm.output import write_atomic, write_json
+
+__all__ = ["command", "evaluate", "format_rows"]
+
+
+def evaluate(
+    forest: str,
+    reference: str,
+    policy: str = "baseline",
+    *,
+    episodes: int = 1,
+    seed: int = 0,
+    n_agents: int = 300,
+    max_steps: int | None = None,
+    gif: Path | None = None,
+    verbose: bool = True,
+) -> list[dict[str, Any]]:
+    """Run ``episodes`` seeded episodes of one policy and return their rows.
+
+    Parameters
+    ----------
+    forest, reference : str
+        Names for :func:`agents.evaluation.make_env`.
+    policy : str
+        ``baseline``, ``random`` or a policy file (loaded once, reused by every episode).
+    episodes : int
+    seed : int
+        Episode ``e`` is reset with ``seed + e``.
+    n_agents : int
+    max_steps : int, optional
+    gif : Path, optional
+        Where to write the first episode as a GIF (written as soon as it ends).
+    verbose : bool
+        Progress bars.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, a policy file that does not fit, or an episode that cannot start.
+    """
+    from swarm_env import write_gif
+
+    env = make_env(forest, reference, n_agents, max_steps, render=gif is not None)
+    ready = None if policy in POLICIES else make_policy(policy, env)
+    rows = []
+    for e in range(episodes):
+        frames = [] if (gif is not None and e == 0) else None
+        row, _ = run_episode(
+            env,
+            policy,
+            seed + e,
+            policy=ready,
+            frames=frames,
+            verbose=verbose,
+            forest_label=forest,
+        )
+        rows.append(row)
+        if frames is not None:
+            write_atomic(gif, lambda tmp, frames=frames: write_gif(frames, tmp))
+    env.close()
+    return rows
+
+
+def format_rows(rows: list[dict[str, Any]]) -> str:
+    """A fixed-width table of evaluation rows."""
+    head = (
+        f"{'forest':<10} {'reference':<9} {'policy':<10} {'seed':>4} {'Step':>5} "
+        f"{'Time s':>7} {'Length m':>14} {'Success':>7} {'ep.steps':>8} {'tree c.':>8} "
+        f"{'agent c.':>8} {'pen. mm':>7} {'dist m':>7}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        step = "-" if r["steps"] is None else str(r["steps"])
+        secs = "-" if r["planning_seconds"] is None else f"{r['planning_seconds']:.2f}"
+        policy = r["policy"] if len(r["policy"]) <= 10 else "..." + r["policy"][-7:]
+        lines.append(
+            f"{r['forest']:<10} {r['reference']:<9} {policy:<10} {r['seed']:>4} {step:>5} "
+            f"{secs:>7} {r['length_mean']:>6.2f} ± {r['length_std']:<5.2f} "
+            f"{'yes' if r['success'] else 'no':>7} {r['episode_steps']:>8} "
+            f"{r['tree_contacts']:>8} {r['agent_contacts']:>8} "
+            f"{1e3 * r['max_tree_penetration']:>7.1f} {r['final_distance']:>7.2f}"
+        )
+    return "\n".join(lines)
+
+
+def command(
+    *,
+    forest: str = "forest-i",
+    reference: str = "snmm-di",
+    policy: str = "baseline",
+    episodes: int = 1,
+    seed: int = 0,
+    n_agents: int = 300,
+    max_steps: int | None = None,
+    json_path: Path | None = None,
+    gif: Path | None = None,
+    quiet: bool = False,
+) -> list[dict[str, Any]]:
+    """``snmm-swarm evaluate``: run the episodes, print the table, write the JSON rows."""
+    t0 = time.perf_counter()
+    rows = evaluate(
+        forest,
+        reference,
+        policy,
+        episodes=episodes,
+        seed=seed,
+        n_agents=n_agents,
+        max_steps=max_steps,
+        gif=gif,
+        verbose=not quiet,
+    )
+    print(format_rows(rows))
+    if not quiet:
+        print(f"({len(rows)} episode(s) in {time.perf_counter() - t0:.1f} s)")
+    if json_path is not None:
+        write_json(json_path, rows, indent=1)
+    return rows
