@@ -254,13 +254,10 @@ def run_episode(
     """
     from tqdm.auto import tqdm
 
-    from swarm_env.world import tree_gaps
-
     observations, infos = env.reset(seed=seed)
     if policy is None:
         policy = make_policy(policy_name, env, seed)
     forest = env.forest
-    centers, radii = forest.tree_centers, forest.tree_radii
     radius = env.config.agent_radius
     wanted = set(int(s) for s in snapshot_steps)
     snapshots: list[tuple[int, np.ndarray, PlannedMixture | None]] = []
@@ -284,8 +281,8 @@ def run_episode(
         actions = policy(observations)
         observations, _, terminations, _, infos = env.step(actions)
         bar.update(1)
-        if radii.size:
-            gap = float(tree_gaps(env.positions, centers, radii).min()) - radius
+        if env.trees.k:  # the env's index of tree surfaces
+            gap = float(env.trees.query(env.positions, 1)[0].min()) - radius
             penetration = max(penetration, -gap)
         if env.t in wanted:
             keep()

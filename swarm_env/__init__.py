@@ -1,4 +1,4 @@
-"""The simulator: forest layouts, the pymunk world and the PettingZoo ParallelEnv."""
+"""The simulator: forest layouts, the pymunk world, the tree index, the PettingZoo ParallelEnv."""
 
 from swarm_env import forest_v0
 from swarm_env.forest_env import ForestEnv
@@ -12,11 +12,13 @@ from swarm_env.forests import (
     random_forest,
 )
 from swarm_env.rendering import record_episode, write_gif
+from swarm_env.sensing import TreeIndex
 
 __all__ = [
     "FORESTS",
     "Forest",
     "ForestEnv",
+    "TreeIndex",
     "forest_i",
     "forest_ii",
     "forest_v0",

@@ -1,34 +1,42 @@
 """The PettingZoo ParallelEnv: a swarm of disc agents crossing a forest on pymunk.
 
 The class docstring of :class:`ForestEnv` is the user manual. Use it through the versioned
-module: ``from swarm_env import forest_v0; env = forest_v0.parallel_env(...)``.
+module: ``from swarm_env import forest_v0; env = forest_v0.parallel_env(...)``. The scenario
+(start state, observation, reward) lives in :mod:`swarm_env.scenario`, the arguments'
+validation in :mod:`swarm_env.config`, the physics in :mod:`swarm_env.world`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import numbers
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from scipy.spatial import cKDTree
 
-from planners.registry import PLANNERS
 from swarm_env import reference as reference_module
-from swarm_env.forests import Forest, forest_i, forest_ii
+from swarm_env.actions import velocity_commands
+from swarm_env.config import RENDER_MODES, EnvConfig
+from swarm_env.forests import Forest, make_forest
 from swarm_env.reference import Regions
-from swarm_env.sensing import TreeIndex, nearest_neighbours
-from swarm_env.world import CONTROL_PERIOD, SUBSTEPS, SwarmWorld, tree_gaps
+from swarm_env.scenario import (
+    AGENT_CONTACT_PENALTY,
+    CONTACT_TOLERANCE,
+    GOAL_REGION_SIGMAS,
+    START_CLEARANCE,
+    SUCCESS_BONUS,
+    TREE_CONTACT_PENALTY,
+    Observer,
+    reward,
+    start_positions,
+)
+from swarm_env.sensing import TreeIndex
+from swarm_env.world import SwarmWorld
 
 __all__ = [
     "AGENT_CONTACT_PENALTY",
     "CONTACT_TOLERANCE",
-    "FORESTS",
     "GOAL_REGION_SIGMAS",
     "START_CLEARANCE",
     "SUCCESS_BONUS",
@@ -37,128 +45,7 @@ __all__ = [
     "ForestEnv",
 ]
 
-#: Named forests accepted by ``forest=``.
-FORESTS = {"forest-i": forest_i, "forest-ii": forest_ii}
-#: Two discs (or a disc and a tree) closer than this beyond touching count as a contact, m.
-CONTACT_TOLERANCE = 5e-3
-#: Reward lost per control period in contact with a tree.
-TREE_CONTACT_PENALTY = 0.5
-#: Reward lost per control period in contact with another agent.
-AGENT_CONTACT_PENALTY = 0.1
-#: Reward given to every agent on the step the swarm reaches the goal.
-SUCCESS_BONUS = 10.0
-#: The goal region: points within this Mahalanobis distance of a goal component's mean.
-GOAL_REGION_SIGMAS = 3.0
-#: Distance (m) kept between a starting agent and any tree, wall or other agent.
-START_CLEARANCE = 0.01
-_START_ROUNDS = 200
-
-
-def _check_int(value: Any, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}; got {value!r}")
-    return int(value)
-
-
-def _check_float(
-    value: Any, name: str, *, positive: bool = True, upper: float | None = None
-) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a number; got {value!r}")
-    v = float(value)
-    if not math.isfinite(v) or (positive and v <= 0) or v < 0:
-        raise ValueError(f"{name} must be a {'positive ' if positive else ''}number; got {value!r}")
-    if upper is not None and v > upper:
-        raise ValueError(f"{name} must be at most {upper}; got {value!r}")
-    return v
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """The arguments of :class:`ForestEnv`, validated once (see its docstring)."""
-
-    n_agents: int = 300
-    forest: Any = "forest-i"
-    reference: str | None = None
-    max_steps: int = 1500
-    render_mode: str | None = None
-    agent_radius: float = 0.05
-    agent_collisions: bool = True
-    max_speed: float = 1.0
-    control_period: float = CONTROL_PERIOD
-    substeps: int = SUBSTEPS
-    n_tree_obs: int = 4
-    n_neighbour_obs: int = 4
-    success_fraction: float = 0.95
-    planner_kwargs: Any = None
-    verbose: bool = False
-
-    def __post_init__(self) -> None:
-        # Numbers are checked, then stored as plain int / float (np.int64(3) -> 3, 1 -> 1.0),
-        # so that the plan cache's key does not depend on how a number was spelled.
-        for name, low in (
-            ("n_agents", 1),
-            ("max_steps", 1),
-            ("substeps", 1),
-            ("n_tree_obs", 0),
-            ("n_neighbour_obs", 0),
-        ):
-            object.__setattr__(self, name, _check_int(getattr(self, name), name, low))
-        for name in ("agent_radius", "max_speed", "control_period"):
-            object.__setattr__(self, name, _check_float(getattr(self, name), name))
-        object.__setattr__(
-            self,
-            "success_fraction",
-            _check_float(self.success_fraction, "success_fraction", upper=1.0),
-        )
-        if isinstance(self.forest, str):
-            if self.forest not in FORESTS:
-                raise ValueError(
-                    f"forest must be one of {sorted(FORESTS)} or a Forest; got {self.forest!r}"
-                )
-        elif not isinstance(self.forest, Forest):
-            raise ValueError(
-                f"forest must be one of {sorted(FORESTS)} or a Forest; got {self.forest!r}"
-            )
-        if self.reference is not None and self.reference not in PLANNERS:
-            raise ValueError(
-                f"reference must be None or one of {sorted(PLANNERS)}; "
-                f"got {self.reference!r}"
-            )
-        if self.render_mode not in ForestEnv.metadata["render_modes"] + [None]:
-            raise ValueError(
-                f"render_mode must be None or one of {ForestEnv.metadata['render_modes']}; "
-                f"got {self.render_mode!r}"
-            )
-        if not isinstance(self.agent_collisions, bool | np.bool_):
-            raise ValueError(
-                f"agent_collisions must be True or False; got {self.agent_collisions!r}"
-            )
-        object.__setattr__(self, "agent_collisions", bool(self.agent_collisions))
-        if self.planner_kwargs is not None and not isinstance(self.planner_kwargs, dict):
-            raise ValueError(f"planner_kwargs must be a dict or None; got {self.planner_kwargs!r}")
-        if not isinstance(self.verbose, bool | np.bool_):
-            raise ValueError(f"verbose must be True or False; got {self.verbose!r}")
-        object.__setattr__(self, "verbose", bool(self.verbose))
-        if self.planner_kwargs and self.reference is None:
-            raise ValueError("planner_kwargs given but reference is None")
-        if self.planner_kwargs:
-            reference_module._check_planner_kwargs(self.reference, self.planner_kwargs)
-        step = self.max_speed * self.control_period / self.substeps
-        if step > self.agent_radius:
-            raise ValueError(
-                f"an agent at max_speed={self.max_speed} moves {step:.3g} m per physics step, "
-                f"more than agent_radius={self.agent_radius}: raise substeps"
-            )
-
-    @classmethod
-    def from_kwargs(cls, kwargs: dict[str, Any]) -> EnvConfig:
-        """Build from keyword arguments; unknown names raise a ValueError naming them."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"unknown argument(s) {unknown}; expected some of {sorted(known)}")
-        return cls(**kwargs)
+_DEFAULT = EnvConfig()
 
 
 class ForestEnv(ParallelEnv):
@@ -257,20 +144,31 @@ class ForestEnv(ParallelEnv):
 
     ## Arguments
 
-    ``forest_v0.parallel_env(n_agents=300, forest="forest-i", reference=None,
-    max_steps=1500, render_mode=None, agent_radius=0.05, agent_collisions=True,
-    max_speed=1.0, control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
-    success_fraction=0.95, planner_kwargs=None, verbose=False)``.
+    ``ForestEnv(*, n_agents=300, forest="forest-i", reference=None, max_steps=1500,
+    render_mode=None, agent_radius=0.05, agent_collisions=True, max_speed=1.0,
+    control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
+    success_fraction=0.95, planner_kwargs=None, verbose=False, max_cycles=None)``, all
+    keyword-only; ``forest_v0.parallel_env(**kwargs)`` takes the same.
 
-    - ``forest``: ``"forest-i"``, ``"forest-ii"`` or a :class:`~swarm_env.forests.Forest`.
-    - ``reference``: ``None``, ``"snmm-di"``, ``"snmm-apf"`` or ``"gmm-apf"``. The planner
-      runs at the first reset with ``planner_kwargs``; plans are cached per process by
-      layout and parameters. ``verbose`` shows the planner's progress bar.
+    - ``forest``: a name of :data:`swarm_env.FORESTS` (``"forest-i"``, ``"forest-ii"``) or
+      a :class:`~swarm_env.forests.Forest`.
+    - ``reference``: ``None`` or a name of :data:`planners.PLANNERS` (``"snmm-di"``,
+      ``"snmm-apf"``, ``"gmm-apf"``). The planner runs at the first reset with
+      ``planner_kwargs``; plans are cached per process by layout and parameters.
+      ``verbose`` shows the planner's progress bar.
+    - ``max_steps``: the episode limit in control periods (default 1500); ``max_cycles`` is
+      PettingZoo's name for it (giving both, with different values, is an error).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
     - ``agent_radius`` must not exceed the radius the forest's passages were checked for;
       ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
 
-    Unknown or invalid arguments raise a ``ValueError`` naming them.
+    Invalid arguments raise a ``ValueError`` naming them (unknown ones too, through
+    ``forest_v0``; ``ForestEnv`` itself raises Python's ``TypeError`` for those).
+
+    A reset env pickles and deep-copies (for process-based vector envs), and the copy
+    continues bit-identically: same observations, rewards and positions for the same
+    actions (see :mod:`swarm_env.world` for what copying does to the pymunk space). A
+    rendering figure is not copied; the copy opens its own when it first renders.
 
     Attributes exposed for controllers: ``positions`` (n_agents, 2), ``velocities``
     (n_agents, 2), ``forest``, ``reference`` (the planned density now, a
@@ -278,7 +176,8 @@ class ForestEnv(ParallelEnv):
     None: ``trajectory.at(t)`` is the density after t control periods),
     ``planned_trajectory`` (the planner's iterates: its ``n_steps`` and
     ``planning_seconds`` are the paper's Step and Time), ``t`` (control periods since
-    reset), ``world`` (the :class:`SwarmWorld`).
+    reset), ``world`` (the :class:`SwarmWorld`), ``trees`` (the forest's
+    :class:`~swarm_env.sensing.TreeIndex`: nearest tree surfaces of any points).
 
     ## Version History
 
@@ -286,16 +185,58 @@ class ForestEnv(ParallelEnv):
     """
 
     metadata = {  # noqa: RUF012 - PettingZoo's convention
-        "render_modes": ["rgb_array", "human"],
+        "render_modes": list(RENDER_MODES),
         "name": "forest_v0",
         "render_fps": 10,
         "is_parallelizable": True,
     }
 
-    def __init__(self, **kwargs: Any) -> None:
-        self.config = config = EnvConfig.from_kwargs(kwargs)
+    def __init__(
+        self,
+        *,
+        n_agents: int = _DEFAULT.n_agents,
+        forest: str | Forest = _DEFAULT.forest,
+        reference: str | None = _DEFAULT.reference,
+        max_steps: int | None = None,
+        render_mode: str | None = _DEFAULT.render_mode,
+        agent_radius: float = _DEFAULT.agent_radius,
+        agent_collisions: bool = _DEFAULT.agent_collisions,
+        max_speed: float = _DEFAULT.max_speed,
+        control_period: float = _DEFAULT.control_period,
+        substeps: int = _DEFAULT.substeps,
+        n_tree_obs: int = _DEFAULT.n_tree_obs,
+        n_neighbour_obs: int = _DEFAULT.n_neighbour_obs,
+        success_fraction: float = _DEFAULT.success_fraction,
+        planner_kwargs: dict[str, Any] | None = _DEFAULT.planner_kwargs,
+        verbose: bool = _DEFAULT.verbose,
+        max_cycles: int | None = None,
+    ) -> None:
+        if max_cycles is not None and max_steps is not None and max_cycles != max_steps:
+            raise ValueError(
+                f"max_cycles is PettingZoo's name for max_steps: give one, or both equal; got "
+                f"max_steps={max_steps!r}, max_cycles={max_cycles!r}"
+            )
+        if max_steps is None:
+            max_steps = _DEFAULT.max_steps if max_cycles is None else max_cycles
+        self.config = config = EnvConfig(
+            n_agents=n_agents,
+            forest=forest,
+            reference=reference,
+            max_steps=max_steps,
+            render_mode=render_mode,
+            agent_radius=agent_radius,
+            agent_collisions=agent_collisions,
+            max_speed=max_speed,
+            control_period=control_period,
+            substeps=substeps,
+            n_tree_obs=n_tree_obs,
+            n_neighbour_obs=n_neighbour_obs,
+            success_fraction=success_fraction,
+            planner_kwargs=planner_kwargs,
+            verbose=verbose,
+        )
         self.forest: Forest = (
-            FORESTS[config.forest]() if isinstance(config.forest, str) else config.forest
+            make_forest(config.forest) if isinstance(config.forest, str) else config.forest
         )
         if config.agent_radius > self.forest.agent_radius:
             raise ValueError(
@@ -306,45 +247,18 @@ class ForestEnv(ParallelEnv):
         self.n_agents = config.n_agents
         self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]
         self.agents: list[str] = []
-        self._agent_index = {a: i for i, a in enumerate(self.possible_agents)}
 
-        self._tree_centers = self.forest.tree_centers
-        self._tree_radii = self.forest.tree_radii
-        self.k_trees = min(config.n_tree_obs, len(self.forest.trees))
-        self.k_neighbours = min(config.n_neighbour_obs, config.n_agents - 1)
-        self._tree_index = (
-            TreeIndex(
-                self._tree_centers, self._tree_radii, self.forest.bounds, max(self.k_trees, 1)
-            )
-            if self.forest.trees
-            else None
+        self.trees = TreeIndex.from_trees(
+            self.forest.trees, self.forest.bounds, k=max(config.n_tree_obs, 1)
         )
-        obs_dim = 6 + 2 * (self.k_trees + self.k_neighbours) + 1
-        self._obs_buffer = np.zeros((config.n_agents, obs_dim))
-        self._no_contacts = np.zeros(config.n_agents, dtype=bool)
-        (x0, y0), (x1, y1) = self.forest.bounds
-        width, height = x1 - x0, y1 - y0
-        vmax = 2.0 * config.max_speed
-        low = [x0, y0, -vmax, -vmax, -1.0, -1.0]
-        high = [x1, y1, vmax, vmax, 1.0, 1.0]
-        low += [-width, -height] * (self.k_trees + self.k_neighbours) + [0.0]
-        high += [width, height] * (self.k_trees + self.k_neighbours) + [1.0]
-        self._obs_low = np.array(low, dtype=np.float32)
-        self._obs_high = np.array(high, dtype=np.float32)
-        self._observation_space = gymnasium.spaces.Box(
-            self._obs_low, self._obs_high, dtype=np.float32
-        )
+        self._observer = Observer(self.forest, self.trees, config)
+        self.k_trees = self._observer.k_trees
+        self.k_neighbours = self._observer.k_neighbours
+        self._observation_space = self._observer.space
         self._action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._observation_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
-        n = config.n_agents
-        state_low = np.concatenate([np.tile([x0, y0], n), np.full(2 * n, -vmax), [0.0]]).astype(
-            np.float32
-        )
-        state_high = np.concatenate([np.tile([x1, y1], n), np.full(2 * n, vmax), [1.0]]).astype(
-            np.float32
-        )
-        self.state_space = gymnasium.spaces.Box(state_low, state_high, dtype=np.float32)
+        self.state_space = self._observer.state_space
 
         goal = self.forest.goal
         self._goal_regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
@@ -395,14 +309,7 @@ class ForestEnv(ParallelEnv):
     def state(self) -> np.ndarray:
         """Global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``, float32."""
         self._require_reset()
-        vmax = 2.0 * self.config.max_speed
-        return np.concatenate(
-            [
-                self.world.positions.ravel(),
-                np.clip(self.world.velocities, -vmax, vmax).ravel(),
-                [self.t / self.config.max_steps],
-            ]
-        ).astype(np.float32)
+        return self._observer.state(self.world.positions, self.world.velocities, self.t)
 
     def _require_reset(self) -> None:
         if self.world is None:
@@ -442,7 +349,9 @@ class ForestEnv(ParallelEnv):
                 sigmas=GOAL_REGION_SIGMAS,
                 verbose=cfg.verbose,
             )
-        positions = self._start_positions()
+        positions = start_positions(
+            self.forest, self.trees, cfg.n_agents, cfg.agent_radius, self.np_random
+        )
         self.world = SwarmWorld(
             self.forest.trees,
             self.forest.bounds,
@@ -464,84 +373,7 @@ class ForestEnv(ParallelEnv):
             self.render()
         return self._per_agent(obs), infos
 
-    def _start_positions(self) -> np.ndarray:
-        """Draws from the start mixture, redrawn until nothing overlaps (vectorised rounds)."""
-        cfg = self.config
-        n = cfg.n_agents
-        keep = cfg.agent_radius + START_CLEARANCE
-        (x0, y0), (x1, y1) = self.forest.bounds
-        X, _ = self.forest.start.sample(n, random_state=self.np_random)
-        X = X[self.np_random.permutation(n)]
-        for _ in range(_START_ROUNDS):
-            bad = (
-                (X[:, 0] - x0 < keep)
-                | (x1 - X[:, 0] < keep)
-                | (X[:, 1] - y0 < keep)
-                | (y1 - X[:, 1] < keep)
-            )
-            if self._tree_radii.size:
-                bad |= tree_gaps(X, self._tree_centers, self._tree_radii).min(axis=1) < keep
-            pairs = cKDTree(X).query_pairs(
-                2 * cfg.agent_radius + START_CLEARANCE, output_type="ndarray"
-            )
-            if pairs.size:
-                bad[pairs.max(axis=1)] = True
-            if not bad.any():
-                return X
-            X[bad] = self.forest.start.sample(int(bad.sum()), random_state=self.np_random)[0]
-        raise ValueError(
-            f"could not place {n} agents of radius {cfg.agent_radius} without overlaps in the "
-            f"start distribution of {self.forest.name!r} after {_START_ROUNDS} rounds: too "
-            "many agents for the start region"
-        )
-
     # -- step -----------------------------------------------------------------------------
-
-    def _commands(self, actions: Any) -> np.ndarray:
-        """Validate the actions dict and turn it into velocities, shape (n_agents, 2)."""
-        if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict of agent to action; got {type(actions)}")
-        if len(actions) != len(self.agents) or actions.keys() != set(self.agents):
-            missing = sorted(set(self.agents) - set(actions), key=self._sort_key)
-            extra = sorted(set(actions) - set(self.agents), key=str)
-            raise ValueError(
-                f"actions must hold exactly the live agents: missing {missing[:5]}"
-                f"{' ...' if len(missing) > 5 else ''} ({len(missing)}), unexpected "
-                f"{extra[:5]}{' ...' if len(extra) > 5 else ''} ({len(extra)})"
-            )
-        values = [actions[a] for a in self.possible_agents]
-        try:
-            A = np.array(values)
-            A = A.astype(np.float64) if A.dtype.kind in "biuf" else None
-        except (TypeError, ValueError):
-            A = None
-        if A is None or A.shape != (self.n_agents, 2):
-            for a, v in zip(self.possible_agents, values, strict=True):
-                try:
-                    arr = np.asarray(v)
-                except (TypeError, ValueError):
-                    arr = None
-                # Not cast to float first: that turns None into NaN and drops an imaginary
-                # part. Booleans are numbers here, as in gymnasium's Box.contains.
-                if arr is None or arr.shape != (2,) or arr.dtype.kind not in "biuf":
-                    raise ValueError(
-                        f"actions[{a!r}] must be 2 numbers (a velocity command of shape (2,)); "
-                        f"got {v!r}"
-                    )
-            raise ValueError(f"actions must stack to shape ({self.n_agents}, 2)")
-        finite = np.isfinite(A).all(axis=1)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            raise ValueError(
-                f"actions hold NaN or infinite values for {bad.size} agent(s), first "
-                f"{self.possible_agents[bad[0]]!r}: {A[bad[0]].tolist()}"
-            )
-        np.clip(A, -1.0, 1.0, out=A)
-        norm = np.sqrt(np.sum(A * A, axis=1))
-        return A * (self.config.max_speed / np.maximum(norm, 1.0))[:, None]
-
-    def _sort_key(self, agent: str) -> int:
-        return self._agent_index.get(agent, -1)
 
     def step(self, actions: dict[str, Any]):
         """Apply one velocity command per agent for one control period.
@@ -564,12 +396,13 @@ class ForestEnv(ParallelEnv):
         self._require_reset()
         if not self.agents:
             raise ValueError("the episode has ended: call reset()")
-        velocities = self._commands(actions)
+        velocities = velocity_commands(
+            actions, self.agents, self.possible_agents, self.config.max_speed
+        )
         cfg = self.config
         before = self.world.positions.copy()
         # D_t(x_t): the distance to the target of this step's start, so that an agent the
-        # plan leaves behind loses what the plan gained on it (measured against the target
-        # of t + 1, standing still earned 0 and trailing the plan +1 a step).
+        # plan leaves behind loses what the plan gained on it.
         target_before = self._target_distance(before, self.t)
         self.world.step(velocities)
         self.t += 1
@@ -582,15 +415,9 @@ class ForestEnv(ParallelEnv):
         progress = (target_before - self._target_distance(after, self.t)) / (
             cfg.max_speed * cfg.control_period
         )
-        rewards = (
-            np.clip(progress, -1.0, 1.0)
-            - TREE_CONTACT_PENALTY * touching_tree
-            - AGENT_CONTACT_PENALTY * touching_agent
-        )
         in_goal = self._goal_regions.inside(after)
         success = bool(in_goal.mean() >= cfg.success_fraction)
-        if success:
-            rewards = rewards + SUCCESS_BONUS
+        rewards = reward(progress, touching_tree, touching_agent, success)
         truncated = self.t >= cfg.max_steps and not success
         agents = self.agents
         observations = self._per_agent(obs)
@@ -608,37 +435,11 @@ class ForestEnv(ParallelEnv):
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations (n, obs_dim) float32 and this step's tree / agent contacts (n,) bool."""
-        cfg = self.config
         P = self.world.positions
-        n = P.shape[0]
-        out = self._obs_buffer
-        out[:, 0:2] = P
-        out[:, 2:4] = self.world.velocities
+        pull = None
         if self._pull_field is not None:
-            out[:, 4:6] = self._pull_field.pull(P, self._reference_index(self.t))
-        col = 6
-        touching_tree = self._no_contacts
-        if self._tree_index is not None:
-            gaps, idx = self._tree_index.query(P)  # (n, k) nearest first
-            touching_tree = gaps[:, 0] <= cfg.agent_radius + CONTACT_TOLERANCE
-            k = self.k_trees
-            if k:
-                rel = self._tree_centers[idx[:, :k]] - P[:, None, :]  # (n, k, 2)
-                dist = np.sqrt(np.einsum("nki,nki->nk", rel, rel))
-                rel *= (gaps[:, :k] / np.maximum(dist, 1e-12))[..., None]
-                out[:, col : col + 2 * k] = rel.reshape(n, 2 * k)
-                col += 2 * k
-        touching_agent = self._no_contacts
-        if n > 1:
-            dist, idx = nearest_neighbours(P, max(self.k_neighbours, 1))
-            touching_agent = dist[:, 0] <= 2.0 * cfg.agent_radius + CONTACT_TOLERANCE
-            k = self.k_neighbours
-            if k:
-                out[:, col : col + 2 * k] = (P[idx] - P[:, None, :]).reshape(n, 2 * k)
-        out[:, -1] = self.t / cfg.max_steps
-        obs = out.astype(np.float32)
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)
-        return obs, touching_tree, touching_agent
+            pull = self._pull_field.pull(P, self._reference_index(self.t))
+        return self._observer.observe(P, self.world.velocities, pull, self.t)
 
     def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return dict(zip(self.possible_agents, obs, strict=True))
@@ -676,8 +477,12 @@ class ForestEnv(ParallelEnv):
 
     # -- rendering ------------------------------------------------------------------------
 
-    def render(self) -> np.ndarray | None:
-        """An RGB image (rgb_array) or a window (human); see :mod:`swarm_env.rendering`."""
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """An RGB image (rgb_array) or a window (human); see :mod:`swarm_env.rendering`.
+
+        ``mode`` is accepted and ignored (RLlib's ``ParallelPettingZooEnv.render()`` passes
+        one): the env renders in its ``render_mode``.
+        """
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; returning None")
             return None
@@ -706,3 +511,11 @@ class ForestEnv(ParallelEnv):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    # -- pickling -------------------------------------------------------------------------
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Everything but the rendering figure, which the copy recreates when it renders."""
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state

@@ -2,30 +2,40 @@
 
 ``parallel_env(**kwargs)`` builds the :class:`~swarm_env.forest_env.ForestEnv` (its
 docstring is the manual: observations, actions, rewards, episode end, arguments);
-``env(**kwargs)`` wraps it in PettingZoo's AEC API.
+``raw_env(**kwargs)`` is its AEC version as PettingZoo's ``parallel_to_aec_wrapper`` makes it,
+unwrapped, and ``env(**kwargs)`` adds PettingZoo's usual ``OrderEnforcingWrapper`` (no
+``ClipOutOfBoundsWrapper``: the env clips commands to the action box itself, silently, as its
+manual says). An unknown argument is a ``ValueError`` naming it.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_env.forest_env import ForestEnv
 
 __all__ = ["ForestEnv", "env", "parallel_env", "raw_env"]
 
+_ARGUMENTS = tuple(inspect.signature(ForestEnv).parameters)
+
 
 def parallel_env(**kwargs: Any) -> ForestEnv:
     """The ParallelEnv; see :class:`~swarm_env.forest_env.ForestEnv` for the arguments."""
+    unknown = sorted(set(kwargs) - set(_ARGUMENTS))
+    if unknown:
+        raise ValueError(f"unknown argument(s) {unknown}; expected some of {sorted(_ARGUMENTS)}")
     return ForestEnv(**kwargs)
 
 
-def raw_env(**kwargs: Any):
-    """The AEC version of :func:`parallel_env`, without extra wrappers."""
-    return parallel_to_aec(parallel_env(**kwargs))
+def raw_env(**kwargs: Any) -> parallel_to_aec_wrapper:
+    """The AEC version of :func:`parallel_env`, without wrappers."""
+    return parallel_to_aec_wrapper(parallel_env(**kwargs))
 
 
-def env(**kwargs: Any):
-    """The AEC version of :func:`parallel_env` (PettingZoo's ``env()`` convention)."""
-    return raw_env(**kwargs)
+def env(**kwargs: Any) -> OrderEnforcingWrapper:
+    """The AEC version with PettingZoo's ``OrderEnforcingWrapper`` (its ``env()`` convention)."""
+    return OrderEnforcingWrapper(raw_env(**kwargs))

@@ -1,7 +1,7 @@
 """Forest layouts: the workspace, its trees, the swarm's start mixture and its goal.
 
 The paper's Experiment B moves 300 agents through two forests whose figures are lost, so
-the layouts here are ours (DESIGN.md, "Our choices where the paper is silent"):
+the layouts here are ours:
 
 - the workspace is ``[0, 30] x [0, 20]`` m with walls;
 - the start is a 2-component BRF-SN mixture on the left, means ``(4, 7)`` and ``(4, 13)``;
@@ -14,14 +14,15 @@ the layouts here are ours (DESIGN.md, "Our choices where the paper is silent"):
 
 A :class:`Forest` checks on construction that its layout is possible: every tree lies
 inside the workspace, no tree touches the start or goal region (the 2-sigma ellipse of a
-component, see :func:`component_region`), and some passage wider than an agent joins every
-start component to every goal component (see :func:`passage_exists`).
+component, see :func:`~swarm_env.passages.component_region`), and some passage wider than
+an agent joins every start component to every goal component (see
+:func:`~swarm_env.passages.passage_exists`). Random layouts come from
+:func:`~swarm_env.generation.place_trees`. :data:`FORESTS` registers the named forests.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,12 +30,20 @@ from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
-from planners.obstacles import Circle, Ellipse
+from planners.obstacles import Circle
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
-from planners.validation import check_choice
+from planners.validation import check_array, check_choice, check_float, check_int, check_seed
+from swarm_env.generation import place_trees
+from swarm_env.passages import (
+    PASSAGE_RESOLUTION,
+    REGION_SIGMAS,
+    component_region,
+    passage_exists,
+    trees_in_region,
+)
+from swarm_env.world import AGENT_RADIUS
 
 __all__ = [
     "AGENT_RADIUS",
@@ -64,8 +73,6 @@ Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 #: The workspace ((x_min, y_min), (x_max, y_max)) in metres.
 WORKSPACE: Bounds = ((0.0, 0.0), (30.0, 20.0))
-#: Radius of an agent's disc, metres (DESIGN.md).
-AGENT_RADIUS = 0.05
 #: Weights of the start mixture's two components.
 START_WEIGHTS = (0.5, 0.5)
 #: Means of the start mixture's components, metres.
@@ -76,12 +83,8 @@ START_COVARIANCES = (((1.0, 0.0), (0.0, 1.5)), ((1.0, 0.0), (0.0, 1.5)))
 GOAL_MEAN = (26.0, 10.0)
 #: Covariance of the goal component, m^2.
 GOAL_COVARIANCE = ((1.0, 0.0), (0.0, 2.0))
-#: A component's region is its ellipse of this many standard deviations (Mahalanobis radius).
-REGION_SIGMAS = 2.0
 #: Grid spacing (m) of the quadrature on which the start and goal mixtures are normalised.
 QUADRATURE_RESOLUTION = 0.1
-#: Grid spacing (m) of the passage check; passages must be wider than 2 r + this.
-PASSAGE_RESOLUTION = 0.05
 
 #: Forest-I: x of the four tree columns, metres.
 FOREST_I_COLUMNS = (11.0, 13.0 + 2.0 / 3.0, 16.0 + 1.0 / 3.0, 19.0)
@@ -98,116 +101,6 @@ FOREST_II_X_RANGE = (9.0, 21.0)
 FOREST_II_SEED = 2
 #: Forest-II: smallest gap between two tree surfaces, or a tree and a wall, metres.
 FOREST_II_MIN_GAP = 0.5
-
-_MAX_ATTEMPTS_PER_TREE = 500
-_CANDIDATE_BATCH = 1024
-
-
-def component_region(mean: Any, covariance: Any, sigmas: float = REGION_SIGMAS) -> Ellipse:
-    """The ellipse ``(x - mu)^T Sigma^-1 (x - mu) <= sigmas^2`` of one component.
-
-    Parameters
-    ----------
-    mean : (2,) array-like
-    covariance : (2, 2) array-like, positive definite
-    sigmas : float
-        Mahalanobis radius.
-
-    Returns
-    -------
-    Ellipse
-        Semi-axes ``sigmas * sqrt(eigenvalues)`` along the eigenvectors of Sigma.
-    """
-    C = np.asarray(covariance, dtype=np.float64)
-    eigenvalues, eigenvectors = np.linalg.eigh(C)
-    angle = math.atan2(eigenvectors[1, 0], eigenvectors[0, 0])
-    return Ellipse(
-        center=tuple(np.asarray(mean, dtype=np.float64)),
-        semi_axes=tuple(sigmas * np.sqrt(eigenvalues)),
-        angle=angle,
-    )
-
-
-def _passable_grid(
-    trees: tuple[Circle, ...], bounds: Bounds, resolution: float, agent_radius: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Cells whose centre is farther than ``agent_radius + cell / 2`` from trees and walls.
-
-    Returns the (ny, nx) boolean grid and the cell centres' xs (nx,) and ys (ny,). Each tree
-    only touches the window of cells around it, so the cost grows with the number of trees
-    times their area, not with the grid size times the number of trees.
-    """
-    (x0, y0), (x1, y1) = bounds
-    nx = max(2, math.ceil((x1 - x0) / resolution))
-    ny = max(2, math.ceil((y1 - y0) / resolution))
-    dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
-    xs = x0 + dx * (np.arange(nx) + 0.5)
-    ys = y0 + dy * (np.arange(ny) + 0.5)
-    keep = agent_radius + 0.5 * max(dx, dy)
-    passable = np.ones((ny, nx), dtype=bool)
-    passable[:, (xs - x0 <= keep) | (x1 - xs <= keep)] = False
-    passable[(ys - y0 <= keep) | (y1 - ys <= keep), :] = False
-    for tree in trees:
-        (cx, cy), reach = tree.center, tree.radius + keep
-        j0, j1 = np.searchsorted(xs, [cx - reach, cx + reach])
-        i0, i1 = np.searchsorted(ys, [cy - reach, cy + reach])
-        wx, wy = xs[j0:j1] - cx, ys[i0:i1] - cy
-        inside = wx[None, :] ** 2 + wy[:, None] ** 2 <= reach**2
-        passable[i0:i1, j0:j1] &= ~inside
-    return passable, xs, ys
-
-
-def passage_exists(
-    trees: tuple[Circle, ...],
-    bounds: Bounds,
-    sources: Any,
-    targets: Any,
-    agent_radius: float = AGENT_RADIUS,
-    resolution: float = PASSAGE_RESOLUTION,
-) -> bool:
-    """Whether a disc of ``agent_radius`` can move from every source to every target.
-
-    The workspace is cut into cells of side at most ``resolution``; a cell is passable if
-    its centre is farther than ``agent_radius + resolution / 2`` from every tree surface
-    and wall. Two 4-adjacent passable cells are joined by a segment each point of which is
-    within ``resolution / 2`` of a passable centre, so a disc of ``agent_radius`` moving
-    along it touches nothing. Connected passable regions come from a flood fill
-    (``scipy.ndimage.label``). The test is sufficient, not necessary: it may reject a
-    passage only ``resolution`` wider than an agent's diameter.
-
-    Parameters
-    ----------
-    trees : tuple of Circle
-    bounds : ((x_min, y_min), (x_max, y_max))
-    sources, targets : array-like, shape (n, 2)
-        Points to be joined (for a forest: the start and goal means).
-    agent_radius : float
-    resolution : float
-
-    Returns
-    -------
-    bool
-    """
-    passable, xs, ys = _passable_grid(trees, bounds, resolution, agent_radius)
-    labels, _ = ndimage.label(passable)  # 4-connectivity
-
-    (x0, y0), _ = bounds
-    dx, dy = xs[1] - xs[0], ys[1] - ys[0]
-
-    def label_of(point: np.ndarray) -> int:
-        """The label of the passable cell nearest the point among the 3 x 3 around it."""
-        i = int(np.clip((point[1] - y0) // dy, 0, ys.size - 1))
-        j = int(np.clip((point[0] - x0) // dx, 0, xs.size - 1))
-        for di in (0, -1, 1):
-            for dj in (0, -1, 1):
-                ii, jj = i + di, j + dj
-                if 0 <= ii < ys.size and 0 <= jj < xs.size and labels[ii, jj]:
-                    return int(labels[ii, jj])
-        return 0
-
-    src = [label_of(p) for p in np.asarray(sources, dtype=np.float64).reshape(-1, 2)]
-    dst = [label_of(p) for p in np.asarray(targets, dtype=np.float64).reshape(-1, 2)]
-    return all(s and s == d for s in src for d in dst)
 
 
 def _mixture_parameters(model: SkewNormalMixture) -> dict[str, list]:
@@ -262,11 +155,7 @@ class Forest:
         object.__setattr__(self, "trees", occupancy.obstacles)
         if not isinstance(self.name, str):
             raise ValueError(f"Forest.name must be a string; got {self.name!r}")
-        radius = float(self.agent_radius) if _is_number(self.agent_radius) else float("nan")
-        if not (math.isfinite(radius) and radius > 0):
-            raise ValueError(
-                f"Forest.agent_radius must be a positive number; got {self.agent_radius!r}"
-            )
+        radius = check_float(self.agent_radius, "Forest.agent_radius", low=0.0, low_open=True)
         object.__setattr__(self, "agent_radius", radius)
         (x0, y0), (x1, y1) = self.bounds
         for i, tree in enumerate(self.trees):
@@ -309,12 +198,7 @@ class Forest:
                         f"Forest.{role} component {k} has its mean {mean.tolist()} outside "
                         f"the workspace {self.bounds}"
                     )
-                region = component_region(mean, cov)
-                if not self.trees:
-                    continue
-                centers = np.array([t.center for t in self.trees])
-                radii = np.array([t.radius for t in self.trees])
-                hits = np.flatnonzero(region.signed_distance(centers) < radii)
+                hits = trees_in_region(self.trees, mean, cov)
                 if hits.size:
                     t = self.trees[hits[0]]
                     raise ValueError(
@@ -491,14 +375,6 @@ class Forest:
         return load(path)
 
 
-def _is_number(value: Any) -> bool:
-    try:
-        float(value)
-    except (TypeError, ValueError):
-        return False
-    return not isinstance(value, bool)
-
-
 def load(path: str | Path) -> Forest:
     """Read a forest layout written by :meth:`Forest.save`.
 
@@ -531,48 +407,6 @@ def forest_i() -> Forest:
         for y in FOREST_I_ROWS[c % 2]:
             trees.append(Circle((x, y), FOREST_I_RADIUS))
     return Forest.from_parameters(trees=trees, name="forest-i")
-
-
-def _place_trees(
-    rng: np.random.Generator,
-    n_trees: int,
-    radius: float,
-    x_range: tuple[float, float],
-    bounds: Bounds,
-    min_gap: float,
-    keep_out: list[Ellipse],
-) -> list[Circle]:
-    """Rejection sampling of tree centres, uniform in the x range and the workspace height."""
-    (_, y0), (_, y1) = bounds
-    lo = np.array([x_range[0], y0 + radius + min_gap])
-    hi = np.array([x_range[1], y1 - radius - min_gap])
-    if np.any(hi <= lo):
-        raise ValueError(
-            f"trees of radius {radius} with gap {min_gap} do not fit in x {x_range}, y ({y0}, {y1})"
-        )
-    budget = _MAX_ATTEMPTS_PER_TREE * max(n_trees, 1)
-    centers = np.empty((0, 2))
-    attempts = 0
-    while centers.shape[0] < n_trees:
-        if attempts >= budget:
-            raise ValueError(
-                f"could not place {n_trees} trees of radius {radius} with gaps of at least "
-                f"{min_gap} m in x {x_range} after {attempts} attempts (placed "
-                f"{centers.shape[0]}); use fewer or smaller trees or a smaller gap"
-            )
-        batch = rng.uniform(lo, hi, size=(_CANDIDATE_BATCH, 2))
-        attempts += _CANDIDATE_BATCH
-        clear = np.ones(_CANDIDATE_BATCH, dtype=bool)
-        for region in keep_out:
-            clear &= region.signed_distance(batch) >= radius
-        # Candidates are accepted in the order drawn, so the layout depends only on the seed.
-        for c in batch[clear]:
-            if centers.shape[0] == n_trees:
-                break
-            d2 = np.sum((centers - c) ** 2, axis=1)
-            if np.all(d2 >= (2 * radius + min_gap) ** 2):
-                centers = np.vstack([centers, c])
-    return [Circle((float(x), float(y)), radius) for x, y in centers]
 
 
 def random_forest(
@@ -624,23 +458,14 @@ def random_forest(
     ValueError
         On bad arguments, or when the trees cannot be placed.
     """
-    if isinstance(n_trees, bool) or not isinstance(n_trees, int | np.integer) or n_trees < 0:
-        raise ValueError(f"n_trees must be an integer >= 0; got {n_trees!r}")
-    if not _is_number(radius) or not (math.isfinite(float(radius)) and float(radius) > 0):
-        raise ValueError(f"radius must be a positive number; got {radius!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0; got {seed!r}")
-    if not _is_number(min_gap) or not (math.isfinite(float(min_gap)) and float(min_gap) >= 0):
-        raise ValueError(f"min_gap must be a number >= 0; got {min_gap!r}")
-    try:
-        xr = tuple(float(v) for v in x_range)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"x_range must be two numbers (low, high); got {x_range!r}") from exc
-    if len(xr) != 2 or not xr[0] < xr[1]:
+    n_trees = check_int(n_trees, "n_trees", low=0)
+    radius = check_float(radius, "radius", low=0.0, low_open=True)
+    seed = check_seed(seed, allow_none=False)
+    min_gap = check_float(min_gap, "min_gap", low=0.0)
+    xr = check_array(x_range, "x_range", shape=(2,))
+    if not xr[0] < xr[1]:
         raise ValueError(f"x_range must be two numbers with low < high; got {x_range!r}")
-    if not _is_number(scale) or not (math.isfinite(float(scale)) and float(scale) > 0):
-        raise ValueError(f"scale must be a positive number; got {scale!r}")
-    k = float(scale)
+    k = check_float(scale, "scale", low=0.0, low_open=True)
     occupancy = OccupancyMap((), np.asarray(bounds, dtype=np.float64) * k)
     start_means = np.asarray(START_MEANS) * k
     start_covs = np.asarray(START_COVARIANCES) * k**2
@@ -648,11 +473,9 @@ def random_forest(
     goal_covs = np.asarray([GOAL_COVARIANCE]) * k**2
     keep_out = [component_region(m, c) for m, c in zip(start_means, start_covs, strict=True)]
     keep_out.append(component_region(goal_means[0], goal_covs[0]))
-    rng = np.random.default_rng(int(seed))
-    xr = (xr[0] * k, xr[1] * k)
-    trees = _place_trees(
-        rng, int(n_trees), float(radius), xr, occupancy.bounds, float(min_gap), keep_out
-    )
+    rng = np.random.default_rng(seed)
+    xr = (float(xr[0]) * k, float(xr[1]) * k)
+    trees = place_trees(rng, n_trees, radius, xr, occupancy.bounds, min_gap, keep_out)
     return Forest.from_parameters(
         trees=trees,
         start_means=start_means,

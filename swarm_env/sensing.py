@@ -1,103 +1,270 @@
-"""What an agent senses: its nearest tree surfaces and its nearest neighbours, vectorised.
+"""Distances to tree surfaces and to other agents: the one spatial index of the forest.
 
-:class:`TreeIndex` finds each agent's k nearest trees by distance to the tree's *surface*
-(not its centre, which differs when radii differ). Trees are static, so it precomputes
-once, for every cell of a grid, the few trees that can be among the k nearest of any point
-in that cell: if ``d_j(x)`` is the distance from x to tree j's surface and c the cell's
-centre, ``|d_j(x) - d_j(c)| <= |x - c| <= h`` (h the cell's half-diagonal), so the k
-nearest of x are among the trees with ``d_j(c) <= d_(k)(c) + 2 h``. A step then computes
-exact gaps to those candidates only: an (n, c) array with c a handful, instead of
-(n, n_trees).
+:class:`TreeIndex` answers, for many points at once, which trees' *surfaces* are nearest
+(not their centres, which differ when radii differ) and how far away they are. Every user
+of that distance goes through it: the env's start sampling and contact test, the
+observations (the k nearest surface points) and the potential-field controller (the
+nearest surface distance ρ and its gradient ∂ρ/∂x).
 
-:func:`nearest_neighbours` uses ``scipy.spatial.cKDTree``.
+Trees are static, so the index precomputes once, for every cell of a grid over the
+workspace, the few trees that can be among the k nearest of any point in that cell. With
+``d_j(x) = |x - c_j| - R_j`` the distance from x to tree j's surface and c the cell's
+centre, ``|d_j(x) - d_j(c)| <= |x - c| <= h`` (h the cell's half-diagonal), so the k nearest
+of x are among the trees with ``d_j(c) <= d_(k)(c) + 2 h``. A query then computes exact
+distances to those candidates only: an (n, c) array with c a handful, instead of
+(n, n_trees). Points outside the grid (outside the workspace) are answered exactly from
+every tree.
+
+:func:`nearest_neighbours` finds the nearest other agents with ``scipy.spatial.cKDTree``.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["TreeIndex", "nearest_neighbours"]
+from planners.obstacles import Circle
+from planners.validation import check_array, check_float, check_int
+
+__all__ = ["CELL", "TreeIndex", "nearest_neighbours"]
 
 #: Cell size (m) of the candidate grid.
 CELL = 0.5
 
 
 class TreeIndex:
-    """Exact k-nearest tree surfaces through a precomputed candidate grid.
+    """Exact nearest tree surfaces through a precomputed candidate grid.
 
     Parameters
     ----------
+    centers : array-like, shape (m, 2)
+        Tree centres, metres; ``m = 0`` (no trees) is allowed.
+    radii : array-like, shape (m,)
+        Tree radii, metres.
+    bounds : ((x_min, y_min), (x_max, y_max))
+        The region covered by the grid (the workspace).
+    k : int, >= 1
+        The most trees a query may ask for; clipped to ``m``. An index for k answers every
+        k' <= k exactly (the candidates of k' are among those of k).
+    cell : float, > 0
+        Grid cell size, metres.
+
+    Attributes
+    ----------
     centers : ndarray, shape (m, 2)
     radii : ndarray, shape (m,)
-    bounds : ((x_min, y_min), (x_max, y_max))
-        Queries are expected inside these bounds; points outside are assigned the nearest
-        border cell, whose candidates are then not guaranteed (agents stay inside walls).
-    k : int, 1 <= k <= m
-    cell : float
-        Grid cell size, metres.
+    k : int
+        ``min(k, m)``.
     """
 
-    def __init__(self, centers, radii, bounds, k: int, cell: float = CELL) -> None:
-        self.centers = np.asarray(centers, dtype=np.float64).reshape(-1, 2)
-        self.radii = np.asarray(radii, dtype=np.float64)
+    def __init__(self, centers: Any, radii: Any, bounds: Any, k: int = 1, cell: float = CELL):
+        self.centers = check_array(centers, "centers").reshape(-1, 2)
+        self.radii = check_array(radii, "radii", shape=(self.centers.shape[0],))
+        k = check_int(k, "k", low=1)
+        cell = check_float(cell, "cell", low=0.0, low_open=True)
+        b = check_array(bounds, "bounds", shape=(2, 2))
+        (x0, y0), (x1, y1) = b
+        if not (x0 < x1 and y0 < y1):
+            raise ValueError(f"bounds must be ((x_min, y_min), (x_max, y_max)); got {bounds!r}")
         m = self.radii.size
-        if not 1 <= k <= m:
-            raise ValueError(f"k must be in [1, {m}]; got {k}")
-        self.k = k
-        (x0, y0), (x1, y1) = bounds
-        self.origin = np.array([x0, y0])
+        self.k = min(k, m)
+        self.origin = b[0]
+        self.upper = b[1]
         self.nx = max(1, math.ceil((x1 - x0) / cell))
         self.ny = max(1, math.ceil((y1 - y0) / cell))
         self.cell = np.array([(x1 - x0) / self.nx, (y1 - y0) / self.ny])
-        half_diagonal = 0.5 * float(np.hypot(*self.cell))
-        xs = x0 + self.cell[0] * (np.arange(self.nx) + 0.5)
-        ys = y0 + self.cell[1] * (np.arange(self.ny) + 0.5)
-        gx, gy = np.meshgrid(xs, ys)
-        cells = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        gaps = np.hypot(*(cells[:, None, :] - self.centers[None, :, :]).transpose(2, 0, 1))
-        gaps -= self.radii[None, :]
-        kth = np.partition(gaps, k - 1, axis=1)[:, k - 1]
-        candidate = gaps <= (kth + 2.0 * half_diagonal + 1e-9)[:, None]
-        width = int(candidate.sum(axis=1).max())
-        # Pad short rows with a virtual tree at infinity (index m), never among the k nearest.
-        table = np.full((cells.shape[0], width), m, dtype=np.intp)
-        for row in range(cells.shape[0]):
-            idx = np.flatnonzero(candidate[row])
-            table[row, : idx.size] = idx[np.argsort(gaps[row, idx], kind="stable")]
-        self.table = table.reshape(self.ny, self.nx, width)
+        # A virtual tree at infinity (index m) pads short rows: never among the nearest.
         self._centers = np.vstack([self.centers, [[1e12, 1e12]]])
         self._radii = np.append(self.radii, 0.0)
+        self._table = self._candidates() if m else None
+
+    @classmethod
+    def from_trees(cls, trees: Sequence[Circle], bounds: Any, k: int = 1) -> TreeIndex:
+        """The index of a sequence of :class:`planners.obstacles.Circle` trees."""
+        centers = np.array([t.center for t in trees], dtype=np.float64).reshape(-1, 2)
+        radii = np.array([t.radius for t in trees], dtype=np.float64)
+        return cls(centers, radii, bounds, k)
+
+    def _candidates(self) -> np.ndarray:
+        """The candidate table, shape (ny, nx, c): tree indices in ascending order, padded.
+
+        For each cell centre c a k-d tree over the tree centres gives ``U``, the largest
+        surface distance among the k trees with the nearest centres, so ``d_(k)(c) <= U``;
+        every candidate then has ``|c - c_j| <= U + 2 h + R_max``, and one ball query finds
+        them all without measuring every tree from every cell.
+        """
+        m, k = self.radii.size, self.k
+        slack = 2.0 * (0.5 * float(np.hypot(*self.cell))) + 1e-9
+        xs = self.origin[0] + self.cell[0] * (np.arange(self.nx) + 0.5)
+        ys = self.origin[1] + self.cell[1] * (np.arange(self.ny) + 0.5)
+        gx, gy = np.meshgrid(xs, ys)
+        cells = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        index = cKDTree(self.centers)
+        dist, near = index.query(cells, k=k)
+        dist, near = dist.reshape(-1, k), near.reshape(-1, k)
+        upper = (dist - self.radii[near]).max(axis=1)
+        balls = index.query_ball_point(cells, upper + slack + self.radii.max(), return_sorted=True)
+        counts = np.fromiter((len(b) for b in balls), dtype=np.intp, count=len(balls))
+        tree = np.fromiter((j for b in balls for j in b), dtype=np.intp, count=int(counts.sum()))
+        cell = np.repeat(np.arange(cells.shape[0]), counts)
+        gaps = np.hypot(*(cells[cell] - self.centers[tree]).T) - self.radii[tree]
+        # The k-th smallest distance of each cell, from its ball (which holds the k nearest).
+        by_gap = np.lexsort((gaps, cell))
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        kth = gaps[by_gap[first + k - 1]]
+        keep = gaps <= kth[cell] + slack
+        tree, cell = tree[keep], cell[keep]  # still ascending tree order within each cell
+        counts = np.bincount(cell, minlength=cells.shape[0])
+        rank = np.arange(tree.size) - np.concatenate([[0], np.cumsum(counts)[:-1]])[cell]
+        table = np.full((cells.shape[0], int(counts.max())), m, dtype=np.intp)
+        table[cell, rank] = tree
+        return table.reshape(self.ny, self.nx, -1)
+
+    @property
+    def n_trees(self) -> int:
+        """Number of trees indexed."""
+        return self.radii.size
 
     @property
     def n_candidates(self) -> int:
-        """Candidates per cell (the widest cell's count)."""
-        return self.table.shape[2]
+        """Candidates per cell (the widest cell's count; 0 without trees)."""
+        return 0 if self._table is None else self._table.shape[2]
 
-    def query(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _nearest_k(
+        self, X: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The k nearest trees: gaps (n, k), indices (n, k), x - c (n, k, 2), |x - c| (n, k)."""
+        outside = ((X < self.origin) | (X > self.upper)).any(axis=1)
+        if not outside.any():
+            ij = ((X - self.origin) / self.cell).astype(np.intp)
+            i = np.minimum(ij[:, 1], self.ny - 1)  # a point on the upper edge
+            j = np.minimum(ij[:, 0], self.nx - 1)
+            return self._select(X, self._table[i, j], k)
+        # Off the grid (outside the workspace) every tree is a candidate.
+        inside = ~outside
+        ij = ((X[inside] - self.origin) / self.cell).astype(np.intp)
+        i = np.minimum(ij[:, 1], self.ny - 1)
+        j = np.minimum(ij[:, 0], self.nx - 1)
+        everyone = np.broadcast_to(np.arange(self.n_trees), (int(outside.sum()), self.n_trees))
+        parts = (
+            self._select(X[inside], self._table[i, j], k),
+            self._select(X[outside], everyone, k),
+        )
+        merged = []
+        for a, b in zip(*parts, strict=True):
+            out = np.empty((X.shape[0], *a.shape[1:]), dtype=a.dtype)
+            out[inside], out[outside] = a, b
+            merged.append(out)
+        return tuple(merged)
+
+    def _select(
+        self, X: np.ndarray, cand: np.ndarray, k: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        d = X[:, None, :] - self._centers[cand]  # (n, c, 2)
+        dist = np.sqrt(np.einsum("nci,nci->nc", d, d))
+        gaps = dist - self._radii[cand]
+        if k == 1:
+            order = np.argmin(gaps, axis=1)[:, None]
+        else:
+            order = np.argsort(gaps, axis=1, kind="stable")[:, :k]
+        return (
+            np.take_along_axis(gaps, order, axis=1),
+            np.take_along_axis(cand, order, axis=1),
+            np.take_along_axis(d, order[..., None], axis=1),
+            np.take_along_axis(dist, order, axis=1),
+        )
+
+    def _check(self, X: Any, k: int | None) -> tuple[np.ndarray, int]:
+        X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
+        if not np.isfinite(X).all():
+            raise ValueError("points must be finite")
+        k = self.k if k is None else check_int(k, "k", low=0)
+        if k > self.k:
+            raise ValueError(f"k must be at most {self.k} for this index; got {k}")
+        return X, k
+
+    def query(self, X: Any, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The k nearest trees of each point by surface distance, nearest first.
 
         Parameters
         ----------
-        X : ndarray, shape (n, 2)
+        X : array-like, shape (n, 2)
+        k : int, optional
+            At most the index's k (the default).
 
         Returns
         -------
         gaps : ndarray, shape (n, k)
-            Distances from each point to the trees' surfaces (negative inside).
+            ``|x - c_j| - R_j``, the distances from each point to the trees' surfaces
+            (negative inside a tree).
         index : ndarray, shape (n, k) of int
-            The trees' indices.
+            The trees' indices (on equal distances, the lower index first).
         """
-        ij = ((X - self.origin) / self.cell).astype(np.intp)
-        i = np.clip(ij[:, 1], 0, self.ny - 1)
-        j = np.clip(ij[:, 0], 0, self.nx - 1)
-        cand = self.table[i, j]  # (n, c)
-        d = X[:, None, :] - self._centers[cand]
-        gaps = np.sqrt(np.einsum("nci,nci->nc", d, d)) - self._radii[cand]
-        order = np.argsort(gaps, axis=1, kind="stable")[:, : self.k]
-        return np.take_along_axis(gaps, order, axis=1), np.take_along_axis(cand, order, axis=1)
+        X, k = self._check(X, k)
+        if k == 0:
+            return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0), dtype=np.intp)
+        gaps, idx, _, _ = self._nearest_k(X, k)
+        return gaps, idx
+
+    def nearest(self, X: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The distance to the nearest tree surface and its gradient.
+
+        ρ(x) = min_j (|x - c_j| - R_j), and ∂ρ/∂x = (x - c) / |x - c| for the nearest tree
+        c: the unit vector pointing away from that tree.
+
+        Parameters
+        ----------
+        X : array-like, shape (n, 2)
+
+        Returns
+        -------
+        gap : ndarray, shape (n,)
+            ρ, metres (negative inside a tree; +inf without trees).
+        away : ndarray, shape (n, 2)
+            ∂ρ/∂x (zero without trees, and at a tree's centre).
+        """
+        X, _ = self._check(X, None)
+        n = X.shape[0]
+        if self.k == 0:
+            return np.full(n, np.inf), np.zeros((n, 2))
+        gaps, _, d, dist = self._nearest_k(X, 1)
+        return gaps[:, 0], d[:, 0] / np.maximum(dist[:, 0], 1e-12)[:, None]
+
+    def surface_points(self, X: Any, k: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The nearest point on each of the k nearest tree surfaces, relative to each point.
+
+        For tree j at surface distance ``d_j(x)`` the point is ``(c_j - x) d_j / |c_j - x|``
+        from x (behind x, at the same distance, when x is inside the tree).
+
+        Parameters
+        ----------
+        X : array-like, shape (n, 2)
+        k : int, optional
+            At most the index's k (the default).
+
+        Returns
+        -------
+        gaps : ndarray, shape (n, k)
+            As for :meth:`query`.
+        offsets : ndarray, shape (n, k, 2)
+            Surface points minus x, metres, nearest first.
+        """
+        X, k = self._check(X, k)
+        gaps, idx = self.query(X, k)
+        rel = self.centers[idx] - X[:, None, :]  # (n, k, 2)
+        dist = np.sqrt(np.einsum("nki,nki->nk", rel, rel))
+        rel *= (gaps / np.maximum(dist, 1e-12))[..., None]
+        return gaps, rel
+
+    def __repr__(self) -> str:
+        return (
+            f"TreeIndex(n_trees={self.n_trees}, k={self.k}, grid={self.nx}x{self.ny}, "
+            f"candidates={self.n_candidates})"
+        )
 
 
 def nearest_neighbours(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

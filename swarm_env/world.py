@@ -16,10 +16,20 @@ commanded speed.
 
 Positions and velocities go in and out of pymunk through its batch API
 (:mod:`pymunk.batch`, pymunk >= 7), one call each per control period.
+
+A world pickles and deep-copies, and the copy continues bit-identically. pymunk copies a
+space with its bodies, shapes and cached contacts (the solver's accumulated impulses
+included), but builds a fresh collision index (a bounding-box tree) for the copy, and the
+order in which an index reports the touching pairs is the order in which the solver
+visits the contacts: a copy of a space that has been stepped for a while diverges from it
+after one step. So pickling a world re-indexes the original as well (it swaps its space for
+pymunk's copy of it, which is the same physical state); from then on the original and every
+copy continue identically. A world that is never copied is never re-indexed.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,13 +41,13 @@ from planners.obstacles import Circle
 
 __all__ = [
     "AGENT_MASS",
+    "AGENT_RADIUS",
     "COLLISION_SLOP",
     "CONTROL_PERIOD",
     "OVERLAP_CORRECTION",
     "SUBSTEPS",
     "WALL_THICKNESS",
     "SwarmWorld",
-    "tree_gaps",
 ]
 
 #: Seconds between two velocity commands.
@@ -51,29 +61,12 @@ COLLISION_SLOP = 1e-3
 OVERLAP_CORRECTION = 0.5
 #: Thickness (m) of the walls, which lie wholly outside the workspace.
 WALL_THICKNESS = 1.0
+#: Radius (m) of an agent's disc: the one value the forests, the env and the world default to.
+AGENT_RADIUS = 0.05
 #: Mass (kg) of an agent's disc; only ratios matter when agents push each other.
 AGENT_MASS = 1.0
 
 _AGENT_GROUP = 1
-
-
-def tree_gaps(positions: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Distance from each point to each tree's surface.
-
-    Parameters
-    ----------
-    positions : ndarray, shape (n, 2)
-    centers : ndarray, shape (m, 2)
-    radii : ndarray, shape (m,)
-
-    Returns
-    -------
-    ndarray, shape (n, m)
-        ``|x_n - c_m| - r_m``: negative inside a tree.
-    """
-    dx = positions[:, 0, None] - centers[None, :, 0]
-    dy = positions[:, 1, None] - centers[None, :, 1]
-    return np.sqrt(dx * dx + dy * dy) - radii[None, :]
 
 
 class SwarmWorld:
@@ -109,7 +102,7 @@ class SwarmWorld:
         bounds: Any,
         positions: Any,
         *,
-        agent_radius: float = 0.05,
+        agent_radius: float = AGENT_RADIUS,
         agent_collisions: bool = True,
         control_period: float = CONTROL_PERIOD,
         substeps: int = SUBSTEPS,
@@ -159,16 +152,19 @@ class SwarmWorld:
             self.bodies.append(body)
         self.space = space
         self.n_agents = len(self.bodies)
+        self._attach()
 
+    def _attach(self) -> None:
+        """Map pymunk's batch order to agent indices and make the batch buffers."""
         # The batch API walks the space's bodies in its own order (the static body
-        # included); map that order to agent indices once.
+        # included); map that order to agent indices once per space.
         buf = pb.Buffer()
-        pb.get_space_bodies(space, pb.BodyFields.BODY_ID, buf)
+        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
         index = {body.id: i for i, body in enumerate(self.bodies)}
-        self._rows = np.array([index.get(int(i), -1) for i in ids], dtype=np.intp)
-        self._agent_rows = np.flatnonzero(self._rows >= 0)
-        self._agent_of_row = self._rows[self._agent_rows]
+        rows = np.array([index.get(int(i), -1) for i in ids], dtype=np.intp)
+        self._agent_rows = np.flatnonzero(rows >= 0)
+        self._agent_of_row = rows[self._agent_rows]
         if self._agent_of_row.size != self.n_agents:
             raise RuntimeError("pymunk's batch API did not list every agent body once")
         self._velocity_records = np.zeros((ids.size, 2))
@@ -176,6 +172,31 @@ class SwarmWorld:
         self._write_buffer = pb.Buffer()
         self._write_buffer.set_float_buf(self._velocity_records)
         self._read_state()
+
+    # -- pickling -----------------------------------------------------------------------
+
+    def reindex(self) -> None:
+        """Swap the space for pymunk's copy of it: the same state, a fresh collision index.
+
+        A copy of this world made right after continues bit-identically with it (see the
+        module notes); :meth:`__getstate__` calls this first.
+        """
+        memo: dict[int, Any] = {}
+        self.space = copy.deepcopy(self.space, memo)
+        self.bodies = [memo[id(body)] for body in self.bodies]
+        self._attach()
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The state without pymunk's batch buffers (which do not pickle); re-indexes self."""
+        self.reindex()
+        skip = {"_read_buffer", "_write_buffer", "_velocity_records", "_agent_rows"}
+        skip |= {"_agent_of_row", "_positions", "_velocities"}
+        return {k: v for k, v in self.__dict__.items() if k not in skip}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore the state and rebuild the batch buffers."""
+        self.__dict__.update(state)
+        self._attach()
 
     # -- state --------------------------------------------------------------------------
 

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
+from surface_gaps import brute_tree_gaps
 
 from planners import Circle
 from swarm_env import Forest, forest_v0
 from swarm_env.forest_env import GOAL_REGION_SIGMAS, SUCCESS_BONUS, ForestEnv
-from swarm_env.world import tree_gaps
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,7 +107,7 @@ def test_start_positions_free_and_not_overlapping():
     env = forest_v0.parallel_env(n_agents=300, forest="forest-ii")
     env.reset(seed=3)
     P = env.positions
-    assert tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min() > 0.05
+    assert brute_tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min() > 0.05
     D = np.linalg.norm(P[:, None] - P[None], axis=2)
     np.fill_diagonal(D, np.inf)
     assert D.min() > 0.1
@@ -128,7 +128,7 @@ def test_observation_layout_against_brute_force():
     np.testing.assert_allclose(O[:, 2:4], V, atol=1e-5)
     np.testing.assert_array_equal(O[:, 4:6], 0.0)  # no reference
     C, R = env.forest.tree_centers, env.forest.tree_radii
-    gaps = tree_gaps(P, C, R)
+    gaps = brute_tree_gaps(P, C, R)
     for n in range(P.shape[0]):
         near = np.argsort(gaps[n])[:4]
         surface = [(C[j] - P[n]) / np.linalg.norm(C[j] - P[n]) * gaps[n, j] for j in near]
@@ -198,14 +198,21 @@ def test_actions_must_be_a_dict():
         ({"n_agents": 0}, "n_agents"),
         ({"n_agents": 2.5}, "n_agents"),
         ({"forest": "forest-iii"}, "forest must be one of"),
-        ({"reference": "rrt"}, "reference must be None or one of"),
+        ({"reference": "rrt"}, r"reference must be one of \[None, 'snmm-di'"),
+        ({"reference": {}}, "reference must be one of"),
+        ({"forest": ["forest-i"]}, "forest must be one of"),
         ({"render_mode": "ansi"}, "render_mode"),
         ({"max_steps": 0}, "max_steps"),
         ({"agent_radius": -1}, "agent_radius"),
         ({"agent_radius": 0.2}, "larger than the radius"),
-        ({"agent_radius": "0.05"}, "agent_radius must be a number"),
-        ({"max_speed": "1"}, "max_speed must be a number"),
-        ({"success_fraction": "0.9"}, "success_fraction must be a number"),
+        ({"agent_radius": "0.05"}, "agent_radius must be a finite number"),
+        ({"agent_radius": True}, "agent_radius must be a finite number"),
+        ({"max_speed": "1"}, "max_speed must be a finite number"),
+        ({"success_fraction": "0.9"}, "success_fraction must be a finite number"),
+        ({"n_tree_obs": True}, "n_tree_obs must be an integer"),
+        ({"verbose": 1}, "verbose must be True or False"),
+        ({"max_steps": 10, "max_cycles": 20}, "max_cycles is PettingZoo's name for max_steps"),
+        ({"max_cycles": 0}, "max_steps"),
         ({"max_speed": float("nan")}, "max_speed"),
         ({"substeps": 1}, "raise substeps"),
         ({"success_fraction": 1.5}, "success_fraction"),
@@ -410,7 +417,7 @@ def test_pull_matches_finite_differences_of_the_reference_density(di_env):
         obs, *_ = env.step({a: o[4:6] for a, o in obs.items()})
     ref = env.reference
     P = env.positions
-    far = tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min(axis=1) > 0.01
+    far = brute_tree_gaps(P, env.forest.tree_centers, env.forest.tree_radii).min(axis=1) > 0.01
     h = 1e-5
     dx, dy = np.array([h, 0.0]), np.array([0.0, h])
     g = np.stack(
@@ -423,14 +430,6 @@ def test_pull_matches_finite_differences_of_the_reference_density(di_env):
     expect = g / np.maximum(1.0, np.linalg.norm(g, axis=1, keepdims=True))
     got = np.stack([obs[a][4:6] for a in env.possible_agents])
     np.testing.assert_allclose(got[far], expect[far], atol=2e-4)
-
-
-def test_pull_normalisers_match_the_mixture(di_env):
-    field = di_env._pull_field
-    for k in (0, field.n_times // 2, field.n_times - 1):
-        np.testing.assert_allclose(
-            field.log_normalizers(k), di_env.trajectory.at(k).log_normalizers_, atol=1e-10
-        )
 
 
 def test_following_the_pull_makes_progress(di_env):

@@ -191,7 +191,9 @@ def test_bad_forest_dict_rejected(edit, match):
 
 
 def test_bad_agent_radius_is_named_with_its_value():
-    with pytest.raises(ValueError, match=r"Forest.agent_radius must be a positive number; got 'x'"):
+    with pytest.raises(
+        ValueError, match=r"Forest.agent_radius must be a finite number > 0; got 'x'"
+    ):
         Forest.from_parameters(trees=[], agent_radius="x")
 
 

@@ -6,8 +6,9 @@ import pytest
 
 def _run(env, seed=0):
     """Run the baseline to the end; return (terminated, deepest tree penetration in m)."""
+    from surface_gaps import brute_tree_gaps
+
     from agents import PotentialFieldPolicy
-    from swarm_env.world import tree_gaps
 
     obs, _ = env.reset(seed=seed)
     policy = PotentialFieldPolicy(env)
@@ -17,7 +18,7 @@ def _run(env, seed=0):
         obs, _, term, _, _ = env.step(policy(obs))
         terminated = terminated or any(term.values())
         if len(forest.trees):
-            gap = tree_gaps(env.positions, forest.tree_centers, forest.tree_radii).min()
+            gap = brute_tree_gaps(env.positions, forest.tree_centers, forest.tree_radii).min()
             deepest = max(deepest, env.config.agent_radius - float(gap))
     return terminated, deepest
 

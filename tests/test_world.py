@@ -1,12 +1,16 @@
+import copy
+import pickle
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from surface_gaps import brute_tree_gaps
 
 from planners import Circle
 from swarm_env import forest_ii, random_forest
 from swarm_env.sensing import TreeIndex, nearest_neighbours
-from swarm_env.world import COLLISION_SLOP, SwarmWorld, tree_gaps
+from swarm_env.world import COLLISION_SLOP, SwarmWorld
 
 BOUNDS = ((0.0, 0.0), (30.0, 20.0))
 
@@ -59,9 +63,11 @@ def test_positions_are_read_only_and_in_agent_order():
         world.positions[0, 0] = 1.0
 
 
-def test_tree_gaps_closed_form():
-    g = tree_gaps(np.array([[0.0, 0.0], [3.0, 4.0]]), np.array([[0.0, 0.0]]), np.array([1.0]))
-    np.testing.assert_allclose(g[:, 0], [-1.0, 4.0])
+def test_surface_gaps_closed_form():
+    index = TreeIndex([[0.0, 0.0]], [1.0], BOUNDS, k=1)
+    gaps, idx = index.query(np.array([[0.0, 0.0], [3.0, 4.0]]))
+    np.testing.assert_allclose(gaps[:, 0], [-1.0, 4.0])
+    np.testing.assert_array_equal(idx[:, 0], [0, 0])
 
 
 @settings(max_examples=10, deadline=None)
@@ -72,11 +78,77 @@ def test_tree_index_matches_brute_force(seed, k):
     radii = rng.uniform(0.1, 1.5, size=25)  # mixed radii: nearest surface != nearest centre
     index = TreeIndex(centers, radii, BOUNDS, k)
     X = rng.uniform([0, 0], [30, 20], size=(400, 2))
-    gaps, idx = index.query(X)
-    brute = tree_gaps(X, centers, radii)
-    expect = np.sort(brute, axis=1)[:, :k]
-    np.testing.assert_allclose(gaps, expect, atol=1e-12)
-    np.testing.assert_allclose(np.take_along_axis(brute, idx, axis=1), expect, atol=1e-12)
+    brute = brute_tree_gaps(X, centers, radii)
+    for kk in range(1, k + 1):  # an index for k answers every smaller k
+        gaps, idx = index.query(X, kk)
+        expect = np.sort(brute, axis=1)[:, :kk]
+        np.testing.assert_allclose(gaps, expect, atol=1e-12)
+        np.testing.assert_allclose(np.take_along_axis(brute, idx, axis=1), expect, atol=1e-12)
+
+
+def test_tree_index_exact_off_the_grid_and_on_its_edges():
+    rng = np.random.default_rng(4)
+    centers = rng.uniform([1, 1], [29, 19], size=(30, 2))
+    radii = rng.uniform(0.1, 1.0, size=30)
+    index = TreeIndex(centers, radii, BOUNDS, k=3)
+    X = np.array([[-5.0, -5.0], [40.0, 10.0], [15.0, 25.0], [30.0, 20.0], [0.0, 0.0], [30, 0]])
+    X = np.vstack([X, rng.uniform([0, 0], [30, 20], size=(20, 2))])
+    gaps, _ = index.query(X)
+    np.testing.assert_allclose(gaps, np.sort(brute_tree_gaps(X, centers, radii), 1)[:, :3])
+
+
+def test_nearest_gradient_is_the_finite_difference_of_the_gap():
+    rng = np.random.default_rng(5)
+    centers = rng.uniform([1, 1], [29, 19], size=(20, 2))
+    radii = rng.uniform(0.2, 1.2, size=20)
+    index = TreeIndex(centers, radii, BOUNDS)
+    X = rng.uniform([0.5, 0.5], [29.5, 19.5], size=(300, 2))
+    gap, away = index.nearest(X)
+    np.testing.assert_allclose(gap, brute_tree_gaps(X, centers, radii).min(axis=1), atol=1e-12)
+    h = 1e-6
+    for axis in (0, 1):
+        e = np.zeros(2)
+        e[axis] = h
+        fd = (
+            brute_tree_gaps(X + e, centers, radii).min(axis=1)
+            - brute_tree_gaps(X - e, centers, radii).min(axis=1)
+        ) / (2 * h)
+        ok = np.abs(fd) <= 1.0 + 1e-6  # away from a kink (two trees equally near)
+        np.testing.assert_allclose(away[ok, axis], fd[ok], atol=1e-6)
+    np.testing.assert_allclose(np.linalg.norm(away, axis=1), 1.0)
+
+
+def test_surface_points_lie_on_the_nearest_surfaces():
+    rng = np.random.default_rng(6)
+    centers = rng.uniform([1, 1], [29, 19], size=(15, 2))
+    radii = rng.uniform(0.2, 1.2, size=15)
+    index = TreeIndex(centers, radii, BOUNDS, k=4)
+    X = rng.uniform([0, 0], [30, 20], size=(200, 2))
+    gaps, offsets = index.surface_points(X, 2)
+    brute = brute_tree_gaps(X, centers, radii)
+    near = np.argsort(brute, axis=1)[:, :2]
+    for n in range(X.shape[0]):
+        for j in range(2):
+            c, r = centers[near[n, j]], radii[near[n, j]]
+            point = X[n] + offsets[n, j]
+            assert abs(np.linalg.norm(point - c) - r) < 1e-9  # on the tree's surface
+            assert abs(np.linalg.norm(offsets[n, j]) - abs(gaps[n, j])) < 1e-9
+
+
+def test_tree_index_without_trees_and_bad_arguments():
+    empty = TreeIndex(np.zeros((0, 2)), np.zeros(0), BOUNDS, k=4)
+    assert empty.k == 0 and empty.n_candidates == 0
+    gap, away = empty.nearest(np.array([[1.0, 2.0]]))
+    assert gap[0] == np.inf and np.all(away == 0)
+    assert empty.query(np.zeros((3, 2)), 0)[0].shape == (3, 0)
+    one = TreeIndex.from_trees([Circle((5.0, 5.0), 1.0)], BOUNDS, k=4)
+    assert one.k == 1
+    with pytest.raises(ValueError, match="k must be at most 1"):
+        one.query(np.zeros((1, 2)), 2)
+    with pytest.raises(ValueError, match="k must be an integer"):
+        TreeIndex([[1.0, 1.0]], [0.5], BOUNDS, k=True)
+    with pytest.raises(ValueError, match="radii"):
+        TreeIndex([[1.0, 1.0]], [0.5, 0.2], BOUNDS)
 
 
 def test_nearest_neighbours_match_brute_force():
@@ -97,7 +169,7 @@ def _ram(world, centers, radii, steps, seed):
     for t in range(steps):
         P = world.positions
         if (t // 100) % 2 == 0:
-            g = tree_gaps(P, centers, radii)
+            g = brute_tree_gaps(P, centers, radii)
             d = centers[g.argmin(axis=1)] - P
             v = d / np.linalg.norm(d, axis=1, keepdims=True)
         else:
@@ -106,7 +178,7 @@ def _ram(world, centers, radii, steps, seed):
         world.step(v)
         P = world.positions
         r = world.agent_radius
-        worst_tree = max(worst_tree, float((r - tree_gaps(P, centers, radii).min(axis=1)).max()))
+        worst_tree = max(worst_tree, float((r - brute_tree_gaps(P, centers, radii).min(1)).max()))
         (x0, y0), (x1, y1) = world.bounds
         beyond = np.maximum.reduce(
             [x0 + r - P[:, 0], P[:, 0] - (x1 - r), y0 + r - P[:, 1], P[:, 1] - (y1 - r)]
@@ -145,3 +217,32 @@ def test_positions_handed_out_stay_snapshots():
     before = world.positions
     world.step(np.array([[1.0, 0.0]]))
     assert before[0, 0] == 5.0 and world.positions[0, 0] > 5.0
+
+
+def _crowd(seed=0, n=120):
+    """A world whose agents press into each other and a tree (many cached contacts)."""
+    rng = np.random.default_rng(seed)
+    world = SwarmWorld([Circle((8.0, 10.0), 1.0)], BOUNDS, rng.uniform([2, 7], [5, 13], (n, 2)))
+    return world, rng
+
+
+def _push(world, rng, steps):
+    for _ in range(steps):
+        v = np.array([1.0, 0.0]) + 0.3 * rng.standard_normal((world.n_agents, 2))
+        world.step(v / np.maximum(1.0, np.linalg.norm(v, axis=1, keepdims=True)))
+
+
+@pytest.mark.parametrize("how", ["pickle", "deepcopy"])
+def test_a_copied_world_continues_bit_identically(how):
+    world, rng = _crowd()
+    _push(world, rng, 60)
+    twin = pickle.loads(pickle.dumps(world)) if how == "pickle" else copy.deepcopy(world)
+    np.testing.assert_array_equal(twin.positions, world.positions)
+    np.testing.assert_array_equal(twin.velocities, world.velocities)
+    state = rng.bit_generator.state
+    _push(world, rng, 60)
+    rng.bit_generator.state = state
+    _push(twin, rng, 60)
+    assert not np.array_equal(twin.positions, _crowd()[0].positions)  # it moved
+    np.testing.assert_array_equal(twin.positions, world.positions)
+    np.testing.assert_array_equal(twin.velocities, world.velocities)

@@ -1,0 +1,222 @@
+"""The forest-crossing scenario: where the agents start, what each one sees, what it earns.
+
+Kept apart from the PettingZoo plumbing of :mod:`swarm_env.forest_env`, as PettingZoo's MPE
+keeps each scenario apart from its ``SimpleEnv``: this module knows the forest, the tree
+index and the agents' positions, and nothing of agent names, dicts or episodes. The tables
+of the observation and the reward terms are in :class:`~swarm_env.forest_env.ForestEnv`.
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+from scipy.spatial import cKDTree
+
+from swarm_env.config import EnvConfig
+from swarm_env.forests import Forest
+from swarm_env.sensing import TreeIndex, nearest_neighbours
+
+__all__ = [
+    "AGENT_CONTACT_PENALTY",
+    "CONTACT_TOLERANCE",
+    "GOAL_REGION_SIGMAS",
+    "START_CLEARANCE",
+    "SUCCESS_BONUS",
+    "TREE_CONTACT_PENALTY",
+    "Observer",
+    "reward",
+    "start_positions",
+]
+
+#: Two discs (or a disc and a tree) closer than this beyond touching count as a contact, m.
+CONTACT_TOLERANCE = 5e-3
+#: Reward lost per control period in contact with a tree.
+TREE_CONTACT_PENALTY = 0.5
+#: Reward lost per control period in contact with another agent.
+AGENT_CONTACT_PENALTY = 0.1
+#: Reward given to every agent on the step the swarm reaches the goal.
+SUCCESS_BONUS = 10.0
+#: The goal region: points within this Mahalanobis distance of a goal component's mean.
+GOAL_REGION_SIGMAS = 3.0
+#: Distance (m) kept between a starting agent and any tree, wall or other agent.
+START_CLEARANCE = 0.01
+_START_ROUNDS = 200
+
+
+def start_positions(
+    forest: Forest, trees: TreeIndex, n: int, agent_radius: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Draws from the start mixture, redrawn until nothing overlaps (vectorised rounds).
+
+    A draw closer than ``agent_radius + START_CLEARANCE`` to a wall or a tree surface, or
+    closer than ``2 agent_radius + START_CLEARANCE`` to an earlier agent's centre, is drawn
+    again, for at most ``_START_ROUNDS`` rounds.
+
+    Parameters
+    ----------
+    forest : Forest
+    trees : TreeIndex
+        The forest's trees.
+    n : int
+    agent_radius : float
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+
+    Raises
+    ------
+    ValueError
+        If the agents do not fit in the start region.
+    """
+    keep = agent_radius + START_CLEARANCE
+    (x0, y0), (x1, y1) = forest.bounds
+    X, _ = forest.start.sample(n, random_state=rng)
+    X = X[rng.permutation(n)]
+    for _ in range(_START_ROUNDS):
+        bad = (X[:, 0] - x0 < keep) | (x1 - X[:, 0] < keep) | (X[:, 1] - y0 < keep)
+        bad |= y1 - X[:, 1] < keep
+        if trees.k:
+            bad |= trees.query(X, 1)[0][:, 0] < keep
+        pairs = cKDTree(X).query_pairs(2 * agent_radius + START_CLEARANCE, output_type="ndarray")
+        if pairs.size:
+            bad[pairs.max(axis=1)] = True
+        if not bad.any():
+            return X
+        X[bad] = forest.start.sample(int(bad.sum()), random_state=rng)[0]
+    raise ValueError(
+        f"could not place {n} agents of radius {agent_radius} without overlaps in the "
+        f"start distribution of {forest.name!r} after {_START_ROUNDS} rounds: too "
+        "many agents for the start region"
+    )
+
+
+class Observer:
+    """Every agent's observation as one array, and the observation space.
+
+    Parameters
+    ----------
+    forest : Forest
+    trees : TreeIndex
+        The forest's trees, with ``k >= min(n_tree_obs, n_trees)``.
+    config : EnvConfig
+
+    Attributes
+    ----------
+    k_trees : int
+        Tree surfaces observed, ``min(n_tree_obs, n_trees)``.
+    k_neighbours : int
+        Neighbours observed, ``min(n_neighbour_obs, n_agents - 1)``.
+    space : gymnasium.spaces.Box
+        One agent's observation space, shape ``(6 + 2 k_trees + 2 k_neighbours + 1,)``.
+    state_space : gymnasium.spaces.Box
+        The global state's space, shape ``(4 n_agents + 1,)``.
+    """
+
+    def __init__(self, forest: Forest, trees: TreeIndex, config: EnvConfig) -> None:
+        self.trees = trees
+        self.agent_radius = config.agent_radius
+        self.max_steps = config.max_steps
+        self.k_trees = min(config.n_tree_obs, len(forest.trees))
+        self.k_neighbours = min(config.n_neighbour_obs, config.n_agents - 1)
+        obs_dim = 6 + 2 * (self.k_trees + self.k_neighbours) + 1
+        self._buffer = np.zeros((config.n_agents, obs_dim))
+        self._no_contacts = np.zeros(config.n_agents, dtype=bool)
+        (x0, y0), (x1, y1) = forest.bounds
+        width, height = x1 - x0, y1 - y0
+        vmax = 2.0 * config.max_speed
+        low = [x0, y0, -vmax, -vmax, -1.0, -1.0]
+        high = [x1, y1, vmax, vmax, 1.0, 1.0]
+        low += [-width, -height] * (self.k_trees + self.k_neighbours) + [0.0]
+        high += [width, height] * (self.k_trees + self.k_neighbours) + [1.0]
+        self.low = np.array(low, dtype=np.float32)
+        self.high = np.array(high, dtype=np.float32)
+        self.space = gymnasium.spaces.Box(self.low, self.high, dtype=np.float32)
+        n = config.n_agents
+        state_low = np.concatenate([np.tile([x0, y0], n), np.full(2 * n, -vmax), [0.0]])
+        state_high = np.concatenate([np.tile([x1, y1], n), np.full(2 * n, vmax), [1.0]])
+        self.state_space = gymnasium.spaces.Box(
+            state_low.astype(np.float32), state_high.astype(np.float32), dtype=np.float32
+        )
+        self._vmax = vmax
+
+    def state(self, positions: np.ndarray, velocities: np.ndarray, t: int) -> np.ndarray:
+        """The global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``.
+
+        Velocities are clipped to ±2 max_speed. Returns float32, shape (4 n + 1,).
+        """
+        v = np.clip(velocities, -self._vmax, self._vmax)
+        return np.concatenate([positions.ravel(), v.ravel(), [t / self.max_steps]]).astype(
+            np.float32
+        )
+
+    def observe(
+        self, positions: np.ndarray, velocities: np.ndarray, pull: np.ndarray | None, t: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Observations and this step's contacts.
+
+        Parameters
+        ----------
+        positions, velocities : ndarray, shape (n, 2)
+        pull : ndarray, shape (n, 2), or None
+            The reference pull at each agent (zero without a reference).
+        t : int
+            Control periods since reset.
+
+        Returns
+        -------
+        observations : ndarray, shape (n, obs_dim), float32
+            Clipped to the observation space.
+        touching_tree, touching_agent : ndarray, shape (n,) of bool
+            A gap below :data:`CONTACT_TOLERANCE` to a tree surface / another agent's disc.
+        """
+        P = positions
+        n = P.shape[0]
+        r = self.agent_radius
+        out = self._buffer
+        out[:, 0:2] = P
+        out[:, 2:4] = velocities
+        if pull is not None:
+            out[:, 4:6] = pull
+        col = 6
+        touching_tree = self._no_contacts
+        k = self.k_trees
+        if k:
+            gaps, offsets = self.trees.surface_points(P, k)  # (n, k), (n, k, 2) nearest first
+            out[:, col : col + 2 * k] = offsets.reshape(n, 2 * k)
+            col += 2 * k
+        elif self.trees.k:
+            gaps, _ = self.trees.query(P, 1)
+        if self.trees.k:
+            touching_tree = gaps[:, 0] <= r + CONTACT_TOLERANCE
+        touching_agent = self._no_contacts
+        if n > 1:
+            dist, idx = nearest_neighbours(P, max(self.k_neighbours, 1))
+            touching_agent = dist[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
+            k = self.k_neighbours
+            if k:
+                out[:, col : col + 2 * k] = (P[idx] - P[:, None, :]).reshape(n, 2 * k)
+        out[:, -1] = t / self.max_steps
+        obs = out.astype(np.float32)
+        np.clip(obs, self.low, self.high, out=obs)
+        return obs, touching_tree, touching_agent
+
+
+def reward(
+    progress: np.ndarray, touching_tree: np.ndarray, touching_agent: np.ndarray, success: bool
+) -> np.ndarray:
+    """Every agent's reward for one control period, shape (n,).
+
+    ``clip(progress, -1, 1) - TREE_CONTACT_PENALTY [touching a tree]
+    - AGENT_CONTACT_PENALTY [touching an agent] + SUCCESS_BONUS [success]``, with
+    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv).
+    """
+    rewards = (
+        np.clip(progress, -1.0, 1.0)
+        - TREE_CONTACT_PENALTY * touching_tree
+        - AGENT_CONTACT_PENALTY * touching_agent
+    )
+    if success:
+        rewards = rewards + SUCCESS_BONUS
+    return rewards
