@@ -15,8 +15,10 @@ Our readings where the paper is silent: ρ_n is measured surface to surface: age
 tree surface (centre distance minus tree radius minus agent radius), agent disc to agent
 disc (centre distance minus twice the radius), and agent disc to the workspace walls. Below
 ``rho_min`` the potential continues linearly (the repulsion saturates instead of
-diverging), so overlapping discs still get a finite push apart. The nearest agents cost
-O(N log N) (a k-d tree); no Python loop over agents.
+diverging), so overlapping discs still get a finite push apart. The nearest trees come from
+the forest's spatial index of tree surfaces (:class:`swarm_env.sensing.TreeIndex`, built once
+by the controller), the nearest agents from a k-d tree: O(N log N), no Python loop over
+agents and no scan over every tree.
 """
 
 from __future__ import annotations
@@ -29,19 +31,33 @@ from scipy.spatial import cKDTree
 
 from planners.obstacles import Circle, Obstacle
 from planners.validation import check_points
+from swarm_env.sensing import TreeIndex
 
-__all__ = ["avoidance_gradient", "avoidance_potential", "nearest_surface"]
+__all__ = ["avoidance_gradient", "avoidance_potential", "nearest_surface", "tree_index"]
 
 
-def _split_obstacles(obstacles: Any) -> tuple[np.ndarray, np.ndarray, list[Obstacle]]:
+def _split_obstacles(obstacles: Any) -> tuple[list[Circle], list[Obstacle]]:
     circles = [ob for ob in obstacles if isinstance(ob, Circle)]
     others = [ob for ob in obstacles if not isinstance(ob, Circle)]
     for i, ob in enumerate(others):
         if not isinstance(ob, Obstacle):
             raise ValueError(f"obstacles[{i}] must be a planners obstacle; got {ob!r}")
-    centers = np.array([c.center for c in circles], dtype=np.float64).reshape(-1, 2)
-    radii = np.array([c.radius for c in circles], dtype=np.float64)
-    return centers, radii, others
+    return circles, others
+
+
+def tree_index(obstacles: Any, bounds: Any) -> TreeIndex:
+    """The spatial index of the circles among ``obstacles`` (k = 1: the nearest surface).
+
+    ``bounds`` is the region its grid covers (the walls); None covers the circles' own
+    bounding box. Queries off the grid are still exact, only slower.
+    """
+    circles, _ = _split_obstacles(obstacles)
+    if bounds is None and circles:
+        boxes = np.array([c.bounding_box() for c in circles], dtype=np.float64)
+        bounds = (boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0))
+    elif bounds is None:
+        bounds = ((0.0, 0.0), (1.0, 1.0))
+    return TreeIndex.from_trees(circles, bounds, k=1)
 
 
 def nearest_surface(
@@ -51,11 +67,13 @@ def nearest_surface(
     agent_radius: float,
     agents: bool = True,
     start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    trees: TreeIndex | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ρ_n, its gradient in x_n and the nearest agent (or -1), surface to surface.
 
     ρ_n = min( min_trees (|x_n - c| - R - r), min_m≠n (|x_n - x_m| - 2 r), walls - r ),
-    r the agent radius. Circles are handled in closed form; other obstacle shapes through
+    r the agent radius. Circles (trees) are handled in closed form through their spatial
+    index, ∂ρ/∂x = (x - c) / |x - c| for the nearest tree c; other obstacle shapes through
     their signed distance with a central-difference gradient (step 1e-5 m).
 
     Parameters
@@ -70,6 +88,9 @@ def nearest_surface(
     start : (rho, grad, neighbour), optional
         The result of an ``agents=False`` call for the same positions, obstacles and
         bounds: then only the other agents are added (the controller needs both).
+    trees : swarm_env.sensing.TreeIndex, optional
+        The index of the circles among ``obstacles`` (:func:`tree_index`); built for this
+        call when omitted, so pass one when calling repeatedly.
 
     Returns
     -------
@@ -101,15 +122,11 @@ def nearest_surface(
         grad[better] = direction[better]
         neighbour[better] = -1 if who is None else who[better]
 
-    centers, radii, others = _split_obstacles(obstacles if start is None else ())
-    if centers.shape[0]:
-        diff = X[:, None, :] - centers[None, :, :]
-        dist = np.sqrt(np.einsum("ntd,ntd->nt", diff, diff))
-        k = np.argmin(dist - radii[None, :], axis=1)
-        rows = np.arange(n)
-        d = dist[rows, k]
-        unit = diff[rows, k] / np.maximum(d, 1e-12)[:, None]
-        take(d - radii[k] - r, unit, None)
+    circles, others = _split_obstacles(obstacles if start is None else ())
+    if circles:
+        index = tree_index(circles, bounds) if trees is None else trees
+        gap, away = index.nearest(X)
+        take(gap - r, away, None)
     h = 1e-5
     for ob in others:
         sd = ob.signed_distance(X)

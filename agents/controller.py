@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from agents.attraction import attraction_gradient, planned_density_on_grid
-from agents.avoidance import avoidance_gradient, nearest_surface
+from agents.avoidance import avoidance_gradient, nearest_surface, tree_index
 from agents.config import PotentialFieldConfig
 from agents.flow import feedforward, mean_flow
 from agents.safety import limit_step, safety_filter, saturate
@@ -56,6 +56,9 @@ class PotentialFieldController:
     occupancy : OccupancyMap, optional
         The map whose quadrature grid to use; built from ``obstacles`` and ``bounds`` if
         omitted.
+
+    The spatial index of the trees (``trees``, a :class:`swarm_env.sensing.TreeIndex`) is
+    built once here; each step's nearest tree surfaces come from it.
     """
 
     def __init__(
@@ -78,6 +81,7 @@ class PotentialFieldController:
         self.max_speed = check_float(max_speed, "max_speed", low=0.0, low_open=True)
         self.control_period = check_float(control_period, "control_period", low=0.0, low_open=True)
         self.grid = self.occupancy.quadrature(self.config.resolution)
+        self.trees = tree_index(self.obstacles, self.bounds)
 
     def velocities(self, positions: Any, reference: Any) -> np.ndarray:
         """The descent velocity of every agent, before saturation, shape (N, 2), m/s.
@@ -93,8 +97,9 @@ class PotentialFieldController:
 
     def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
         """Nearest tree-or-wall surfaces, and nearest surfaces including other agents."""
-        fixed = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, agents=False)
-        full = nearest_surface(X, self.obstacles, self.bounds, self.agent_radius, start=fixed)
+        args = (X, self.obstacles, self.bounds, self.agent_radius)
+        fixed = nearest_surface(*args, agents=False, trees=self.trees)
+        full = nearest_surface(*args, start=fixed)
         return fixed, full
 
     def _velocities(self, X: np.ndarray, reference: Any, surfaces: tuple) -> np.ndarray:
