@@ -9,7 +9,6 @@ draws off screen. :func:`write_gif` writes frames to a GIF with Pillow;
 
 from __future__ import annotations
 
-import numbers
 import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -22,6 +21,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle as CirclePatch
 from matplotlib.patches import Ellipse as EllipsePatch
 
+from planners.validation import check_float, check_int, check_seed
 from swarm_env.forests import Forest
 
 __all__ = ["ForestRenderer", "forest_figure", "record_episode", "write_gif"]
@@ -165,11 +165,6 @@ class ForestRenderer:
         self.figure = None
 
 
-def _check_fps(fps: Any) -> None:
-    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not fps > 0:
-        raise ValueError(f"fps must be a positive number; got {fps!r}")
-
-
 def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
     """Write RGB frames to an animated GIF with Pillow.
 
@@ -187,7 +182,7 @@ def write_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0)
 
     if len(frames) == 0:
         raise ValueError("write_gif needs at least one frame")
-    _check_fps(fps)
+    fps = check_float(fps, "fps", low=0.0, low_open=True)
     images = []
     for i, frame in enumerate(frames):
         arr = np.asarray(frame)
@@ -234,10 +229,10 @@ def record_episode(
     """
     if getattr(env, "render_mode", None) != "rgb_array":
         raise ValueError("record_episode needs an env made with render_mode='rgb_array'")
-    for name, value in (("every", every), ("max_frames", max_frames)):
-        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
-    _check_fps(fps)  # before the episode is run, not after
+    # Checked before the episode is run, not after.
+    every = check_int(every, "every", low=1)
+    max_frames = check_int(max_frames, "max_frames", low=1)
+    check_float(fps, "fps", low=0.0, low_open=True)
     observations, _ = env.reset(seed=seed)
     frames = [env.render()]
     step = 0
@@ -266,9 +261,9 @@ def forest_figure(
     ----------
     forests : sequence of Forest
     path : str or Path
-    n_samples : int
-    seed : int
-    dpi : int
+    n_samples : int, >= 1
+    seed : int, >= 0
+    dpi : int, >= 1
 
     Returns
     -------
@@ -276,6 +271,9 @@ def forest_figure(
     """
     if not forests:
         raise ValueError("forest_figure needs at least one forest")
+    n_samples = check_int(n_samples, "n_samples", low=1)
+    seed = check_seed(seed, allow_none=False)
+    dpi = check_int(dpi, "dpi", low=1)
     figure = Figure(figsize=(4.2 * len(forests), 3.1), dpi=dpi)
     FigureCanvasAgg(figure)
     for i, forest in enumerate(forests):

@@ -46,7 +46,9 @@ def test_record_episode_needs_rgb_array(tmp_path):
         ({"every": 0}, "every must be an integer >= 1"),
         ({"every": 1.5}, "every must be an integer >= 1"),
         ({"max_frames": 0}, "max_frames must be an integer >= 1"),
-        ({"fps": "fast"}, "fps must be a positive number"),
+        ({"fps": "fast"}, "fps must be a finite number > 0"),
+        ({"fps": True}, "fps must be a finite number > 0"),
+        ({"every": True}, "every must be an integer >= 1"),
     ],
 )
 def test_record_episode_bad_arguments(tmp_path, kwargs, match):
@@ -79,3 +81,5 @@ def test_forest_figure_writes_png(tmp_path):
         assert im.format == "PNG" and im.size[0] > 100
     with pytest.raises(ValueError, match="at least one forest"):
         forest_figure([], tmp_path / "g.png")
+    with pytest.raises(ValueError, match="n_samples must be an integer >= 1"):
+        forest_figure([forest_i()], tmp_path / "g.png", n_samples=0)
