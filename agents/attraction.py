@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from planners.gaussian import log_gaussian
+from planners import numerics
 from planners.occupancy import Quadrature
 from planners.validation import check_points
 
@@ -174,10 +174,10 @@ def planned_density_on_grid(reference: Any, grid: Quadrature) -> np.ndarray:
         # distances per step.
         w = np.asarray(reference.weights_, dtype=np.float64)
         means = np.asarray(reference.means_, dtype=np.float64)
-        log_terms = log_gaussian(grid.points, means, np.asarray(reference.covariances_))
-        log_terms += np.log(w)[None, :] - np.asarray(reference.log_normalizers_)[None, :]
-        top = log_terms.max(axis=1, keepdims=True)
-        p = np.exp(top[:, 0]) * np.exp(log_terms - top).sum(axis=1) * _skewing_on(reference, grid)
+        L = numerics.precision_cholesky(np.asarray(reference.covariances_, dtype=np.float64))
+        log_mix = np.log(w) - np.asarray(reference.log_normalizers_, dtype=np.float64)
+        joint = numerics.log_gaussian(grid.points, means, L) + log_mix[None, :]
+        p = np.exp(numerics.logsumexp_rows(joint)) * _skewing_on(reference, grid)
         return p.reshape(grid.shape)
     logp = np.asarray(reference.score_samples(grid.points), dtype=np.float64)
     if logp.shape != (grid.points.shape[0],) or np.isnan(logp).any():

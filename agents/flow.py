@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.gaussian import log_gaussian
+from planners import numerics
 from planners.validation import check_points
 
 __all__ = ["feedforward", "mean_flow", "responsibilities"]
@@ -38,14 +38,17 @@ def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any)
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    try:  # Cholesky of the precisions: a covariance that is not SPD fails there, at no cost
-        log_phi = log_gaussian(X, mu, cov)
+    L = _precision_cholesky(cov)
+    joint = numerics.log_gaussian(X, mu, L) + np.log(np.maximum(w, 1e-300))[None, :]
+    return numerics.responsibilities(joint)[1]
+
+
+def _precision_cholesky(cov: np.ndarray) -> np.ndarray:
+    """L with Σ^-1 = L L^T; a covariance that is not SPD fails there, at no extra cost."""
+    try:
+        return numerics.precision_cholesky(cov)
     except np.linalg.LinAlgError as exc:
         raise ValueError(f"covariances must be positive definite; got {cov.tolist()}") from exc
-    logp = log_phi + np.log(np.maximum(w, 1e-300))[None, :]
-    logp -= logp.max(axis=1, keepdims=True)
-    gamma = np.exp(logp)
-    return gamma / gamma.sum(axis=1, keepdims=True)
 
 
 def mean_flow(
@@ -76,8 +79,7 @@ def mean_flow(
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
     gamma = responsibilities(X, weights, mu, cov)
     diff = X[:, None, :] - mu[None, :, :]
-    prec = np.linalg.inv(cov)
-    d = np.sqrt(np.maximum(np.einsum("nki,kij,nkj->nk", diff, prec, diff), 0.0))
+    d = np.sqrt(numerics.squared_mahalanobis(X, mu, _precision_cholesky(cov)))
     scale = np.maximum(0.0, 1.0 - radius / np.maximum(d, 1e-12))
     return -np.einsum("nk,nkd->nd", gamma * scale, diff)
 

@@ -1,4 +1,4 @@
-"""Validation of the planners' inputs: start and goal mixtures on one occupancy map."""
+"""Validation of mixtures: their weights, and a planner's start and goal on one occupancy map."""
 
 from __future__ import annotations
 
@@ -9,10 +9,32 @@ from typing import Any
 import numpy as np
 
 from planners.brfsn import log_normalizers
-from planners.gaussian import check_covariances
+from planners.numerics import check_covariances
 from planners.occupancy import OccupancyMap
+from planners.validation import check_array, check_float
 
-__all__ = ["MixtureArrays", "check_budget", "check_positive", "planner_inputs"]
+__all__ = ["MixtureArrays", "check_weights", "planner_inputs"]
+
+
+def check_weights(weights: Any, name: str = "weights", *, normalise: bool = True) -> np.ndarray:
+    """Mixture weights ω, shape (K,) with K >= 1: finite, positive, summing to 1 to 1e-6.
+
+    Returns
+    -------
+    ndarray, shape (K,)
+        ``ω / Σ ω`` (or ω as given with ``normalise=False``).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the weights received.
+    """
+    w = check_array(weights, name, shape=(None,), min_rows=1)
+    if (w <= 0).any():
+        raise ValueError(f"{name} must be positive; got {w.tolist()}")
+    if abs(w.sum() - 1.0) > 1e-6:
+        raise ValueError(f"{name} must sum to 1; got sum {w.sum():.8g} for {w.tolist()}")
+    return w / w.sum() if normalise else w
 
 
 @dataclass(frozen=True)
@@ -38,21 +60,8 @@ def _arrays(mixture: Any, name: str) -> tuple[MixtureArrays, OccupancyMap, float
             f"{name} must be a SkewNormalMixture with weights_, means_ and covariances_; "
             f"got {type(mixture).__name__} without {missing}"
         )
-    try:
-        w = np.asarray(mixture.weights_, dtype=np.float64)
-        m = np.asarray(mixture.means_, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} has non-numeric parameters: {exc}") from exc
-    if w.ndim != 1 or w.size == 0:
-        raise ValueError(f"{name}.weights_ must have shape (K,); got {w.shape}")
-    if m.ndim != 2 or m.shape[0] != w.size:
-        raise ValueError(f"{name}.means_ must have shape ({w.size}, d); got {m.shape}")
-    if not (np.isfinite(w).all() and np.isfinite(m).all()):
-        raise ValueError(
-            f"{name} has non-finite parameters: weights_={w.tolist()}, means_={m.tolist()}"
-        )
-    if (w <= 0).any() or not math.isclose(float(w.sum()), 1.0, rel_tol=0, abs_tol=1e-8):
-        raise ValueError(f"{name}.weights_ must be positive and sum to 1; got {w.tolist()}")
+    w = check_weights(mixture.weights_, f"{name}.weights_")
+    m = check_array(mixture.means_, f"{name}.means_", shape=(w.size, None))
     C = check_covariances(mixture.covariances_, w.size, name=f"{name}.covariances_")
     if C.shape[1] != m.shape[1]:
         raise ValueError(
@@ -63,30 +72,11 @@ def _arrays(mixture: Any, name: str) -> tuple[MixtureArrays, OccupancyMap, float
     if not isinstance(occupancy, OccupancyMap):
         raise ValueError(f"{name}.occupancy must be an OccupancyMap; got {occupancy!r}")
     resolution = getattr(mixture, "resolution", None)
-    return MixtureArrays(w / w.sum(), m, C), occupancy, resolution
+    return MixtureArrays(w, m, C), occupancy, resolution
 
 
 def _same_map(a: OccupancyMap, b: OccupancyMap) -> bool:
     return a is b or a.to_dict() == b.to_dict()
-
-
-def check_positive(value: Any, name: str, *, allow_zero: bool = False) -> float:
-    """A finite number > 0 (or >= 0 with ``allow_zero``), else a ValueError naming it."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a number; got {value!r}") from exc
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{name} must be a {kind} finite number; got {value!r}")
-    return v
-
-
-def check_budget(value: Any, name: str) -> int:
-    """An integer >= 1 (a step budget), else a ValueError naming it."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1; got {value!r}")
-    return int(value)
 
 
 def planner_inputs(
@@ -128,7 +118,7 @@ def planner_inputs(
         )
     if resolution is None:
         resolution = 0.1 if s_res is None else s_res
-    resolution = check_positive(resolution, "resolution")
+    resolution = check_float(resolution, "resolution", low=0, low_open=True)
     q_goal = s_occ.free_probability(g.means)
     for j in np.flatnonzero(q_goal < 0.5):
         raise ValueError(

@@ -47,8 +47,8 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from planners._inputs import planner_inputs
-from planners.gaussian import precision_cholesky
-from planners.potentials import GridPotential, PotentialValue, cholesky_to_covariance
+from planners.numerics import cholesky_to_covariance, precision_cholesky
+from planners.potentials import GridPotential, PotentialValue
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
 from planners.validation import check_bool, check_float, check_int

@@ -1,4 +1,4 @@
-"""Numerics of the BRF-SN distribution and its mixture over a quadrature grid.
+"""The BRF-SN mixture on a quadrature grid: likelihood, E-step, truncated moments, gradients.
 
 A BRF-SN component (the paper's Definition 3) is a Gaussian skewed by the skewing function:
 
@@ -16,36 +16,36 @@ with Q > 0 contribute.
 
 Everything here is pure and vectorised over components. Components are parametrised either
 by covariances Σ_i or by ``L_i``, the lower-triangular Cholesky factor of the precision,
-Σ_i^-1 = L_i L_i^T (the paper's eq. (cholesky_inverse_Covariance)).
+Σ_i^-1 = L_i L_i^T (the paper's eq. (cholesky_inverse_Covariance)). log φ, log-sum-exp,
+the grid normalisers and the responsibilities come from :mod:`planners.numerics`.
 """
 
 from __future__ import annotations
 
+import math
 import weakref
 
 import numpy as np
-from scipy.special import logsumexp
 
-from planners.gaussian import _LOG_2PI, log_gaussian_cholesky, precision_cholesky
+from planners import numerics
+from planners.numerics import log_gaussian, precision_cholesky
 from planners.occupancy import OccupancyMap, Quadrature
 
 __all__ = [
+    "MAX_REJECTION_DRAWS",
     "component_log_densities",
     "log_density",
-    "log_gaussian_cholesky",
     "log_normalizers",
     "m_step_gradients",
     "nll_gradients",
+    "rejection_sample",
     "responsibilities",
     "truncated_moments",
 ]
 
-
-def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
-    """Log-sum-exp: log Σ_j exp(a[k, j]) for each row of a finite (K, m) array."""
-    top = a.max(axis=1)
-    return top + np.log(np.sum(np.exp(a - top[:, None]), axis=1))
-
+#: :func:`rejection_sample` refuses a component whose rejection sampling would need more
+#: Gaussian draws than this on average.
+MAX_REJECTION_DRAWS = 10**8
 
 _NODE_CACHE: dict[int, tuple] = {}
 
@@ -53,58 +53,43 @@ _NODE_CACHE: dict[int, tuple] = {}
 def _node_cache(quadrature: Quadrature) -> tuple:
     """Per-grid constants, cached while the grid lives.
 
-    Returns ``(nodes (m, 2), log_qa (m,), centre (2,), F (7, m))``: the nodes with Q > 0,
-    log(Q ΔxΔy) there, the grid's centre, and the features
-    ``F = [x'^2, x'y', y'^2, x', y', 1, log(Q ΔxΔy)]`` of the centred nodes x' = ξ - centre,
-    so that a Gaussian's log weight on the grid is one product ``coef @ F``.
+    Returns ``(nodes (m, 2), log_q (m,), centre (2,), F (5, m))``: the nodes with Q > 0,
+    log Q there, the grid's centre, and the moment features
+    ``F = [x'^2, x'y', y'^2, x', y']`` of the centred nodes x' = ξ - centre (centred to keep
+    the moment sums well conditioned).
     """
     key = id(quadrature)
     hit = _NODE_CACHE.get(key)
     if hit is not None and hit[0]() is quadrature:
         return hit[1:]
-    keep = quadrature.free > 0.0
-    nodes = np.ascontiguousarray(quadrature.points[keep])
-    log_qa = np.log(quadrature.free[keep] * quadrature.cell_area)
+    _, nodes, log_q = numerics.free_nodes(quadrature)
+    nodes = np.ascontiguousarray(nodes)
     centre = 0.5 * (quadrature.points.min(axis=0) + quadrature.points.max(axis=0))
     xc, yc = (nodes - centre).T
-    F = np.stack([xc * xc, xc * yc, yc * yc, xc, yc, np.ones_like(xc), log_qa])
+    F = np.stack([xc * xc, xc * yc, yc * yc, xc, yc])
     if len(_NODE_CACHE) > 64:
         for k in [k for k, v in _NODE_CACHE.items() if v[0]() is None]:
             del _NODE_CACHE[k]
-    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_qa, centre, F)
-    return nodes, log_qa, centre, F
+    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_q, centre, F)
+    return nodes, log_q, centre, F
 
 
-def _grid_log_weights(
-    quadrature: Quadrature, means: np.ndarray, prec_chol: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centre (2,), log(φ_i(ξ_j) Q(ξ_j) ΔxΔy) of shape (K, m), and log c_i of shape (K,).
-
-    With x' = ξ - centre, μ' = μ - centre and P = L L^T,
-    ``log φ(ξ) = -1/2 x'^T P x' + (P μ')^T x' - 1/2 μ'^T P μ' + log|L| - log 2π``,
-    a linear function of the node features.
-    """
-    nodes, _, centre, F = _node_cache(quadrature)
-    if nodes.shape[0] == 0:
+def _free_nodes(quadrature: Quadrature, means: np.ndarray) -> tuple:
+    """:func:`_node_cache`, refusing a grid with no free node or means that are not 2-D."""
+    cached = _node_cache(quadrature)
+    if cached[0].shape[0] == 0:
         raise ValueError("the workspace has no free cell (Q = 0 on every grid node)")
-    if means.shape[1] != 2:
+    if means.ndim != 2 or means.shape[1] != 2:
         raise ValueError(f"means must have shape (K, 2); got {means.shape}")
-    P = prec_chol @ np.swapaxes(prec_chol, 1, 2)
-    mu_c = means - centre
-    Pmu = np.einsum("kij,kj->ki", P, mu_c)
-    log_det = np.sum(np.log(np.abs(np.diagonal(prec_chol, axis1=1, axis2=2))), axis=1)
-    const = -0.5 * np.sum(mu_c * Pmu, axis=1) + log_det - _LOG_2PI
-    ones = np.ones_like(const)
-    coef = np.stack(
-        [-0.5 * P[:, 0, 0], -P[:, 0, 1], -0.5 * P[:, 1, 1], Pmu[:, 0], Pmu[:, 1], const, ones],
-        axis=1,
-    )
-    log_w = coef @ F  # (K, m)
-    return centre, log_w, _logsumexp_rows(log_w)
+    return cached
 
 
 def log_normalizers(
-    quadrature: Quadrature, means: np.ndarray, covariances: np.ndarray
+    quadrature: Quadrature,
+    means: np.ndarray,
+    covariances: np.ndarray | None = None,
+    *,
+    prec_chol: np.ndarray | None = None,
 ) -> np.ndarray:
     """Log of each component's free mass c_i = ∫ φ(x | μ_i, Σ_i) Q(x) dx (Definition 3).
 
@@ -113,14 +98,20 @@ def log_normalizers(
     quadrature : Quadrature
         From ``OccupancyMap.quadrature(resolution)``.
     means : ndarray, shape (K, 2)
-    covariances : ndarray, shape (K, 2, 2), positive definite
+    covariances : ndarray, shape (K, 2, 2), positive definite, optional
+        Give either these or ``prec_chol``.
+    prec_chol : ndarray, shape (K, 2, 2), optional
+        Lower-triangular L_i with Σ_i^-1 = L_i L_i^T.
 
     Returns
     -------
     ndarray, shape (K,)
-        ``log c_i ≈ log Σ_j φ_i(ξ_j) Q(ξ_j) ΔxΔy``.
+        ``log c_i ≈ log Σ_j φ_i(ξ_j) Q(ξ_j) ΔxΔy`` (:func:`planners.numerics.grid_log_normalizers`).
     """
-    return _grid_log_weights(quadrature, means, precision_cholesky(covariances))[2]
+    if prec_chol is None:
+        prec_chol = precision_cholesky(covariances)
+    nodes, log_q = _free_nodes(quadrature, means)[:2]
+    return numerics.grid_log_normalizers(nodes, log_q, quadrature.cell_area, means, prec_chol)
 
 
 def truncated_moments(
@@ -155,10 +146,9 @@ def truncated_moments(
     """
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
-    centre, log_w, log_c = _grid_log_weights(quadrature, means, prec_chol)
-    w = np.exp(log_w - log_c[:, None])  # (K, m), rows sum to 1
-    F = _node_cache(quadrature)[3]
-    M = w @ F[:5].T  # (K, 5): E[x'^2], E[x'y'], E[y'^2], E[x'], E[y'] with x' = X - centre
+    nodes, log_q, centre, F = _free_nodes(quadrature, means)
+    log_c, w = numerics.grid_masses(nodes, log_q, quadrature.cell_area, means, prec_chol)
+    M = w @ F.T  # (K, 5): E[x'^2], E[x'y'], E[y'^2], E[x'], E[y'] with x' = X - centre
     m1 = M[:, 3:5]
     second = np.stack([M[:, 0], M[:, 1], M[:, 1], M[:, 2]], axis=1).reshape(-1, 2, 2)
     d = means - centre
@@ -204,12 +194,10 @@ def component_log_densities(
     """
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
-    q = occupancy.free_probability(X)
     with np.errstate(divide="ignore"):
-        log_q = np.log(q)
-    with np.errstate(divide="ignore"):
+        log_q = np.log(occupancy.free_probability(X))
         log_weights = np.log(weights)
-    out = log_gaussian_cholesky(X, means, prec_chol) + (log_weights - log_c)[None, :]
+    out = log_gaussian(X, means, prec_chol) + (log_weights - log_c)[None, :]
     return out + log_q[:, None]
 
 
@@ -235,17 +223,7 @@ def log_density(
     joint = component_log_densities(
         X, occupancy, weights, means, covariances, log_c, prec_chol=prec_chol
     )
-    return _row_logsumexp(joint)
-
-
-def _row_logsumexp(joint: np.ndarray) -> np.ndarray:
-    """Log-sum-exp over axis 1 that returns -inf (not NaN, no warning) for all -inf rows."""
-    top = np.max(joint, axis=1)
-    finite = np.isfinite(top)
-    out = np.full(joint.shape[0], -np.inf)
-    if finite.any():
-        out[finite] = logsumexp(joint[finite], axis=1)
-    return out
+    return numerics.logsumexp_rows(joint)
 
 
 def responsibilities(
@@ -272,16 +250,7 @@ def responsibilities(
     joint = component_log_densities(
         X, occupancy, weights, means, covariances, log_c, prec_chol=prec_chol
     )
-    return _normalise_joint(joint)
-
-
-def _normalise_joint(joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The log density (n,) and γ (n, K) from ``log ω_i f_i(x_n)`` (n, K); γ = 1/K if p = 0."""
-    log_prob = _row_logsumexp(joint)
-    resp = np.full(joint.shape, 1.0 / joint.shape[1])
-    ok = np.isfinite(log_prob)
-    resp[ok] = np.exp(joint[ok] - log_prob[ok, None])
-    return log_prob, resp
+    return numerics.responsibilities(joint)
 
 
 def _data_moments(
@@ -393,10 +362,80 @@ def nll_gradients(
     log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
     with np.errstate(divide="ignore"):
         log_weights = np.log(weights)
-    joint = log_gaussian_cholesky(X, means, prec_chol) + (log_weights - log_c)[None, :]
-    log_mix = logsumexp(joint, axis=1)
+    joint = log_gaussian(X, means, prec_chol) + (log_weights - log_c)[None, :]
+    log_mix, resp = numerics.responsibilities(joint)
     nll = -float(np.sum(log_mix + log_q))
-    resp = np.exp(joint - log_mix[:, None])
     Nk, grad_means, grad_L = _theta_gradients(X, resp, means, prec_chol, t_mean, t_scatter)
     grad_weights = -Nk / np.maximum(weights, 1e-300)
     return nll, grad_weights, grad_means, grad_L
+
+
+def rejection_sample(
+    rng: np.random.Generator,
+    n_samples: int,
+    occupancy: OccupancyMap,
+    weights: np.ndarray,
+    means: np.ndarray,
+    covariances: np.ndarray,
+    log_c: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Draw points from a BRF-SNMM by rejection.
+
+    Component counts are multinomial in ω; component i draws Gaussian points from
+    N(μ_i, Σ_i) and accepts each with probability Q(x), which samples f_i = φ_i Q / c_i
+    with acceptance rate c_i, so points never fall where Q = 0.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    n_samples : int, >= 1
+    occupancy : OccupancyMap
+        Gives Q(x).
+    weights : ndarray, shape (K,)
+    means : ndarray, shape (K, 2)
+    covariances : ndarray, shape (K, 2, 2)
+    log_c : ndarray, shape (K,)
+        log c_i, from :func:`log_normalizers`.
+
+    Returns
+    -------
+    X : ndarray, shape (n_samples, 2)
+    labels : ndarray, shape (n_samples,) of int
+        The component of each point, sorted by component like scikit-learn's.
+
+    Raises
+    ------
+    ValueError
+        If rejection would need more than :data:`MAX_REJECTION_DRAWS` Gaussian draws on
+        average for a component (it lies almost entirely inside the obstacles).
+    """
+    counts = rng.multinomial(n_samples, weights)
+    expected_draws = counts / np.exp(log_c)
+    for k in np.flatnonzero(expected_draws > MAX_REJECTION_DRAWS):
+        raise ValueError(
+            f"component {k} (mean {means[k].tolist()}) has free mass "
+            f"c = {math.exp(log_c[k]):.3g}: rejection sampling of its "
+            f"{counts[k]} points would need about {expected_draws[k]:.3g} Gaussian draws "
+            f"(more than MAX_REJECTION_DRAWS = {MAX_REJECTION_DRAWS:g}). It lies almost "
+            "entirely inside the obstacles or outside the workspace."
+        )
+    chunks, labels = [], []
+    for k, count in enumerate(counts):
+        if count == 0:
+            continue
+        accept_rate = math.exp(log_c[k])
+        got: list[np.ndarray] = []
+        have = 0
+        for _ in range(10_000):
+            batch = int(min(1.2 * (count - have) / accept_rate + 16, 1_000_000))
+            draws = rng.multivariate_normal(means[k], covariances[k], size=batch)
+            keep = rng.random(batch) < occupancy.free_probability(draws)
+            got.append(draws[keep])
+            have += int(keep.sum())
+            if have >= count:
+                break
+        else:  # pragma: no cover - only with a wildly wrong normaliser
+            raise RuntimeError(f"rejection sampling of component {k} did not finish")
+        chunks.append(np.concatenate(got)[:count])
+        labels.append(np.full(count, k, dtype=np.int64))
+    return np.concatenate(chunks), np.concatenate(labels)

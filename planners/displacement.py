@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from planners._inputs import check_positive, planner_inputs
+from planners._inputs import planner_inputs
 from planners.trajectory import DensityTrajectory
 from planners.transport import gaussian_geodesic, mixture_transport_plan
+from planners.validation import check_float, check_int
 
 __all__ = ["plan_displacement_interpolation"]
 
 #: Default largest displacement of a component mean per interpolation step, metres.
-#: 22 m across the forests at 0.025 m a step gives about 880 steps (the paper: 859).
 DEFAULT_STEP_LENGTH = 0.025
 
 _TOLERANCE = 1e-6
@@ -79,14 +79,10 @@ def plan_displacement_interpolation(
     """
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, resolution)
-    if n_steps is not None and (
-        isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1
-    ):
-        raise ValueError(f"n_steps must be an integer >= 1 or None; got {n_steps!r}")
-    step_length = check_positive(step_length, "step_length")
-    plan_threshold = check_positive(plan_threshold, "plan_threshold", allow_zero=True)
-    if plan_threshold >= 1.0:
-        raise ValueError(f"plan_threshold must be in [0, 1); got {plan_threshold!r}")
+    if n_steps is not None:
+        n_steps = check_int(n_steps, "n_steps", low=1)
+    step_length = check_float(step_length, "step_length", low=0, low_open=True)
+    plan_threshold = check_float(plan_threshold, "plan_threshold", low=0, high=1, high_open=True)
 
     if g.weights.size == 1:
         pairs = [(i, 0) for i in range(s.weights.size)]

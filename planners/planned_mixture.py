@@ -12,9 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from planners.gaussian import check_covariances, precision_cholesky
+from planners.numerics import check_covariances, free_nodes, grid_log_densities, precision_cholesky
 from planners.occupancy import Quadrature
-from planners.potentials import grid_log_densities
+from planners.validation import check_array, check_bool
 
 __all__ = ["PlannedMixture"]
 
@@ -46,29 +46,17 @@ class PlannedMixture:
     mean_velocities: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        w = np.asarray(self.weights, dtype=np.float64).reshape(-1)
-        mu = np.asarray(self.means, dtype=np.float64)
-        cov = np.asarray(self.covariances, dtype=np.float64)
+        w = check_array(self.weights, "PlannedMixture.weights").reshape(-1)
         k = w.shape[0]
-        if mu.shape != (k, 2) or cov.shape != (k, 2, 2):
-            raise ValueError(
-                f"PlannedMixture needs weights (K,), means (K, 2), covariances (K, 2, 2); got "
-                f"{w.shape}, {mu.shape}, {cov.shape}"
-            )
-        if not (np.isfinite(w).all() and np.isfinite(mu).all() and np.isfinite(cov).all()):
-            raise ValueError("PlannedMixture parameters hold NaN or infinite values")
+        mu = check_array(self.means, "PlannedMixture.means", shape=(k, 2))
+        cov = check_array(self.covariances, "PlannedMixture.covariances", shape=(k, 2, 2))
         cov = check_covariances(cov, k, "PlannedMixture.covariances")
         object.__setattr__(self, "weights", w)
         object.__setattr__(self, "means", mu)
         object.__setattr__(self, "covariances", cov)
-        object.__setattr__(self, "skewed", bool(self.skewed))
+        object.__setattr__(self, "skewed", check_bool(self.skewed, "PlannedMixture.skewed"))
         if self.mean_velocities is not None:
-            v = np.asarray(self.mean_velocities, dtype=np.float64)
-            if v.shape != (k, 2) or not np.isfinite(v).all():
-                raise ValueError(
-                    f"PlannedMixture.mean_velocities must be finite of shape ({k}, 2); got "
-                    f"shape {v.shape}"
-                )
+            v = check_array(self.mean_velocities, "PlannedMixture.mean_velocities", shape=(k, 2))
             object.__setattr__(self, "mean_velocities", v)
 
     @classmethod
@@ -114,7 +102,7 @@ class PlannedMixture:
 
         c_i = Σ_grid φ_i Q ΔA (the paper's quadrature), Q the grid's skewing function when
         ``skewed`` and 1 otherwise; evaluated by the planners' own
-        ``planners.potentials.grid_log_densities``.
+        :func:`planners.numerics.grid_log_densities`.
 
         Raises
         ------
@@ -122,8 +110,7 @@ class PlannedMixture:
             If a component has no mass on the free part of the grid.
         """
         if self.skewed:
-            keep = grid.free > 0
-            points, log_q = grid.points[keep], np.log(grid.free[keep])
+            keep, points, log_q = free_nodes(grid)
         else:
             keep, points, log_q = slice(None), grid.points, None
         _, f, _ = grid_log_densities(

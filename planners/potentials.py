@@ -14,7 +14,8 @@ down the potential
 Each component is a BRF-SN, f_i(x) = φ(x | μ_i, Σ_i) Q(x) / c_i with c_i = ∫ φ_i Q, where Q is
 the skewing function (SNMM-APF), or Q ≡ 1 on the workspace (GMM-APF: then f_i is the Gaussian
 normalised over the workspace). All integrals are sums over the occupancy's quadrature grid
-times the cell area, as in the paper.
+times the cell area, as in the paper; the densities on the grid come from
+:func:`planners.numerics.grid_log_densities`.
 
 Gradients. With Σ_i^-1 = L_i L_i^T (L_i lower triangular), m_i = E_fi[X],
 S_i = E_fi[(X - μ_i)(X - μ_i)^T] and d = x - μ_i,
@@ -43,117 +44,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.gaussian import precision_cholesky
+from planners.numerics import grid_log_densities, logsumexp_rows, precision_cholesky
 from planners.occupancy import Quadrature
 
-__all__ = [
-    "GridPotential",
-    "PotentialValue",
-    "cholesky_to_covariance",
-    "grid_log_densities",
-]
-
-_LOG_2PI = math.log(2.0 * math.pi)
-
-
-def cholesky_to_covariance(L: np.ndarray) -> np.ndarray:
-    """Σ = (L L^T)^-1 for each component.
-
-    Parameters
-    ----------
-    L : ndarray, shape (K, 2, 2)
-        Lower-triangular factors of the precisions.
-
-    Returns
-    -------
-    ndarray, shape (K, 2, 2)
-    """
-    precision = L @ np.swapaxes(L, 1, 2)
-    cov = np.linalg.inv(precision)
-    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
-
-
-def _log_gaussian_2d(dx: np.ndarray, dy: np.ndarray, L: np.ndarray) -> np.ndarray:
-    """The log Gaussian ln φ(x | μ_k, Σ_k) from the offsets d = x - μ_k and Σ_k^-1 = L_k L_k^T.
-
-    Parameters
-    ----------
-    dx, dy : ndarray, shape (K, M)
-        Offsets of the grid points from each component's mean.
-    L : ndarray, shape (K, 2, 2)
-        Lower-triangular precision factors.
-
-    Returns
-    -------
-    ndarray, shape (K, M)
-        ``-ln 2π + ln|L_00 L_11| - |L^T d|^2 / 2``.
-    """
-    l00, l10, l11 = L[:, 0, 0, None], L[:, 1, 0, None], L[:, 1, 1, None]
-    z0 = l00 * dx + l10 * dy
-    z1 = l11 * dy
-    return (-_LOG_2PI + np.log(np.abs(l00 * l11))) - 0.5 * (z0 * z0 + z1 * z1)
-
-
-def _log_sum_exp_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Row-wise ln Σ exp(a) of a (K, M) array, and exp(a - row max) for reuse."""
-    top = a.max(axis=1, keepdims=True)
-    e = np.exp(a - top)
-    return np.log(e.sum(axis=1)) + top[:, 0], e
-
-
-def grid_log_densities(
-    points: np.ndarray,
-    log_q: np.ndarray | None,
-    cell_area: float,
-    means: np.ndarray,
-    L: np.ndarray,
-    name: str = "component",
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """BRF-SN components f_k = φ_k Q / c_k on grid points, in log space and linear.
-
-    Parameters
-    ----------
-    points : ndarray, shape (M, 2)
-        Grid points (cells with Q > 0 only).
-    log_q : ndarray, shape (M,), or None
-        ln Q at the points (finite); None for Q ≡ 1.
-    cell_area : float
-    means : ndarray, shape (K, 2)
-    L : ndarray, shape (K, 2, 2)
-        Lower-triangular precision factors, Σ_k^-1 = L_k L_k^T.
-    name : str
-        Used in error messages.
-
-    Returns
-    -------
-    log_f : ndarray, shape (K, M)
-        ln f_k at the points.
-    f : ndarray, shape (K, M)
-        f_k at the points.
-    log_c : ndarray, shape (K,)
-        ln c_k = ln Σ_m φ_k(x_m) Q(x_m) ΔA, the normaliser of Definition 3 by quadrature.
-
-    Raises
-    ------
-    ValueError
-        If a component has no free mass on the grid.
-    """
-    dx = points[None, :, 0] - means[:, 0, None]
-    dy = points[None, :, 1] - means[:, 1, None]
-    log_g = _log_gaussian_2d(dx, dy, L)
-    if log_q is not None:
-        log_g += log_q
-    log_sum, e = _log_sum_exp_rows(log_g)
-    log_c = log_sum + math.log(cell_area)
-    bad = ~np.isfinite(log_c) | (log_c < -700.0)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise ValueError(
-            f"{name} {k} (mean {means[k].tolist()}) has no free mass on the quadrature grid: "
-            "it lies inside obstacles or outside the workspace"
-        )
-    f = e / (e.sum(axis=1, keepdims=True) * cell_area)
-    return log_g - log_c[:, None], f, log_c
+__all__ = ["GridPotential", "PotentialValue"]
 
 
 @dataclass(frozen=True)
@@ -300,7 +194,7 @@ class GridPotential:
         u_sn = 0.5 * math.log(D)
 
         # Cauchy-Schwarz terms, in log space: A_i = ∫ f_i f_g, B_i = ∫ f_i^2.
-        log_A, u = _log_sum_exp_rows(log_f + self.log_goal)
+        log_A, u = logsumexp_rows(log_f + self.log_goal, return_exp=True)
         u /= u.sum(axis=1, keepdims=True) * dA  # f_i f_g / A_i
         log_A += math.log(dA)
         ff = f * f

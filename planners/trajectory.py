@@ -32,23 +32,19 @@ from typing import Any
 
 import numpy as np
 
-from planners._inputs import check_positive
-from planners.gaussian import precision_cholesky
+from planners import serialization
+from planners.numerics import free_nodes, grid_log_densities, precision_cholesky
 from planners.occupancy import OccupancyMap
-from planners.potentials import grid_log_densities
 from planners.snmm import SkewNormalMixture
 from planners.transport import gaussian_geodesic
+from planners.validation import check_array, check_bool, check_choice, check_float
 
-__all__ = ["PLANNER_NAMES", "DensityTrajectory"]
-
-PLANNER_NAMES = ("gmm-apf", "snmm-apf", "snmm-di")
-
-_FORMAT = "snmm-swarm/density-trajectory/1"
+__all__ = ["DensityTrajectory"]
 
 
 def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarray:
     """W2 between consecutive Gaussians of each component, shape (T - 1, K)."""
-    from ot.gaussian import bures_wasserstein_distance  # POT imports torch: ~3 s, so lazily
+    from ot.gaussian import bures_wasserstein_distance  # POT may import torch: lazily
 
     T, K = means.shape[:2]
     w2 = bures_wasserstein_distance(
@@ -59,14 +55,6 @@ def _bures_step_lengths(means: np.ndarray, covariances: np.ndarray) -> np.ndarra
         paired=True,
     )
     return np.asarray(w2, dtype=np.float64).reshape(T - 1, K)
-
-
-def _float_array(value: Any, name: str) -> np.ndarray:
-    """A fresh float64 array, or a ValueError naming the field."""
-    try:
-        return np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a numeric array: {exc}") from exc
 
 
 def _index(idx: np.ndarray) -> str:
@@ -102,7 +90,7 @@ class DensityTrajectory:
     Attributes
     ----------
     planner : str
-        ``"snmm-di"``, ``"snmm-apf"`` or ``"gmm-apf"``.
+        The planner's name, a key of :data:`planners.PLANNERS`.
     weights : ndarray, shape (T, K)
     means : ndarray, shape (T, K, 2)
     covariances : ndarray, shape (T, K, 2, 2)
@@ -157,11 +145,13 @@ class DensityTrajectory:
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.planner not in PLANNER_NAMES:
-            raise ValueError(f"planner must be one of {PLANNER_NAMES}; got {self.planner!r}")
-        w = _float_array(self.weights, "weights")
-        m = _float_array(self.means, "means")
-        C = _float_array(self.covariances, "covariances")
+        # The registry imports the planners, which import this module: look it up now.
+        from planners.registry import PLANNERS
+
+        check_choice(self.planner, "planner", PLANNERS)
+        w = check_array(self.weights, "weights")
+        m = check_array(self.means, "means")
+        C = check_array(self.covariances, "covariances")
         if m.ndim != 3 or m.shape[2] != 2 or w.shape != m.shape[:2]:
             raise ValueError(
                 f"weights (T, K) and means (T, K, 2) disagree: {w.shape} and {m.shape}"
@@ -170,20 +160,16 @@ class DensityTrajectory:
             raise ValueError(f"covariances must have shape {(*m.shape, 2)}; got {C.shape}")
         if m.shape[0] < 1 or m.shape[1] < 1:
             raise ValueError(f"a trajectory needs at least one iterate and component; {m.shape}")
-        if not (np.isfinite(w).all() and np.isfinite(m).all() and np.isfinite(C).all()):
-            raise ValueError("trajectory parameters hold non-finite values")
         _check_mixtures(w, C, "")
-        gw = _float_array(self.goal_weights, "goal_weights")
-        gm = _float_array(self.goal_means, "goal_means")
-        gC = _float_array(self.goal_covariances, "goal_covariances")
+        gw = check_array(self.goal_weights, "goal_weights")
+        gm = check_array(self.goal_means, "goal_means")
+        gC = check_array(self.goal_covariances, "goal_covariances")
         J = gw.size
         if gw.shape != (J,) or J < 1 or gm.shape != (J, 2) or gC.shape != (J, 2, 2):
             raise ValueError(
                 "goal_weights (J,), goal_means (J, 2) and goal_covariances (J, 2, 2) disagree: "
                 f"{gw.shape}, {gm.shape} and {gC.shape}"
             )
-        if not (np.isfinite(gw).all() and np.isfinite(gm).all() and np.isfinite(gC).all()):
-            raise ValueError("goal parameters hold non-finite values")
         _check_mixtures(gw, gC, "goal_")
         for name, value in (
             ("weights", w),
@@ -196,25 +182,24 @@ class DensityTrajectory:
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         if self.distances is not None:
-            d = _float_array(self.distances, "distances")
+            d = check_array(self.distances, "distances")
             if d.shape != (m.shape[0],):
                 raise ValueError(f"distances must have shape ({m.shape[0]},); got {d.shape}")
-            if not (np.isfinite(d).all() and (d >= 0).all()):
-                raise ValueError(f"distances must be finite and >= 0; got {d.tolist()}")
+            if (d < 0).any():
+                raise ValueError(f"distances must be >= 0; got {d.tolist()}")
             d.setflags(write=False)
             object.__setattr__(self, "distances", d)
         if self.times is not None:
-            t = _float_array(self.times, "times")
-            if t.shape != (m.shape[0],) or not np.isfinite(t).all() or (np.diff(t) < 0).any():
+            t = check_array(self.times, "times")
+            if t.shape != (m.shape[0],) or (np.diff(t) < 0).any():
                 raise ValueError(f"times must be non-decreasing of shape ({m.shape[0]},)")
             t.setflags(write=False)
             object.__setattr__(self, "times", t)
-        object.__setattr__(self, "resolution", check_positive(self.resolution, "resolution"))
-        object.__setattr__(
-            self, "tolerance", check_positive(self.tolerance, "tolerance", allow_zero=True)
-        )
-        object.__setattr__(self, "skewed", bool(self.skewed))
-        object.__setattr__(self, "converged", bool(self.converged))
+        resolution = check_float(self.resolution, "resolution", low=0, low_open=True)
+        object.__setattr__(self, "resolution", resolution)
+        object.__setattr__(self, "tolerance", check_float(self.tolerance, "tolerance", low=0))
+        object.__setattr__(self, "skewed", check_bool(self.skewed, "skewed"))
+        object.__setattr__(self, "converged", check_bool(self.converged, "converged"))
 
     # -- summary ---------------------------------------------------------------------------
 
@@ -268,13 +253,14 @@ class DensityTrajectory:
 
     def _resolution(self, resolution: float | None) -> float:
         """The given grid cell size, checked, or the plan's."""
-        return self.resolution if resolution is None else check_positive(resolution, "resolution")
+        if resolution is None:
+            return self.resolution
+        return check_float(resolution, "resolution", low=0, low_open=True)
 
     def _grid(self, resolution: float | None):
         """The density map's quadrature, its cells with Q > 0, their points and ln Q."""
         quad = self.density_occupancy.quadrature(self._resolution(resolution))
-        keep = quad.free > 0
-        return quad, keep, quad.points[keep], np.log(quad.free[keep])
+        return (quad, *free_nodes(quad))
 
     @staticmethod
     def _grid_density(grid, weights, means, covariances) -> np.ndarray:
@@ -421,8 +407,8 @@ class DensityTrajectory:
         DensityTrajectory
             With ``times = dt * arange(T')``; ``n_steps`` then counts time steps.
         """
-        max_speed = check_positive(max_speed, "max_speed")
-        dt = check_positive(dt, "dt")
+        max_speed = check_float(max_speed, "max_speed", low=0, low_open=True)
+        dt = check_float(dt, "dt", low=0, low_open=True)
         T = self.means.shape[0]
         if T == 1:
             steps = np.zeros(0)
@@ -475,26 +461,7 @@ class DensityTrajectory:
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready description; :meth:`from_dict` reads it back."""
-        return {
-            "format": _FORMAT,
-            "planner": self.planner,
-            "weights": self.weights.tolist(),
-            "means": self.means.tolist(),
-            "covariances": self.covariances.tolist(),
-            "occupancy": self.occupancy.to_dict(),
-            "resolution": self.resolution,
-            "goal_weights": self.goal_weights.tolist(),
-            "goal_means": self.goal_means.tolist(),
-            "goal_covariances": self.goal_covariances.tolist(),
-            "skewed": self.skewed,
-            "converged": self.converged,
-            "planning_seconds": self.planning_seconds,
-            "distances": None if self.distances is None else self.distances.tolist(),
-            "tolerance": self.tolerance,
-            "times": None if self.times is None else self.times.tolist(),
-            "termination": self.termination,
-            "diagnostics": {k: np.asarray(v).tolist() for k, v in self.diagnostics.items()},
-        }
+        return serialization.trajectory_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: Any) -> DensityTrajectory:
@@ -506,55 +473,7 @@ class DensityTrajectory:
             If the dictionary is not a trajectory of this format or has missing or unknown
             keys.
         """
-        if not isinstance(data, dict) or data.get("format") != _FORMAT:
-            raise ValueError(f"not a density trajectory (expected format {_FORMAT!r})")
-        known = {
-            "format",
-            "planner",
-            "weights",
-            "means",
-            "covariances",
-            "occupancy",
-            "resolution",
-            "goal_weights",
-            "goal_means",
-            "goal_covariances",
-            "skewed",
-            "converged",
-            "planning_seconds",
-            "distances",
-            "tolerance",
-            "times",
-            "termination",
-            "diagnostics",
-        }
-        unknown, missing = set(data) - known, known - set(data)
-        if unknown or missing:
-            raise ValueError(
-                f"bad density trajectory keys: unknown {sorted(unknown)}, missing {sorted(missing)}"
-            )
-        try:
-            return cls(
-                planner=data["planner"],
-                weights=data["weights"],
-                means=data["means"],
-                covariances=data["covariances"],
-                occupancy=OccupancyMap.from_dict(data["occupancy"]),
-                resolution=data["resolution"],
-                goal_weights=data["goal_weights"],
-                goal_means=data["goal_means"],
-                goal_covariances=data["goal_covariances"],
-                skewed=bool(data["skewed"]),
-                converged=bool(data["converged"]),
-                planning_seconds=float(data["planning_seconds"]),
-                distances=data["distances"],
-                tolerance=data["tolerance"],
-                times=data["times"],
-                termination=str(data["termination"]),
-                diagnostics={k: np.asarray(v) for k, v in dict(data["diagnostics"]).items()},
-            )
-        except (TypeError, KeyError) as exc:
-            raise ValueError(f"malformed density trajectory: {exc}") from exc
+        return serialization.trajectory_from_dict(cls, data)
 
     def save(self, path: str | Path) -> None:
         """Write the trajectory to a JSON file."""

@@ -16,14 +16,13 @@ from typing import Any
 
 import numpy as np
 
+from planners import numerics
 from planners.apf import APFSettings
 from planners.registry import PLANNERS, get_planner
 
 __all__ = ["PullField", "Regions", "clear_cache", "plan"]
 
 _CACHE: dict[str, tuple[Any, Any, PullField]] = {}
-#: Components whose normalisers are integrated at once (bounds memory: chunk x grid).
-_CHUNK = 64
 
 
 class Regions:
@@ -40,15 +39,13 @@ class Regions:
     def __init__(self, means: np.ndarray, covariances: np.ndarray, sigmas: float) -> None:
         self.means = np.asarray(means, dtype=np.float64)
         covariances = np.asarray(covariances, dtype=np.float64)
-        self.precisions = np.linalg.inv(covariances)
+        self.prec_chol = numerics.precision_cholesky(covariances)
         self.scales = np.linalg.det(covariances) ** 0.25  # geometric-mean standard deviation
         self.sigmas = float(sigmas)
 
     def mahalanobis(self, X: np.ndarray) -> np.ndarray:
         """Mahalanobis distance of each point to each component's mean, shape (n, K)."""
-        d = X[:, None, :] - self.means[None, :, :]
-        q = np.einsum("nki,kij,nkj->nk", d, self.precisions, d)
-        return np.sqrt(np.maximum(q, 0.0))
+        return np.sqrt(numerics.squared_mahalanobis(X, self.means, self.prec_chol))
 
     def inside(self, X: np.ndarray) -> np.ndarray:
         """Whether each point lies in some component's region, shape (n,) of bool."""
@@ -86,7 +83,9 @@ class PullField:
         self.means = np.asarray(trajectory.means, dtype=np.float64)
         self.covariances = np.asarray(trajectory.covariances, dtype=np.float64)
         self.precisions = np.linalg.inv(self.covariances)
-        self._log_det = np.log(np.linalg.det(self.covariances))
+        T, K = self.means.shape[:2]
+        flat = numerics.precision_cholesky(self.covariances.reshape(T * K, 2, 2))
+        self._prec_chol = flat.reshape(T, K, 2, 2)
         self.sigmas = sigmas
         self._regions: tuple[int, Regions] | None = None
         self._occupancy = trajectory.density_occupancy
@@ -95,7 +94,7 @@ class PullField:
             self._log_weights = np.log(self.weights)
         # log ω_i - log c_i per time, computed once (the field is cached with its plan).
         self._log_mix = self._log_weights - _log_normalizers(
-            self._occupancy, self._resolution, self.means, self.covariances
+            self._occupancy, self._resolution, self.means, self._prec_chol
         )
 
     def log_normalizers(self, k: int) -> np.ndarray:
@@ -112,12 +111,8 @@ class PullField:
 
     def log_responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
         """The log responsibilities log γ_i(x) at time index k, shape (n, K)."""
-        d = X[:, None, :] - self.means[k][None, :, :]  # (n, K, 2)
-        q = np.einsum("nki,kij,nkj->nk", d, self.precisions[k], d)
-        # log ω_i φ_i(x) / c_i up to a constant shared by all components.
-        joint = -0.5 * q - 0.5 * self._log_det[k][None, :] + self._mix(k)[None, :]
-        top = joint.max(axis=1, keepdims=True)
-        return joint - (top + np.log(np.sum(np.exp(joint - top), axis=1, keepdims=True)))
+        joint = numerics.log_gaussian(X, self.means[k], self._prec_chol[k]) + self._mix(k)
+        return joint - numerics.logsumexp_rows(joint)[:, None]
 
     def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
         """g(x), the gradient of the planned log-density away from obstacles, (n, 2)."""
@@ -144,28 +139,15 @@ class PullField:
         return self.trajectory.density_grid(k, resolution=resolution)
 
 
-def _log_normalizers(occupancy, resolution, means, covariances) -> np.ndarray:
+def _log_normalizers(occupancy, resolution, means, prec_chol) -> np.ndarray:
     """Log normalisers log c_i = log ∫ φ(x | μ_i, Σ_i) Q(x) dx on the grid, shape (T, K)."""
     quad = occupancy.quadrature(resolution)
-    keep = quad.free > 0
-    nodes = quad.points[keep]
-    log_qa = np.log(quad.free[keep] * quad.cell_area)
+    _, nodes, log_q = numerics.free_nodes(quad)
     T, K = means.shape[:2]
-    flat_m = means.reshape(T * K, 2)
-    flat_p = np.linalg.inv(covariances.reshape(T * K, 2, 2))
-    log_det = np.log(np.linalg.det(covariances.reshape(T * K, 2, 2)))
-    out = np.empty(T * K)
-    for s in range(0, T * K, _CHUNK):
-        m, P = flat_m[s : s + _CHUNK], flat_p[s : s + _CHUNK]
-        dx = nodes[None, :, 0] - m[:, 0, None]  # (c, M)
-        dy = nodes[None, :, 1] - m[:, 1, None]
-        q = P[:, 0, 0, None] * dx * dx + 2.0 * P[:, 0, 1, None] * dx * dy
-        q += P[:, 1, 1, None] * dy * dy
-        a = log_qa[None, :] - 0.5 * q  # log φ + log(Q ΔxΔy) up to the constant below
-        top = a.max(axis=1, keepdims=True)
-        lse = top[:, 0] + np.log(np.sum(np.exp(a - top), axis=1))
-        out[s : s + _CHUNK] = lse - np.log(2.0 * np.pi) - 0.5 * log_det[s : s + _CHUNK]
-    return out.reshape(T, K)
+    flat = numerics.grid_log_normalizers(
+        nodes, log_q, quad.cell_area, means.reshape(T * K, 2), prec_chol.reshape(T * K, 2, 2)
+    )
+    return flat.reshape(T, K)
 
 
 def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:

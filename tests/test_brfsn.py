@@ -1,4 +1,4 @@
-"""BRF-SN grid numerics against independent computations (scipy, finite differences)."""
+"""The BRF-SN mixture on a grid against independent computations (scipy, finite differences)."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ from scipy import integrate
 from scipy.stats import multivariate_normal as mvn
 
 from planners import brfsn
-from planners.gaussian import log_gaussian, precision_cholesky
+from planners.numerics import precision_cholesky
 from planners.obstacles import Circle, Rectangle
 from planners.occupancy import OccupancyMap
 
@@ -160,17 +160,6 @@ def test_nll_gradients_match_finite_differences(seed):
             jp = _reference_terms(X, np.zeros((X.shape[0], 2)), quad, weights, means, L + e)[1]
             jm = _reference_terms(X, np.zeros((X.shape[0], 2)), quad, weights, means, L - e)[1]
             assert g_L[k, i, j] == pytest.approx((jp - jm) / (2 * h), rel=1e-5, abs=1e-5)
-
-
-def test_log_gaussian_cholesky_matches_scipy():
-    rng = np.random.default_rng(5)
-    X = rng.normal(size=(7, 2))
-    got = brfsn.log_gaussian_cholesky(X, MEANS - 9, precision_cholesky(COVS))
-    from_covs = log_gaussian(X, MEANS - 9, COVS)
-    for k in range(2):
-        want = mvn(MEANS[k] - 9, COVS[k]).logpdf(X)
-        np.testing.assert_allclose(got[:, k], want, rtol=1e-12)
-        np.testing.assert_allclose(from_covs[:, k], want, rtol=1e-12)
 
 
 def test_a_workspace_without_free_cells_is_an_error():

@@ -166,10 +166,10 @@ def test_reaches_the_goal_on_the_paper_forests(name):
 @pytest.mark.parametrize(
     ("threshold", "message"),
     [
-        (float("nan"), "plan_threshold must be a non-negative"),
-        (-0.1, "plan_threshold must be a non-negative"),
-        ("small", "plan_threshold must be a number"),
-        (1.0, r"plan_threshold must be in \[0, 1\)"),
+        (float("nan"), "plan_threshold must be a finite number >= 0 and < 1; got nan"),
+        (-0.1, "plan_threshold must be a finite number >= 0 and < 1; got -0.1"),
+        ("small", "plan_threshold must be a finite number >= 0 and < 1; got 'small'"),
+        (1.0, "plan_threshold must be a finite number >= 0 and < 1; got 1.0"),
         # The plan is [[0.3, 0.2], [0, 0.5]]: 0.35 drops both pairs of start component 0,
         # which would vanish from the trajectory (and so would goal component 0).
         (0.35, "drops every pair of start component 0"),

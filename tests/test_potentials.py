@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
 
 from planners import Circle, OccupancyMap, Rectangle
-from planners.gaussian import precision_cholesky
-from planners.potentials import GridPotential, cholesky_to_covariance
+from planners.numerics import cholesky_to_covariance, precision_cholesky
+from planners.potentials import GridPotential
 
 OCC = OccupancyMap(
     [Circle((6.0, 5.0), 0.8), Circle((5.0, 3.0), 0.5), Rectangle((3.0, 6.5), (4.0, 7.5))],

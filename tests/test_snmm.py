@@ -262,7 +262,7 @@ def test_algorithm_1_decreases_the_nll_from_the_gmm_start(occ, data):
 
 def test_one_step_of_algorithm_1_is_the_papers_update(occ, data):
     from planners import brfsn
-    from planners.gaussian import precision_cholesky
+    from planners.numerics import precision_cholesky
 
     w0 = np.array([0.4, 0.6])
     m0 = np.array([[8.6, 11.8], [8.5, 7.3]])
@@ -310,16 +310,16 @@ def test_lbfgs_objective_gradient_matches_finite_differences(occ, data, monkeypa
     # brfsn.nll_gradients: capture the objective it hands to scipy and difference it.
     from scipy.optimize import approx_fprime
 
-    import planners.snmm
+    import planners.fitting
 
     captured = {}
-    real_minimize = planners.snmm.minimize
+    real_minimize = planners.fitting.minimize
 
     def spy(fun, x0, **kwargs):
         captured.update(fun=fun, x0=np.array(x0))
         return real_minimize(fun, x0, **kwargs)
 
-    monkeypatch.setattr(planners.snmm, "minimize", spy)
+    monkeypatch.setattr(planners.fitting, "minimize", spy)
     with pytest.warns(ConvergenceWarning):
         SkewNormalMixture(2, occupancy=occ, random_state=0, max_iter=1).fit(data[:120])
     fun, x0 = captured["fun"], captured["x0"]

@@ -193,11 +193,14 @@ def _set(path, value):
         ),
         (_set(("goal_weights",), [0.5]), "goal_weights must be positive and sum to 1"),
         (_set(("goal_means",), [[1.0, 2.0, 3.0]]), "goal_means \\(J, 2\\)"),
-        (_set(("goal_means", 0, 0), float("nan")), "goal parameters hold non-finite"),
-        (_set(("goal_weights",), "abc"), "goal_weights must be a numeric array"),
-        (_set(("resolution",), -1.0), "resolution must be a positive"),
-        (_set(("resolution",), None), "resolution must be a number"),
-        (_set(("tolerance",), float("nan")), "tolerance must be a non-negative"),
+        (
+            _set(("goal_means", 0, 0), float("nan")),
+            r"goal_means holds a non-finite value at index \(0, 0\)",
+        ),
+        (_set(("goal_weights",), "abc"), "goal_weights must hold real numbers; element 0 is a str"),
+        (_set(("resolution",), -1.0), "resolution must be a finite number > 0; got -1.0"),
+        (_set(("resolution",), None), "resolution must be a finite number > 0; got None"),
+        (_set(("tolerance",), float("nan")), "tolerance must be a finite number >= 0; got nan"),
     ],
 )
 def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
@@ -208,13 +211,13 @@ def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
 
 
 def test_non_finite_distances_are_rejected(plan):
-    with pytest.raises(ValueError, match="distances must be finite"):
+    with pytest.raises(ValueError, match="distances holds a non-finite value"):
         _like(plan, distances=np.full(plan.n_steps + 1, np.nan))
 
 
 def test_a_zero_resolution_is_an_error_not_the_default(plan):
     for call in (plan.density_grid, lambda k, resolution: plan.obstacle_mass(resolution)):
-        with pytest.raises(ValueError, match="resolution must be a positive"):
+        with pytest.raises(ValueError, match=r"resolution must be a finite number > 0; got 0\.0"):
             call(0, resolution=0.0)
 
 

@@ -1,0 +1,328 @@
+"""Fitting the BRF-SN mixture by maximum likelihood: the fitting loop and its two solvers.
+
+:func:`fit` starts from scikit-learn's GaussianMixture (or the user's start), ``n_init``
+times, and keeps the best of:
+
+- :func:`fit_lbfgs`: scipy's L-BFGS-B on the negative log-likelihood
+  J = -Σ_n log p(x_n) and its analytic gradient (:func:`planners.brfsn.nll_gradients`);
+- :func:`fit_em`: the paper's Algorithm 1, EM whose M-step is gradient descent on μ_i and
+  L_i (Σ_i^-1 = L_i L_i^T) with fixed learning rates
+  (:func:`planners.brfsn.m_step_gradients`).
+
+Both read their hyperparameters from the :class:`~planners.snmm.SkewNormalMixture` they fit.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+from tqdm.auto import tqdm
+
+from planners import brfsn
+from planners._inputs import check_weights
+from planners.numerics import check_covariances, cholesky_to_covariance, precision_cholesky
+from planners.validation import check_array, check_points, check_seed
+
+__all__ = ["MIN_CELLS_PER_STD", "check_random_state", "fit", "fit_em", "fit_lbfgs"]
+
+#: The grid is too coarse for a component whose smallest standard deviation is below this
+#: many grid cells; :func:`fit_lbfgs` keeps every component above it.
+MIN_CELLS_PER_STD = 2.0
+
+
+def check_random_state(value: Any, name: str = "random_state") -> np.random.Generator:
+    """A numpy Generator from None, an integer >= 0 or a Generator (passed through)."""
+    if isinstance(value, np.random.Generator):
+        return value
+    try:
+        return np.random.default_rng(check_seed(value, name))
+    except ValueError:
+        raise ValueError(
+            f"{name} must be None, an integer >= 0 or a numpy.random.Generator; got {value!r}"
+        ) from None
+
+
+def fit(model: Any, X: Any) -> Any:
+    """Estimate the parameters by maximum likelihood, starting from a Gaussian mixture.
+
+    Parameters
+    ----------
+    model : SkewNormalMixture
+        Its hyperparameters say how; the fitted parameters are set on it.
+    X : array-like, shape (n_samples, 2)
+        Training points, all where Q > 0.
+
+    Returns
+    -------
+    model
+
+    Raises
+    ------
+    ValueError
+        On bad hyperparameters or data (see :func:`_check_training_data`), or when a
+        component's free mass vanishes during fitting.
+
+    Warns
+    -----
+    ConvergenceWarning
+        When the best start did not converge within ``max_iter``.
+    CoarseGridWarning
+        When the grid is too coarse for a fitted component.
+    """
+    model._check_hyperparameters()
+    X, log_q = _check_training_data(X, model.occupancy, model.n_components)
+    rng = check_random_state(model.random_state)
+    quad = model._quadrature()
+    best = None
+    given = _check_start(model)
+    if given is None and X.shape[0] < 2:
+        raise ValueError(
+            f"X has {X.shape[0]} sample; the Gaussian-mixture start needs at least 2 "
+            "(or give weights_init, means_init and covariances_init)"
+        )
+    for _ in range(model.n_init):
+        seed = int(rng.integers(2**31 - 1))
+        if given is not None:
+            start = given
+        else:
+            gmm = GaussianMixture(
+                model.n_components,
+                covariance_type="full",
+                reg_covar=model.reg_covar,
+                random_state=seed,
+            ).fit(X)
+            start = (gmm.weights_, gmm.means_, gmm.covariances_)
+        if model.solver == "lbfgs":
+            result = fit_lbfgs(model, X, log_q, quad, *start)
+        else:
+            result = fit_em(model, X, log_q, quad, *start)
+        if best is None or result[0] < best[0]:
+            best = result
+    nll, w, m, C, converged, n_iter = best
+    model._set_parameters(w, m, C, stacklevel=5)
+    model.converged_ = converged
+    model.n_iter_ = n_iter
+    model.lower_bound_ = -nll / X.shape[0]
+    if not converged:
+        hint = (
+            "increase max_iter, or raise tol"
+            if model.solver == "lbfgs"
+            else "increase max_iter or inner_iter, raise the learning rates if the NLL "
+            "falls steadily but slowly (lower them if it oscillates), or use "
+            "solver='lbfgs'"
+        )
+        warnings.warn(
+            f"SkewNormalMixture (solver={model.solver!r}) did not converge in "
+            f"max_iter={model.max_iter} iterations (tol={model.tol:g}): {hint}.",
+            ConvergenceWarning,
+            stacklevel=3,
+        )
+    return model
+
+
+def _check_start(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The user's start (weights, means, covariances), validated, or None."""
+    init = (model.weights_init, model.means_init, model.covariances_init)
+    if all(v is None for v in init):
+        return None
+    if any(v is None for v in init):
+        raise ValueError(
+            "give all of weights_init, means_init and covariances_init, or none of them"
+        )
+    K = model.n_components
+    w = check_weights(model.weights_init, "weights_init")
+    if w.shape[0] != K:
+        raise ValueError(f"weights_init must have shape ({K},); got {w.shape}")
+    m = check_array(model.means_init, "means_init", shape=(K, 2))
+    C = check_covariances(model.covariances_init, K, "covariances_init")
+    if C.shape[1] != 2:
+        raise ValueError(f"covariances_init must have shape ({K}, 2, 2); got {C.shape}")
+    return w, m, C
+
+
+def _check_training_data(
+    X: Any, occupancy: Any, n_components: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Training points (n, 2) and log Q there; a ValueError for too few or blocked points."""
+    X = check_points(X)
+    K = n_components
+    if X.shape[0] < K:
+        raise ValueError(
+            f"X has {X.shape[0]} samples, fewer than n_components={K}; "
+            "give more samples or fewer components"
+        )
+    distinct = np.unique(X, axis=0).shape[0]
+    if distinct < K:
+        raise ValueError(
+            f"X has {distinct} distinct point(s) among its {X.shape[0]} samples, fewer "
+            f"than n_components={K}; give more varied samples or fewer components"
+        )
+    q = occupancy.free_probability(X)
+    bad = np.flatnonzero(q <= 0.0)
+    if bad.size:
+        raise ValueError(
+            f"{bad.size} of {X.shape[0]} training samples lie where Q = 0 (inside an "
+            f"obstacle or outside the workspace bounds {occupancy.bounds}), e.g. "
+            f"rows {bad[:5].tolist()} at {X[bad[:5]].tolist()}; their likelihood is 0"
+        )
+    return X, np.log(q)
+
+
+def fit_lbfgs(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
+    """Minimise the mean NLL with L-BFGS-B on the analytic gradient.
+
+    Over softmax weight logits, the means and the lower triangle of L_i (log diagonal),
+    with box bounds that keep each component's smallest standard deviation at least
+    :data:`MIN_CELLS_PER_STD` grid cells, its mean in the workspace and its precision
+    invertible.
+
+    Parameters
+    ----------
+    model : SkewNormalMixture
+        Gives ``n_components``, ``occupancy``, ``max_iter``, ``tol`` and ``verbose``.
+    X : ndarray, shape (n, 2)
+    log_q : ndarray, shape (n,)
+        log Q(x_n).
+    quad : Quadrature
+    weights, means, covariances : ndarray, shapes (K,), (K, 2), (K, 2, 2)
+        The start.
+
+    Returns
+    -------
+    (nll, weights, means, covariances, converged, n_iter)
+    """
+    K, n = model.n_components, X.shape[0]
+    rows, cols = np.tril_indices(2)
+    diag = rows == cols
+    L0 = precision_cholesky(covariances)
+    tri0 = L0[:, rows, cols].copy()
+    tri0[:, diag] = np.log(tri0[:, diag])  # the diagonal of a Cholesky factor is > 0
+    # Keep every component's smallest standard deviation at least MIN_CELLS_PER_STD grid
+    # cells, where the quadrature is accurate (and the likelihood's singularities, a
+    # component collapsing onto a few samples, are out of reach): bounding each entry
+    # of L by b gives trace(L L^T) <= 3 b^2, so the largest precision is <= 1 / s_min^2.
+    s_min = MIN_CELLS_PER_STD * quad.resolution
+    b = 1.0 / (math.sqrt(3.0) * s_min)
+    # Keep the means in the workspace and the diagonal of L at least 1 / (10 D), D the
+    # workspace's diagonal: det(L L^T) >= (10 D)^-4 keeps the precision invertible. On
+    # near-uniform data the likelihood otherwise improves without end as a component's
+    # mean runs off and its variance diverges (the truncated Gaussian tends to a tilted
+    # plane), until the covariance is singular or the free mass vanishes.
+    (x0, y0), (x1, y1) = model.occupancy.bounds
+    log_l_min = min(-math.log(10.0 * math.hypot(x1 - x0, y1 - y0)), math.log(b) - 1.0)
+    tri_bounds = [(log_l_min, math.log(b)) if dg else (-b, b) for dg in diag]
+    bounds = [(None, None)] * K + [(x0, x1), (y0, y1)] * K + tri_bounds * K
+    lower = np.array([-np.inf if lo is None else lo for lo, _ in bounds])
+    upper = np.array([np.inf if hi is None else hi for _, hi in bounds])
+    theta0 = np.concatenate([np.log(weights) - np.log(weights).mean(), means.ravel(), tri0.ravel()])
+    theta0 = np.clip(theta0, lower, upper)
+
+    def unpack(theta):
+        logits = theta[:K]
+        w = np.exp(logits - logits.max())
+        w /= w.sum()
+        mu = theta[K : 3 * K].reshape(K, 2)
+        tri = theta[3 * K :].reshape(K, 3)
+        L = np.zeros((K, 2, 2))
+        L[:, rows, cols] = np.where(diag, np.exp(tri), tri)
+        return w, mu, L
+
+    def objective(theta):
+        w, mu, L = unpack(theta)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            nll, g_w, g_mu, g_L = brfsn.nll_gradients(X, log_q, quad, w, mu, L)
+        if not np.isfinite(nll):
+            return np.inf, np.zeros_like(theta)
+        Nk = -g_w * w  # N_k
+        g_logits = -(Nk - n * w)
+        g_tri = g_L[:, rows, cols] * np.where(diag, L[:, rows, cols], 1.0)
+        grad = np.concatenate([g_logits, g_mu.ravel(), g_tri.ravel()]) / n
+        return nll / n, grad
+
+    bar = tqdm(total=model.max_iter, disable=not model.verbose, desc="SNMM L-BFGS")
+    res = minimize(
+        objective,
+        theta0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        callback=lambda *_: bar.update(1),
+        options={"maxiter": model.max_iter, "ftol": model.tol * 1e-3, "gtol": 1e-8},
+    )
+    bar.close()
+    w, mu, L = unpack(res.x)
+    C = cholesky_to_covariance(L)
+    # status 1: the iteration limit; status 2 (line search stalls) happens at the optimum
+    # when the grid's round-off dominates the remaining decrease.
+    converged = res.status != 1 and bool(np.isfinite(res.fun))
+    return float(res.fun) * n, w, mu, C, converged, int(res.nit)
+
+
+def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
+    """The paper's Algorithm 1: EM with gradient-descent M-steps on μ_i and L_i.
+
+    The inner loops of the components (the algorithm's ``for i = 1 to N_C``) are run
+    side by side: given Γ, component i's gradients depend only on (μ_i, L_i), so this is
+    the same computation. Parameters and result as for :func:`fit_lbfgs`; the model also
+    gives ``inner_iter`` and the learning rates.
+    """
+    n = X.shape[0]
+    lr_mu, lr_L = model.learning_rate_mean, model.learning_rate_precision
+    w, mu, C = weights.copy(), means.copy(), covariances.copy()
+    prev = np.inf
+    converged = False
+    bar = tqdm(total=model.max_iter, disable=not model.verbose, desc="SNMM EM")
+    n_iter = 0
+    for n_iter in range(1, model.max_iter + 1):
+        L = precision_cholesky(C)
+        log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
+        _check_em_step(model, log_c, mu, C, n_iter)
+        log_prob, resp = brfsn.responsibilities(X, model.occupancy, w, mu, None, log_c, prec_chol=L)
+        nll = -float(np.sum(log_prob))
+        if abs(prev - nll) / n < model.tol:
+            converged = True
+            break
+        prev = nll
+        w = resp.mean(axis=0)  # eq. cal_omega_k
+        for _ in range(model.inner_iter):
+            L = precision_cholesky(C)
+            _, g_mu, g_L = brfsn.m_step_gradients(X, resp, quad, mu, L)
+            mu = mu - lr_mu * g_mu / n  # eq. update_mu
+            L = L - lr_L * g_L / n
+            C = cholesky_to_covariance(L)  # eq. update_Sigma
+            if not np.all(np.linalg.eigvalsh(C)[:, 0] > 0):
+                raise ValueError(
+                    "Algorithm 1 produced a covariance that is not positive definite; "
+                    f"lower learning_rate_precision (now {lr_L:g})"
+                )
+        bar.update(1)
+    bar.close()
+    L = precision_cholesky(C)
+    log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
+    model._check_free_mass(log_c, mu, C)
+    log_prob = brfsn.log_density(X, model.occupancy, w, mu, None, log_c, prec_chol=L)
+    return -float(np.sum(log_prob)), w, mu, C, converged, n_iter
+
+
+def _check_em_step(model: Any, log_c: np.ndarray, mu: np.ndarray, C: np.ndarray, n_iter: int):
+    """A ValueError naming the learning rates if an EM iterate diverged or lost a component."""
+    if not np.all(np.isfinite(mu)) or not np.all(np.isfinite(log_c)):
+        raise ValueError(
+            f"Algorithm 1 diverged at iteration {n_iter} (non-finite parameters): lower "
+            f"learning_rate_mean (now {model.learning_rate_mean:g}) and "
+            f"learning_rate_precision (now {model.learning_rate_precision:g})"
+        )
+    try:
+        model._check_free_mass(log_c, mu, C)
+    except ValueError as exc:
+        raise ValueError(
+            f"Algorithm 1 at iteration {n_iter}: {exc} If the fit diverged, lower "
+            f"learning_rate_mean (now {model.learning_rate_mean:g}) and "
+            f"learning_rate_precision (now {model.learning_rate_precision:g})."
+        ) from exc

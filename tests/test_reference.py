@@ -1,0 +1,61 @@
+"""The env's pull field and regions (swarm_env.reference) against scipy on the plan's grid."""
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import mahalanobis
+from scipy.special import logsumexp
+from scipy.stats import multivariate_normal
+from small_forest import GOAL, START
+
+from planners import plan_displacement_interpolation
+from swarm_env.reference import PullField, Regions
+
+
+@pytest.fixture(scope="module")
+def field():
+    timed = plan_displacement_interpolation(START, GOAL, n_steps=20).retime(1.0, 0.5)
+    return PullField(timed, 3.0)
+
+
+def _scipy_log_normalizers(trajectory, k):
+    """log c_i = log Σ_grid φ_i Q ΔA with φ_i from scipy, on the plan's grid, shape (K,)."""
+    quad = trajectory.density_occupancy.quadrature(trajectory.resolution)
+    c = [
+        np.sum(multivariate_normal(m, C).pdf(quad.points) * quad.free) * quad.cell_area
+        for m, C in zip(trajectory.means[k], trajectory.covariances[k], strict=True)
+    ]
+    return np.log(c)
+
+
+def test_pull_field_normalisers_match_scipy_on_the_plan_grid(field):
+    T = field.n_times
+    for k in (0, T // 2, T - 1):
+        want = _scipy_log_normalizers(field.trajectory, k)
+        np.testing.assert_allclose(field.log_normalizers(k), want, rtol=0, atol=1e-10)
+
+
+def test_pull_field_responsibilities_match_scipy(field):
+    X = np.random.default_rng(0).uniform((0.5, 0.5), (11.5, 7.5), size=(60, 2))
+    traj = field.trajectory
+    for k in (0, field.n_times // 2):
+        log_joint = np.stack(
+            [
+                np.log(traj.weights[k, i]) + multivariate_normal(m, C).logpdf(X)
+                for i, (m, C) in enumerate(zip(traj.means[k], traj.covariances[k], strict=True))
+            ],
+            axis=1,
+        ) - _scipy_log_normalizers(traj, k)
+        want = log_joint - logsumexp(log_joint, axis=1, keepdims=True)
+        np.testing.assert_allclose(field.log_responsibilities(X, k), want, atol=1e-9)
+
+
+def test_regions_measure_mahalanobis_distances_like_scipy():
+    means = np.array([[2.0, 3.0], [6.0, 1.0]])
+    covs = np.array([[[1.0, 0.4], [0.4, 0.5]], [[0.3, -0.1], [-0.1, 2.0]]])
+    regions = Regions(means, covs, sigmas=1.5)
+    X = np.random.default_rng(1).uniform((-1, -3), (9, 6), size=(80, 2))
+    want = np.array(
+        [[mahalanobis(x, m, np.linalg.inv(C)) for m, C in zip(means, covs, strict=True)] for x in X]
+    )
+    np.testing.assert_allclose(regions.mahalanobis(X), want, rtol=1e-12)
+    np.testing.assert_array_equal(regions.inside(X), (want <= 1.5).any(axis=1))
