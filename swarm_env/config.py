@@ -8,7 +8,6 @@ becomes ``1.0``), so that the plan cache's key does not depend on how a number w
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,12 +90,3 @@ class EnvConfig:
                 f"an agent at max_speed={self.max_speed} moves {step:.3g} m per physics step, "
                 f"more than agent_radius={self.agent_radius}: raise substeps"
             )
-
-    @classmethod
-    def from_kwargs(cls, kwargs: dict[str, Any]) -> EnvConfig:
-        """Build from keyword arguments; unknown names raise a ValueError naming them."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"unknown argument(s) {unknown}; expected some of {sorted(known)}")
-        return cls(**kwargs)
