@@ -1,6 +1,6 @@
 """The baseline controller's cost: per step against the env's own step, and its scaling.
 
-Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table]``
+Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table] [--skip-trees]``
 
 1. 300 agents on Forest-II following SNMM-DI, driven by :class:`agents.PotentialFieldPolicy`:
    the policy's time per step against ``env.step``'s in the same run (target <= 2x).
@@ -8,13 +8,19 @@ Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table]``
    same density (positions drawn from one Gaussian whose covariance grows with N, so the
    area per agent is fixed; the env cannot start 3,000 agents in the paper's start region)
    with the same planned density (target: 3,000 agents cost <= 12x 300 agents).
-3. The wall time of the whole Table I, ``snmm-swarm table-i`` in a subprocess
+3. Many trees: the controller on a 500-tree forest (Forest-II's density of trees on a
+   workspace sqrt(10) wider and taller), 300 and 3,000 agents, with its spatial index of tree
+   surfaces against the same controller whose index is swapped for a scan of every tree from
+   every agent (what the controller did before the index); blocks of the two alternate in
+   one run, so load hits both alike. Both give the same commands (checked here).
+4. The wall time of the whole Table I, ``snmm-swarm table-i`` in a subprocess
    (target < 600 s on this 2-core machine); ``--skip-table`` leaves it out.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import subprocess
 import sys
 import time
@@ -23,8 +29,23 @@ import numpy as np
 
 from agents import PotentialFieldPolicy
 from planners import PlannedMixture
-from swarm_env import forest_v0
-from swarm_env.forests import forest_ii
+from swarm_env import forest_v0, random_forest
+from swarm_env.forests import FOREST_II_MIN_GAP, FOREST_II_RADIUS, FOREST_II_SEED, forest_ii
+
+
+class TreeScan:
+    """The reference: the nearest tree surface by measuring every tree from every agent."""
+
+    def __init__(self, centers: np.ndarray, radii: np.ndarray) -> None:
+        self.centers, self.radii = centers, radii
+
+    def nearest(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        diff = X[:, None, :] - self.centers[None, :, :]
+        dist = np.sqrt(np.einsum("ntd,ntd->nt", diff, diff))
+        k = np.argmin(dist - self.radii[None, :], axis=1)
+        rows = np.arange(X.shape[0])
+        d = dist[rows, k]
+        return d - self.radii[k], diff[rows, k] / np.maximum(d, 1e-12)[:, None]
 
 
 def in_env(steps: int) -> tuple[float, float]:
@@ -65,6 +86,47 @@ def alone(n_agents: int, repeats: int) -> float:
     return float(np.median(times))
 
 
+def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> tuple[float, float, int]:
+    """Median seconds of one controller call with the index and with the scan; tree count."""
+    forest = random_forest(
+        500, FOREST_II_RADIUS, FOREST_II_SEED, min_gap=FOREST_II_MIN_GAP, scale=math.sqrt(10.0)
+    )
+    env = forest_v0.parallel_env(n_agents=10, forest=forest)
+    env.reset(seed=0)
+    controller = PotentialFieldPolicy(env).controller
+    (x0, y0), (x1, y1) = forest.bounds
+    rng = np.random.default_rng(1)
+    X = np.empty((0, 2))
+    while X.shape[0] < n_agents:  # uniform over the forest's middle, outside the trees
+        P = rng.uniform(
+            [x0 + 0.2 * (x1 - x0), y0 + 1.0], [x1 - 0.2 * (x1 - x0), y1 - 1.0], (n_agents, 2)
+        )
+        gap = np.min(
+            np.hypot(*(P[:, None, :] - forest.tree_centers[None]).transpose(2, 0, 1))
+            - forest.tree_radii,
+            axis=1,
+        )
+        X = np.vstack([X, P[gap > 0.1]])[:n_agents]
+    cov = np.array([[10.0, 0.0], [0.0, 20.0]])
+    planned = PlannedMixture([1.0], [[0.5 * (x0 + x1), 0.5 * (y0 + y1)]], cov[None], skewed=True)
+    index, scan = controller.trees, TreeScan(forest.tree_centers, forest.tree_radii)
+    controller.trees = scan
+    reference = controller.commands(X, planned)
+    controller.trees = index
+    if not np.array_equal(controller.commands(X, planned), reference):
+        raise RuntimeError("the index and the scan give different commands")
+    times: dict[str, list[float]] = {"index": [], "scan": []}
+    for _ in range(blocks):
+        for name, trees in (("index", index), ("scan", scan)):
+            controller.trees = trees
+            t = time.perf_counter()
+            for _ in range(repeats):
+                controller.commands(X, planned)
+            times[name].append((time.perf_counter() - t) / repeats)
+    controller.trees = index
+    return float(np.median(times["index"])), float(np.median(times["scan"])), len(forest.trees)
+
+
 def table_i() -> float:
     """Wall seconds of the whole Table I run (its figures go to results/experiment_b)."""
     t = time.perf_counter()
@@ -81,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--skip-table", action="store_true")
+    parser.add_argument("--skip-trees", action="store_true")
     args = parser.parse_args(argv)
 
     policy, env_step = in_env(args.steps)
@@ -94,6 +157,16 @@ def main(argv: list[str] | None = None) -> int:
         ("controller alone, 3000 agents, same density", c3000 * 1e3, "ms"),
         ("  ratio 3000 / 300 (target <= 12)", c3000 / c300, "x"),
     ]
+    if not args.skip_trees:
+        for n, repeats in ((300, 10), (3000, 3)):
+            t_index, t_scan, n_trees = many_trees(n, repeats)
+            rows.append(
+                (f"controller, {n_trees} trees, {n} agents, tree index", t_index * 1e3, "ms")
+            )
+            rows.append(
+                (f"controller, {n_trees} trees, {n} agents, scan of every tree", t_scan * 1e3, "ms")
+            )
+            rows.append(("  ratio scan / index", t_scan / t_index, "x"))
     if not args.skip_table:
         wall = table_i()
         rows.append(("Table I, snmm-swarm table-i (6 runs)", wall, "s"))

@@ -37,7 +37,7 @@ from planners.numerics import free_nodes, grid_log_densities, precision_cholesky
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.transport import gaussian_geodesic
-from planners.validation import check_array, check_bool, check_choice, check_float
+from planners.validation import check_array, check_bool, check_float
 
 __all__ = ["DensityTrajectory"]
 
@@ -90,7 +90,8 @@ class DensityTrajectory:
     Attributes
     ----------
     planner : str
-        The planner's name, a key of :data:`planners.PLANNERS`.
+        The name of the planner that made it: a key of :data:`planners.PLANNERS` for the
+        built-in planners; any non-empty label for a planner of your own.
     weights : ndarray, shape (T, K)
     means : ndarray, shape (T, K, 2)
     covariances : ndarray, shape (T, K, 2, 2)
@@ -145,10 +146,8 @@ class DensityTrajectory:
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        # The registry imports the planners, which import this module: look it up now.
-        from planners.registry import PLANNERS
-
-        check_choice(self.planner, "planner", PLANNERS)
+        if not isinstance(self.planner, str) or not self.planner:
+            raise ValueError(f"planner must be a non-empty string; got {self.planner!r}")
         w = check_array(self.weights, "weights")
         m = check_array(self.means, "means")
         C = check_array(self.covariances, "covariances")

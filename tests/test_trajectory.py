@@ -152,8 +152,10 @@ def test_at_checks_its_index_and_fields_are_read_only(plan):
         plan.at(plan.n_steps + 1)
     with pytest.raises(ValueError):
         plan.means[0, 0, 0] = 1.0
-    with pytest.raises(ValueError, match="planner must be one of"):
-        _like(plan, planner="rrt")
+    assert _like(plan, planner="rrt").planner == "rrt"  # a planner of one's own
+    for bad in ("", 3, True, None):
+        with pytest.raises(ValueError, match="planner must be a non-empty string"):
+            _like(plan, planner=bad)
 
 
 def test_construction_copies_the_callers_arrays(plan):
