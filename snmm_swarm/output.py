@@ -40,13 +40,19 @@ def _directory_problem(directory: Path) -> str | None:
     """Why files cannot be written into ``directory`` (None if they can).
 
     It must exist as a writable directory, or its nearest existing ancestor must be one
-    (then it can be created).
+    (then it can be created). ``os.access`` is not enough (root passes it on ``/proc`` and
+    similar file systems), so a temporary file is created there and removed at once.
     """
     base = _nearest_existing(directory)
     if not base.is_dir():
         return f"{str(base)!r} is not a directory"
     if not os.access(base, os.W_OK | os.X_OK):
         return f"{str(base)!r} is not writable"
+    try:
+        with tempfile.TemporaryFile(dir=base):
+            pass
+    except OSError as exc:
+        return f"{str(base)!r} is not writable ({exc.strerror})"
     return None
 
 
@@ -55,7 +61,7 @@ def check_output_file(path: str | os.PathLike) -> Path:
 
     The path must not be an existing directory, an existing file there must be writable,
     and its directory must exist as a writable directory or be creatable (its nearest
-    existing ancestor is a writable directory). Nothing is created.
+    existing ancestor is a writable directory). Nothing is left behind.
 
     Raises
     ------
@@ -78,7 +84,7 @@ def check_output_file(path: str | os.PathLike) -> Path:
 def check_output_dir(path: str | os.PathLike) -> Path:
     """A directory result files can be written into, checked before any work.
 
-    It must exist as a writable directory or be creatable. Nothing is created.
+    It must exist as a writable directory or be creatable. Nothing is left behind.
 
     Raises
     ------

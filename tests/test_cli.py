@@ -284,3 +284,15 @@ def test_the_parser_lists_the_registries():
     assert list(choices["forest"]) == [*FORESTS, "random"]
     evaluate = parser.subcommands["evaluate"]
     assert next(a.choices for a in evaluate._actions if a.dest == "reference") == REFERENCES
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_check_output_paths_refuse_a_directory_that_takes_no_files(capsys, no_work):
+    """/proc passes ``os.access`` for root, yet no file can be created in it."""
+    with pytest.raises(ValueError, match="is not writable"):
+        check_output_file("/proc/rows.json")
+    with pytest.raises(ValueError, match="is not writable"):
+        check_output_dir("/proc/figures")
+    assert main(["evaluate", "--json", "/proc/rows.json"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--json" in err and "/proc" in err
