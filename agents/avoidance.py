@@ -23,14 +23,13 @@ agents and no scan over every tree.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from planners.obstacles import Circle, Obstacle
-from planners.validation import check_points
+from planners.validation import check_float, check_points
 from swarm_env.sensing import TreeIndex
 
 __all__ = ["avoidance_gradient", "avoidance_potential", "nearest_surface", "tree_index"]
@@ -104,9 +103,7 @@ def nearest_surface(
     """
     X = check_points(positions, "positions")
     n = X.shape[0]
-    r = float(agent_radius)
-    if not (math.isfinite(r) and r >= 0):
-        raise ValueError(f"agent_radius must be a finite number >= 0; got {agent_radius!r}")
+    r = check_float(agent_radius, "agent_radius", low=0.0)
     if start is None:
         rho = np.full(n, np.inf)
         grad = np.zeros((n, 2))

@@ -44,3 +44,9 @@ def test_avoidance_is_finite_and_pushes_apart_when_discs_overlap():
 def test_bad_agent_radius():
     with pytest.raises(ValueError, match="agent_radius"):
         nearest_surface(np.zeros((3, 2)), [], None, -1.0)
+
+
+@pytest.mark.parametrize("radius", [True, "0.05", float("nan")])
+def test_agent_radius_is_a_number_not_a_bool(radius):
+    with pytest.raises(ValueError, match="agent_radius"):
+        nearest_surface(np.zeros((3, 2)), [], None, radius)
