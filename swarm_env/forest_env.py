@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
+from planners.validation import check_seed
 from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_commands
 from swarm_env.config import RENDER_MODES, EnvConfig
@@ -336,7 +337,7 @@ class ForestEnv(ParallelEnv):
         infos : dict of agent to dict
         """
         if seed is not None or not self._seeded:
-            self.np_random, self._np_random_seed = seeding.np_random(seed)
+            self.np_random, self._np_random_seed = seeding.np_random(check_seed(seed))
             self._seeded = True
         cfg = self.config
         if cfg.reference is not None and self.trajectory is None:

@@ -470,3 +470,10 @@ def test_pull_of_a_one_component_plan_matches_finite_differences():
             axis=1,
         )
         np.testing.assert_allclose(field.gradient(X, k), fd, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", [True, -1, 1.5, "0"])
+def test_reset_refuses_a_seed_that_is_not_an_integer_at_least_0(seed):
+    env = forest_v0.parallel_env(n_agents=5)
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        env.reset(seed=seed)
