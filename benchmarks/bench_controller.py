@@ -86,8 +86,8 @@ def alone(n_agents: int, repeats: int) -> float:
     return float(np.median(times))
 
 
-def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> tuple[float, float, int]:
-    """Median seconds of one controller call with the index and with the scan; tree count."""
+def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> dict[str, float]:
+    """Median seconds of a controller call and of its nearest-surface search, index and scan."""
     forest = random_forest(
         500, FOREST_II_RADIUS, FOREST_II_SEED, min_gap=FOREST_II_MIN_GAP, scale=math.sqrt(10.0)
     )
@@ -115,7 +115,9 @@ def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> tuple[float, flo
     controller.trees = index
     if not np.array_equal(controller.commands(X, planned), reference):
         raise RuntimeError("the index and the scan give different commands")
-    times: dict[str, list[float]] = {"index": [], "scan": []}
+    times: dict[str, list[float]] = {
+        k: [] for k in ("index", "scan", "index_surfaces", "scan_surfaces")
+    }
     for _ in range(blocks):
         for name, trees in (("index", index), ("scan", scan)):
             controller.trees = trees
@@ -123,8 +125,14 @@ def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> tuple[float, flo
             for _ in range(repeats):
                 controller.commands(X, planned)
             times[name].append((time.perf_counter() - t) / repeats)
+            t = time.perf_counter()
+            for _ in range(repeats):
+                controller._surfaces(X)  # the two nearest-surface searches of a step
+            times[f"{name}_surfaces"].append((time.perf_counter() - t) / repeats)
     controller.trees = index
-    return float(np.median(times["index"])), float(np.median(times["scan"])), len(forest.trees)
+    out = {k: float(np.median(v)) for k, v in times.items()}
+    out["n_trees"] = len(forest.trees)
+    return out
 
 
 def table_i() -> float:
@@ -159,14 +167,15 @@ def main(argv: list[str] | None = None) -> int:
     ]
     if not args.skip_trees:
         for n, repeats in ((300, 10), (3000, 3)):
-            t_index, t_scan, n_trees = many_trees(n, repeats)
-            rows.append(
-                (f"controller, {n_trees} trees, {n} agents, tree index", t_index * 1e3, "ms")
-            )
-            rows.append(
-                (f"controller, {n_trees} trees, {n} agents, scan of every tree", t_scan * 1e3, "ms")
-            )
-            rows.append(("  ratio scan / index", t_scan / t_index, "x"))
+            t = many_trees(n, repeats)
+            head = f"controller, {t['n_trees']:.0f} trees, {n} agents"
+            rows.append((f"{head}, tree index", t["index"] * 1e3, "ms"))
+            rows.append((f"{head}, scan of every tree", t["scan"] * 1e3, "ms"))
+            rows.append(("  ratio scan / index", t["scan"] / t["index"], "x"))
+            rows.append(("  nearest surfaces alone, index", t["index_surfaces"] * 1e3, "ms"))
+            rows.append(("  nearest surfaces alone, scan", t["scan_surfaces"] * 1e3, "ms"))
+            ratio = t["scan_surfaces"] / t["index_surfaces"]
+            rows.append(("  ratio scan / index, nearest surfaces", ratio, "x"))
     if not args.skip_table:
         wall = table_i()
         rows.append(("Table I, snmm-swarm table-i (6 runs)", wall, "s"))
