@@ -31,8 +31,6 @@ from planners import PLANNERS, PlannedMixture
 __all__ = [
     "NO_REFERENCE",
     "POLICIES",
-    "RANDOM_FOREST_RADIUS",
-    "RANDOM_FOREST_TREES",
     "REFERENCES",
     "ROW_KEYS",
     "make_env",
@@ -47,9 +45,6 @@ __all__ = [
 NO_REFERENCE = "none"
 #: Accepted reference names: the registered planners (``planners.PLANNERS``) and ``none``.
 REFERENCES: tuple[str, ...] = (*PLANNERS, NO_REFERENCE)
-#: Trees and tree radius (m) of a ``random-SEED`` forest.
-RANDOM_FOREST_TREES = 40
-RANDOM_FOREST_RADIUS = 0.5
 #: Built-in policy names; anything else is the path of a trained policy file.
 POLICIES = ("baseline", "random")
 
@@ -77,10 +72,9 @@ def resolve_forest(name: str) -> Any:
     Parameters
     ----------
     name : str
-        A registered forest (``swarm_env.FORESTS``: ``forest-i``, ``forest-ii``), returned as
-        is; ``random-SEED`` with SEED an integer >= 0, a random forest of
-        :data:`RANDOM_FOREST_TREES` trees of radius :data:`RANDOM_FOREST_RADIUS` from that
-        seed; or the path of a forest ``.json`` written by ``Forest.save``, loaded.
+        Any name ``swarm_env.make_forest`` reads: a registered forest (``swarm_env.FORESTS``:
+        ``forest-i``, ``forest-ii``), returned as is; ``random-SEED`` (a random forest of
+        Forest-II's parameters from that seed) or the path of a forest ``.json``, built.
 
     Returns
     -------
@@ -91,21 +85,10 @@ def resolve_forest(name: str) -> Any:
     ValueError
         For anything else (naming the accepted forms), or a file that is not a forest.
     """
-    from swarm_env import FORESTS, load, random_forest
+    from swarm_env.forests import make_forest, parse_forest_name
 
-    if not isinstance(name, str):
-        raise ValueError(f"forest must be a name or a path; got {name!r}")
-    if name in FORESTS:
-        return name
-    seed = name.removeprefix("random-")
-    if name.startswith("random-") and seed.isdigit():
-        return random_forest(RANDOM_FOREST_TREES, RANDOM_FOREST_RADIUS, int(seed))
-    if name.endswith(".json"):
-        return load(name)
-    raise ValueError(
-        f"unknown forest {name!r}: use one of {list(FORESTS)}, random-SEED (an integer "
-        "seed >= 0) or the path of a forest .json file"
-    )
+    kind, _ = parse_forest_name(name)
+    return name if kind == "registered" else make_forest(name)
 
 
 def resolve_reference(name: str) -> str | None:

@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 from planners import PLANNERS
 from snmm_swarm import plan as plan_command
 from snmm_swarm.table_i import PAPER
-from swarm_env import FORESTS
+from swarm_env import FORESTS, make_forest
 
 TARGETS_SECONDS = {"snmm-di": 1.0, "snmm-apf": 60.0}  # on Forest-I, this 2-core machine
 
@@ -32,7 +32,7 @@ def main(argv=None):
     rows = []
     with threadpool_limits(limits=1):
         for forest_name in FORESTS:
-            forest = plan_command.forest_for(forest_name)
+            forest = make_forest(forest_name)
             res = args.resolution or forest.start.resolution
             forest.occupancy.quadrature(res)  # build the cached grid outside the timings
             times = {}

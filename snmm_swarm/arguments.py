@@ -129,24 +129,19 @@ def gif_file(text: str) -> Path:
 
 
 def forest_name(text: str) -> str:
-    """A ``type=`` for a forest: a registered name, ``random-SEED`` or a forest ``.json``.
+    """A ``type=`` for a forest: a name ``swarm_env.make_forest`` reads.
 
-    The file is read later (``agents.evaluation.resolve_forest``); here it must exist.
+    A registered name, ``random-SEED`` or an existing forest ``.json``
+    (``swarm_env.forests.parse_forest_name``). The file is read later (by ``make_forest``);
+    here it must exist.
     """
-    from swarm_env import FORESTS
+    from swarm_env.forests import parse_forest_name
 
-    if text in FORESTS:
-        return text
-    if text.startswith("random-") and text.removeprefix("random-").isdigit():
-        return text
-    if text.endswith(".json"):
-        if Path(text).is_file():
-            return text
-        raise argparse.ArgumentTypeError(f"forest file {text!r} does not exist")
-    raise argparse.ArgumentTypeError(
-        f"unknown forest {text!r}: use one of {', '.join(FORESTS)}, random-SEED (an integer "
-        "seed >= 0) or the path of a forest .json file"
-    )
+    try:
+        parse_forest_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def policy_name(text: str) -> str:

@@ -72,11 +72,13 @@ def _quiet(p: argparse.ArgumentParser, what: str = "no progress lines or bars") 
 
 
 def _add_plan(p: argparse.ArgumentParser) -> None:
-    from snmm_swarm.plan import choices
-
-    p.add_argument("--forest", choices=choices(), default="forest-i")
+    p.add_argument(
+        "--forest",
+        type=types.forest_name,
+        default="forest-i",
+        help="forest-i, forest-ii, random-SEED, or a forest .json",
+    )
     p.add_argument("--planner", choices=list(PLANNERS), default="snmm-di")
-    p.add_argument("--seed", type=types.seed, default=0, help="seed of the random forest")
     p.add_argument(
         "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the summary"
     )

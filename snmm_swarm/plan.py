@@ -2,19 +2,20 @@
 
 The planners' half of the paper's Experiment B (Table I's Step and Time columns): the start
 mixture (two components on the left) is moved to the goal BRF-SN (on the right) through the
-trees of Forest-I, Forest-II or a random forest. ``snmm-swarm plan`` prints the number of
-planner steps, the planning time, whether the goal was reached and the final distance to the
-goal (the relative L2 distance ||p - f_goal|| / ||f_goal|| between the densities; 1% counts
-as reached for the APF planners), and the largest mass the planned density puts inside trees
-along the way (zero for the SNMM planners, whose densities vanish in the trees; GMM-APF's
-Gaussians do not). It writes four snapshots of the planned density over the forest, like the
-paper's snapshot figures.
+trees of Forest-I, Forest-II, a random forest (``random-SEED``: Forest-II's parameters from
+another seed) or a forest ``.json`` (any name ``swarm_env.make_forest`` reads). ``snmm-swarm
+plan`` prints the number of planner steps, the planning time, whether the goal was reached
+and the final distance to the goal (the relative L2 distance ||p - f_goal|| / ||f_goal||
+between the densities; 1% counts as reached for the APF planners), and the largest mass the
+planned density puts inside trees along the way (zero for the SNMM planners, whose densities
+vanish in the trees; GMM-APF's Gaussians do not). It writes four snapshots of the planned
+density over the forest, like the paper's snapshot figures.
 
 Usage::
 
-    snmm-swarm plan [--forest forest-i|forest-ii|random] [--planner snmm-di|snmm-apf|gmm-apf]
-        [--seed S] [--resolution M] [--max-steps K] [--json PATH] [--figure PATH] [--dpi D]
-        [--quiet]
+    snmm-swarm plan [--forest forest-i|forest-ii|random-SEED|FILE.json]
+        [--planner snmm-di|snmm-apf|gmm-apf] [--resolution M] [--max-steps K] [--json PATH]
+        [--figure PATH] [--dpi D] [--quiet]
 """
 
 from __future__ import annotations
@@ -26,43 +27,16 @@ import numpy as np
 from planners import APFSettings, DensityTrajectory, get_planner
 from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.table_i import PAPER
-from swarm_env import FORESTS, Forest, make_forest, random_forest
-from swarm_env.forests import FOREST_II_RADIUS, FOREST_II_TREES
+from swarm_env import Forest, make_forest
 
 __all__ = [
-    "RANDOM",
-    "choices",
     "command",
     "default_figure",
-    "forest_for",
     "plan",
     "plot",
     "snapshot_steps",
     "summary",
 ]
-
-#: The forest name for a random forest of Forest-II's density, drawn from ``--seed``.
-RANDOM = "random"
-
-
-def choices() -> tuple[str, ...]:
-    """The accepted forest names: the registered forests and :data:`RANDOM`."""
-    return (*FORESTS, RANDOM)
-
-
-def forest_for(name: str, seed: int = 0) -> Forest:
-    """A registered forest (``swarm_env.FORESTS``), or a random forest of Forest-II's density.
-
-    Parameters
-    ----------
-    name : str
-        A name of :func:`choices`.
-    seed : int
-        The seed of a :data:`RANDOM` forest (ignored otherwise).
-    """
-    if name == RANDOM:
-        return random_forest(FOREST_II_TREES, FOREST_II_RADIUS, seed)
-    return make_forest(name)
 
 
 def plan(
@@ -162,7 +136,6 @@ def command(
     *,
     forest: str = "forest-i",
     planner: str = "snmm-di",
-    seed: int = 0,
     json_path: Path | None = None,
     figure: Path | None = None,
     dpi: int = 100,
@@ -177,10 +150,10 @@ def command(
     dict
         The :func:`summary` record.
     """
-    layout = forest_for(forest, seed)
+    layout = make_forest(forest)
     traj = plan(layout, planner, resolution=resolution, max_steps=max_steps, verbose=not quiet)
     record = summary(forest, planner, traj)
-    figure = figure or default_figure(forest, planner)
+    figure = figure or default_figure(layout.name, planner)
     title = (
         f"{planner.upper()} on {layout.name}: {traj.n_steps} steps, "
         f"{'reached' if traj.converged else 'did not reach'} the goal"

@@ -12,6 +12,13 @@ the layouts here are ours:
   in ``x in [9, 21]``, at least :data:`FOREST_II_MIN_GAP` apart;
 - :func:`random_forest` builds other layouts from a seed.
 
+:func:`make_forest` is the one reading of "a forest by name" (the env, the evaluation
+harness, the command's arguments and ``snmm-swarm plan`` all call it or
+:func:`parse_forest_name`): a registered name (:data:`FORESTS`), ``random-SEED`` (a random
+forest of Forest-II's parameters, :data:`RANDOM_FOREST_TREES` trees of radius
+:data:`RANDOM_FOREST_RADIUS`, so ``random-2`` has Forest-II's trees), or the path of a forest
+``.json`` written by :meth:`Forest.save`.
+
 A :class:`Forest` checks on construction that its layout is possible: every tree lies
 inside the workspace, no tree touches the start or goal region (the 2-sigma ellipse of a
 component, see :func:`~swarm_env.passages.component_region`), and some passage wider than
@@ -34,7 +41,7 @@ import numpy as np
 from planners.obstacles import Circle
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
-from planners.validation import check_array, check_choice, check_float, check_int, check_seed
+from planners.validation import check_array, check_float, check_int, check_seed
 from swarm_env.generation import place_trees
 from swarm_env.passages import (
     PASSAGE_RESOLUTION,
@@ -54,6 +61,9 @@ __all__ = [
     "GOAL_MEAN",
     "PASSAGE_RESOLUTION",
     "QUADRATURE_RESOLUTION",
+    "RANDOM_FOREST_PREFIX",
+    "RANDOM_FOREST_RADIUS",
+    "RANDOM_FOREST_TREES",
     "REGION_SIGMAS",
     "START_COVARIANCES",
     "START_MEANS",
@@ -65,6 +75,7 @@ __all__ = [
     "forest_ii",
     "load",
     "make_forest",
+    "parse_forest_name",
     "passage_exists",
     "random_forest",
 ]
@@ -101,6 +112,12 @@ FOREST_II_X_RANGE = (9.0, 21.0)
 FOREST_II_SEED = 2
 #: Forest-II: smallest gap between two tree surfaces, or a tree and a wall, metres.
 FOREST_II_MIN_GAP = 0.5
+
+#: A ``random-SEED`` forest (:func:`make_forest`): Forest-II's parameters with another seed
+#: (its x range :data:`FOREST_II_X_RANGE` and gap :data:`FOREST_II_MIN_GAP` too).
+RANDOM_FOREST_PREFIX = "random-"
+RANDOM_FOREST_TREES = FOREST_II_TREES
+RANDOM_FOREST_RADIUS = FOREST_II_RADIUS
 
 
 def _mixture_parameters(model: SkewNormalMixture) -> dict[str, list]:
@@ -510,6 +527,62 @@ FORESTS: Mapping[str, Callable[[], Forest]] = MappingProxyType(
 )
 
 
+def parse_forest_name(name: Any) -> tuple[str, Any]:
+    """Which forest a name means, without building it: what :func:`make_forest` reads.
+
+    Parameters
+    ----------
+    name : str
+        A registered forest (:data:`FORESTS`); ``random-SEED`` with SEED an integer >= 0;
+        or the path of an existing forest ``.json`` file.
+
+    Returns
+    -------
+    ("registered", str) or ("random", int) or ("file", pathlib.Path)
+
+    Raises
+    ------
+    ValueError
+        For anything else, naming the accepted forms; for a ``.json`` path that is not a file.
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"forest must be a name or a path; got {name!r}")
+    if name in FORESTS:
+        return "registered", name
+    seed = name.removeprefix(RANDOM_FOREST_PREFIX)
+    if name.startswith(RANDOM_FOREST_PREFIX) and seed.isascii() and seed.isdigit():
+        return "random", int(seed)
+    if name.endswith(".json"):
+        if not Path(name).is_file():
+            raise ValueError(f"forest file {name!r} does not exist")
+        return "file", Path(name)
+    raise ValueError(
+        f"unknown forest {name!r}: use one of {', '.join(FORESTS)}, {RANDOM_FOREST_PREFIX}SEED "
+        "(an integer seed >= 0) or the path of a forest .json file"
+    )
+
+
 def make_forest(name: Any) -> Forest:
-    """The forest registered as ``name``; a ValueError naming the choices if none."""
-    return FORESTS[check_choice(name, "forest", FORESTS)]()
+    """The forest a name means (see :func:`parse_forest_name` for the accepted forms).
+
+    A registered name builds that forest; ``random-SEED`` builds
+    ``random_forest(RANDOM_FOREST_TREES, RANDOM_FOREST_RADIUS, SEED)`` (Forest-II's x range
+    and gap, named ``random-SEED``); a ``.json`` path is :func:`load`-ed.
+
+    Raises
+    ------
+    ValueError
+        For a name of no accepted form, or a file that is not a possible forest.
+    """
+    kind, value = parse_forest_name(name)
+    if kind == "registered":
+        return FORESTS[value]()
+    if kind == "random":
+        return random_forest(
+            RANDOM_FOREST_TREES,
+            RANDOM_FOREST_RADIUS,
+            value,
+            x_range=FOREST_II_X_RANGE,
+            min_gap=FOREST_II_MIN_GAP,
+        )
+    return load(value)

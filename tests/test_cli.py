@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: The library function that does each subcommand's work: none may be called on a bad argument.
 WORK = {
-    "plan": [("snmm_swarm.plan", "forest_for"), ("snmm_swarm.plan", "plan")],
+    "plan": [("snmm_swarm.plan", "make_forest"), ("snmm_swarm.plan", "plan")],
     "evaluate": [("snmm_swarm.evaluate", "evaluate")],
     "train": [("snmm_swarm.train", "train")],
     "experiment-a": [("snmm_swarm.experiment_a", "run")],
@@ -34,7 +34,7 @@ writable_anyway = pytest.mark.skipif(as_root, reason="root writes into read-only
 #: arguments, FILE is an existing regular file, DIR an existing directory and RO a read-only
 #: directory.
 BAD = [
-    ("plan", ["--seed", "-1"], "--seed", "-1"),
+    ("plan", ["--forest", "random--1"], "--forest", "random--1"),
     ("plan", ["--resolution", "inf"], "--resolution", "inf"),
     ("plan", ["--resolution", "nan"], "--resolution", "nan"),
     ("plan", ["--dpi", "0"], "--dpi", "0"),
@@ -281,7 +281,8 @@ def test_the_parser_lists_the_registries():
     plan = parser.subcommands["plan"]
     choices = {a.dest: a.choices for a in plan._actions if a.choices}
     assert list(choices["planner"]) == list(PLANNERS)
-    assert list(choices["forest"]) == [*FORESTS, "random"]
+    assert "forest" not in choices  # any name swarm_env.make_forest reads
+    assert all(plan.parse_args(["--forest", name]).forest == name for name in FORESTS)
     evaluate = parser.subcommands["evaluate"]
     assert next(a.choices for a in evaluate._actions if a.dest == "reference") == REFERENCES
 

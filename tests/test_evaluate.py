@@ -84,8 +84,8 @@ def test_resolve_forest_forms(tmp_path):
 
     assert [evaluation.resolve_forest(n) for n in FORESTS] == list(FORESTS)
     forest = evaluation.resolve_forest("random-7")
-    assert len(forest.trees) == evaluation.RANDOM_FOREST_TREES
-    assert set(forest.tree_radii) == {evaluation.RANDOM_FOREST_RADIUS}
+    assert forest.name == "random-7"
+    assert len(forest.trees) == 50 and set(forest.tree_radii) == {0.4}  # Forest-II's
     path = tmp_path / "f2.json"
     forest_ii().save(path)
     loaded = evaluation.resolve_forest(str(path))

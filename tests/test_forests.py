@@ -7,6 +7,8 @@ from planners import Circle, OccupancyMap, SkewNormalMixture
 from swarm_env import Forest, forest_i, forest_ii, load, random_forest
 from swarm_env.forests import (
     FOREST_II_MIN_GAP,
+    FOREST_II_RADIUS,
+    FOREST_II_TREES,
     GOAL_MEAN,
     START_MEANS,
     WORKSPACE,
@@ -235,3 +237,48 @@ def test_mixtures_on_a_soft_map_or_another_grid_are_refused():
         Forest(bounds=base.bounds, trees=base.trees, start=base.start, goal=coarse)
     assert OccupancyMap.from_grid([[1, 1], [1, 1]], base.bounds).is_grid
     assert not base.occupancy.is_grid
+
+
+def test_make_forest_reads_every_form_of_a_name(tmp_path):
+    from swarm_env import make_forest
+
+    assert make_forest("forest-i").name == "forest-i"
+    random_2 = make_forest("random-2")  # Forest-II's parameters: seed 2 is Forest-II
+    assert random_2.name == "random-2"
+    np.testing.assert_array_equal(random_2.tree_centers, forest_ii().tree_centers)
+    np.testing.assert_array_equal(random_2.tree_radii, forest_ii().tree_radii)
+    assert len(make_forest("random-7").trees) == 50
+    path = tmp_path / "f.json"
+    forest_i().save(path)
+    np.testing.assert_array_equal(make_forest(str(path)).tree_centers, forest_i().tree_centers)
+
+
+@pytest.mark.parametrize(
+    ("name", "match"),
+    [
+        ("forest-iii", "unknown forest 'forest-iii'"),
+        ("random", "unknown forest 'random'"),
+        ("random--1", "unknown forest 'random--1'"),
+        ("random-²", "unknown forest 'random-²'"),
+        ("nowhere.json", "forest file 'nowhere.json' does not exist"),
+        (True, "forest must be a name or a path; got True"),
+    ],
+)
+def test_make_forest_refuses_other_names(name, match):
+    from swarm_env import make_forest
+
+    with pytest.raises(ValueError, match=match):
+        make_forest(name)
+
+
+def test_the_harness_and_the_parser_read_one_random_forest():
+    import argparse
+
+    from agents.evaluation import resolve_forest
+    from snmm_swarm.arguments import forest_name
+
+    expected = random_forest(FOREST_II_TREES, FOREST_II_RADIUS, 5)
+    np.testing.assert_array_equal(resolve_forest("random-5").tree_centers, expected.tree_centers)
+    assert forest_name("random-5") == "random-5"
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown forest 'random-x'"):
+        forest_name("random-x")

@@ -35,7 +35,7 @@ def test_snmm_di_writes_summary_and_figure(tmp_path, capsys):
 @pytest.mark.parametrize("planner", ["snmm-apf", "gmm-apf"])
 def test_apf_planners_run_quietly_on_a_random_forest(tmp_path, capsys, planner):
     out = tmp_path / "apf.json"
-    argv = ["plan", "--forest", "random", "--seed", "3", "--planner", planner]
+    argv = ["plan", "--forest", "random-3", "--planner", planner]
     argv += ["--resolution", "0.5"]
     argv += [
         "--max-steps",
@@ -59,13 +59,15 @@ def test_apf_planners_run_quietly_on_a_random_forest(tmp_path, capsys, planner):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--forest", "forest-iii"], "argument --forest: invalid choice: 'forest-iii'"),
+        (["--forest", "forest-iii"], "argument --forest: unknown forest 'forest-iii'"),
+        (["--forest", "random"], "argument --forest: unknown forest 'random'"),
+        (["--forest", "no/such.json"], "forest file 'no/such.json' does not exist"),
         (["--planner", "rrt"], "argument --planner: invalid choice: 'rrt'"),
         (["--max-steps", "0"], "argument --max-steps: must be an integer >= 1; got 0"),
         (["--resolution", "-1"], "argument --resolution: must be a finite number > 0; got -1"),
         (["--resolution", "inf"], "argument --resolution: must be a finite number > 0; got inf"),
         (["--dpi", "0"], "argument --dpi: must be an integer >= 1; got 0"),
-        (["--seed", "-1"], "argument --seed: must be an integer >= 0; got -1"),
+        (["--seed", "0"], "unrecognized arguments: --seed 0"),
     ],
 )
 def test_bad_arguments_are_clear_messages(argv, message, capsys):
