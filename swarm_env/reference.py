@@ -2,8 +2,9 @@
 
 :func:`plan` runs one of the distribution path planners of :mod:`planners` from a
 forest's start mixture to its goal, re-times the result so that no component moves faster
-than the agents (``DensityTrajectory.retime``), and caches it by layout and parameters so
-that an environment's reset does not plan again. :class:`PullField` evaluates, for agents
+than the agents (``DensityTrajectory.retime``), and caches it by layout and parameters (the
+:data:`PLAN_CACHE_SIZE` most recently used) so that an environment's reset does not plan
+again. :class:`PullField` evaluates, for agents
 at given positions, the direction in which the planned density grows fastest.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -20,9 +22,13 @@ from planners import numerics
 from planners.apf import APFSettings
 from planners.registry import PLANNERS, get_planner
 
-__all__ = ["PullField", "Regions", "clear_cache", "plan"]
+__all__ = ["PLAN_CACHE_SIZE", "PullField", "Regions", "clear_cache", "plan"]
 
-_CACHE: dict[str, tuple[Any, Any, PullField]] = {}
+#: The most plans kept (least recently used first out): random layouts would otherwise
+#: grow the cache without limit.
+PLAN_CACHE_SIZE = 32
+
+_CACHE: OrderedDict[str, tuple[Any, Any, PullField]] = OrderedDict()
 
 
 class Regions:
@@ -92,17 +98,31 @@ class PullField:
         self._resolution = trajectory.resolution
         with np.errstate(divide="ignore"):
             self._log_weights = np.log(self.weights)
-        # log ω_i - log c_i per time, computed once (the field is cached with its plan).
-        self._log_mix = self._log_weights - _log_normalizers(
-            self._occupancy, self._resolution, self.means, self._prec_chol
-        )
+        # log ω_i - log c_i per time index, computed when first needed (a new layout's reset
+        # then costs one time's normalisers, not T).
+        self._log_mix = np.empty((T, K))
+        self._have_mix = np.zeros(T, dtype=bool)
+        self._grid: tuple[np.ndarray, np.ndarray | None, float] | None = None
 
     def log_normalizers(self, k: int) -> np.ndarray:
         """The normalisers log c_i at time index k on the plan's quadrature grid, shape (K,)."""
         return self._log_weights[k] - self._mix(k)
 
     def _mix(self, k: int) -> np.ndarray:
-        return self._log_mix[k]
+        """The log weights minus the log normalisers at time index k, (K,), computed once."""
+        row = self._log_mix[k]
+        if not self._have_mix[k]:
+            if self._grid is None:
+                quad = self._occupancy.quadrature(self._resolution)
+                _, nodes, log_q = numerics.free_nodes(quad)
+                self._grid = (nodes, log_q, quad.cell_area)
+            nodes, log_q, cell_area = self._grid
+            log_c = numerics.grid_log_normalizers(
+                nodes, log_q, cell_area, self.means[k], self._prec_chol[k]
+            )
+            row[:] = self._log_weights[k] - log_c
+            self._have_mix[k] = True
+        return row
 
     @property
     def n_times(self) -> int:
@@ -137,17 +157,6 @@ class PullField:
     def density_grid(self, k: int, resolution: float = 0.25) -> np.ndarray:
         """The planned density on a grid over the workspace, shape (ny, nx)."""
         return self.trajectory.density_grid(k, resolution=resolution)
-
-
-def _log_normalizers(occupancy, resolution, means, prec_chol) -> np.ndarray:
-    """Log normalisers log c_i = log ∫ φ(x | μ_i, Σ_i) Q(x) dx on the grid, shape (T, K)."""
-    quad = occupancy.quadrature(resolution)
-    _, nodes, log_q = numerics.free_nodes(quad)
-    T, K = means.shape[:2]
-    flat = numerics.grid_log_normalizers(
-        nodes, log_q, quad.cell_area, means.reshape(T * K, 2), prec_chol.reshape(T * K, 2, 2)
-    )
-    return flat.reshape(T, K)
 
 
 def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:
@@ -244,7 +253,9 @@ def plan(
         sort_keys=True,
         default=_key_value,
     )
-    if key not in _CACHE:
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+    else:
         func = get_planner(name)
         kwargs = dict(planner_kwargs)
         if "verbose" in inspect.signature(func).parameters:
@@ -252,6 +263,8 @@ def plan(
         planned = func(forest.start, forest.goal, **kwargs)
         timed = planned.retime(max_speed, dt)
         _CACHE[key] = (planned, timed, PullField(timed, sigmas))
+        while len(_CACHE) > PLAN_CACHE_SIZE:
+            _CACHE.popitem(last=False)
     return _CACHE[key]
 
 
