@@ -339,6 +339,7 @@ class ForestEnv(ParallelEnv):
         if seed is not None or not self._seeded:
             self.np_random, self._np_random_seed = seeding.np_random(check_seed(seed))
             self._seeded = True
+        self._next_forest()
         cfg = self.config
         if cfg.reference is not None and self.trajectory is None:
             self.planned_trajectory, self.trajectory, self._pull_field = reference_module.plan(
@@ -373,6 +374,12 @@ class ForestEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return self._per_agent(obs), infos
+
+    def _next_forest(self) -> None:
+        """A hook every reset calls after seeding and before planning (v0: does nothing).
+
+        A subclass may change the layout here, drawing from ``self.np_random``.
+        """
 
     # -- step -----------------------------------------------------------------------------
 
