@@ -1,4 +1,4 @@
-"""forest_v0's actions: a dict of velocity commands, checked and turned into velocities."""
+"""forest_v0's actions: velocity commands (a dict or an array), checked, turned into velocities."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["velocity_commands"]
+__all__ = ["velocity_array", "velocity_commands"]
 
 
 def velocity_commands(
@@ -66,12 +66,52 @@ def velocity_commands(
                     f"got {v!r}"
                 )
         raise ValueError(f"actions must stack to shape ({len(possible)}, 2)")
+    return _velocities(A, max_speed, possible)
+
+
+def velocity_array(actions: Any, n_agents: int, max_speed: float) -> np.ndarray:
+    """Check an array of commands, one row per agent, and turn it into velocities.
+
+    The array path of :func:`velocity_commands` (same clipping, same velocities bit for
+    bit); row ``i`` is ``agent_i``.
+
+    Parameters
+    ----------
+    actions : array-like, shape (n_agents, 2)
+        Real numbers (integers or floats; bools are not numbers).
+    n_agents : int
+    max_speed : float
+        Top speed, m/s.
+
+    Returns
+    -------
+    ndarray, shape (n_agents, 2), float64
+        The velocities, m/s.
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape or dtype, or NaN / infinite values (naming the first bad row).
+    """
+    try:
+        A = np.asarray(actions)
+    except (TypeError, ValueError):
+        A = None
+    if A is None or A.shape != (n_agents, 2) or A.dtype.kind not in "iuf":
+        got = "an unreadable value" if A is None else f"shape {A.shape}, dtype {A.dtype}"
+        raise ValueError(f"actions must be real numbers of shape ({n_agents}, 2); got {got}")
+    return _velocities(A.astype(np.float64), max_speed, None)
+
+
+def _velocities(A: np.ndarray, max_speed: float, names: list[str] | None) -> np.ndarray:
+    """Velocities from float64 commands A (n, 2), modified in place; refuses NaN / inf."""
     finite = np.isfinite(A).all(axis=1)
     if not finite.all():
         bad = np.flatnonzero(~finite)
+        first = f"agent_{bad[0]}" if names is None else names[bad[0]]
         raise ValueError(
             f"actions hold NaN or infinite values for {bad.size} agent(s), first "
-            f"{possible[bad[0]]!r}: {A[bad[0]].tolist()}"
+            f"{first!r}: {A[bad[0]].tolist()}"
         )
     np.clip(A, -1.0, 1.0, out=A)
     norm = np.sqrt(np.sum(A * A, axis=1))

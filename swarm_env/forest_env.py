@@ -17,7 +17,7 @@ from pettingzoo import ParallelEnv
 
 from planners.validation import check_seed
 from swarm_env import reference as reference_module
-from swarm_env.actions import velocity_commands
+from swarm_env.actions import velocity_array, velocity_commands
 from swarm_env.config import RENDER_MODES, EnvConfig
 from swarm_env.forests import Forest, make_forest
 from swarm_env.reference import Regions
@@ -142,6 +142,16 @@ class ForestEnv(ParallelEnv):
     spent touching a tree / another agent), ``path_length`` (metres travelled so far),
     ``in_goal`` (inside the goal region now). ``state()`` is the global state
     ``[positions (n, 2), velocities (n, 2), t / max_steps]`` flattened, float32.
+
+    ## Arrays
+
+    ``reset_arrays(seed)`` and ``step_arrays(actions (n_agents, 2))`` are ``reset`` and
+    ``step`` without the per-agent dicts: row i is ``agent_i``, observations
+    ``(n_agents, obs_dim)`` float32, rewards ``(n_agents,)`` float64, ``terminated`` and
+    ``truncated`` one bool each (all agents end together), the info a dict of
+    ``(n_agents,)`` arrays. ``step`` is ``step_arrays`` plus the conversion, bit for bit.
+    :class:`swarm_env.vec_env.SwarmVecEnv` drives them for stable-baselines3. Subclasses
+    change the observation by overriding ``_observe`` (both steps and resets call it).
 
     ## Arguments
 
@@ -324,6 +334,8 @@ class ForestEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an episode: a fresh pymunk space, agents drawn from the start mixture.
 
+        :meth:`reset_arrays` with its arrays turned into per-agent dicts.
+
         Parameters
         ----------
         seed : int, optional
@@ -335,6 +347,28 @@ class ForestEnv(ParallelEnv):
         -------
         observations : dict of agent to ndarray, shape (obs_dim,)
         infos : dict of agent to dict
+        """
+        obs, info = self.reset_arrays(seed=seed, options=options)
+        return self._per_agent(obs), self._infos(info)
+
+    def reset_arrays(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """:meth:`reset` with arrays, one row per agent (row i is ``agent_i``).
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds ``self.np_random``; without one the generator's stream continues.
+        options : dict, optional
+            Ignored.
+
+        Returns
+        -------
+        observations : ndarray, shape (n_agents, obs_dim), float32
+        info : dict of str to ndarray, each shape (n_agents,)
+            ``tree_contacts``, ``agent_contacts`` (int64), ``path_length`` (float64),
+            ``in_goal`` (bool), as in the Info section.
         """
         if seed is not None or not self._seeded:
             self.np_random, self._np_random_seed = seeding.np_random(check_seed(seed))
@@ -370,10 +404,10 @@ class ForestEnv(ParallelEnv):
         self._tree_contacts = np.zeros(n, dtype=np.int64)
         self._agent_contacts = np.zeros(n, dtype=np.int64)
         obs, _, _ = self._observe()
-        infos = self._infos(self._goal_regions.inside(self.world.positions))
+        info = self._info_arrays(self._goal_regions.inside(self.world.positions))
         if self.render_mode == "human":
             self.render()
-        return self._per_agent(obs), infos
+        return obs, info
 
     def _next_forest(self) -> None:
         """A hook every reset calls after seeding and before planning (v0: does nothing).
@@ -385,6 +419,9 @@ class ForestEnv(ParallelEnv):
 
     def step(self, actions: dict[str, Any]):
         """Apply one velocity command per agent for one control period.
+
+        :meth:`step_arrays` with the actions stacked from a dict and its arrays turned into
+        per-agent dicts.
 
         Parameters
         ----------
@@ -401,12 +438,64 @@ class ForestEnv(ParallelEnv):
             On missing or extra agents, non-finite values or wrong shapes; the environment
             is then unchanged.
         """
-        self._require_reset()
-        if not self.agents:
-            raise ValueError("the episode has ended: call reset()")
+        self._require_live()
         velocities = velocity_commands(
             actions, self.agents, self.possible_agents, self.config.max_speed
         )
+        agents = self.agents
+        obs, rewards, terminated, truncated, info = self._advance(velocities)
+        return (
+            self._per_agent(obs),
+            dict(zip(agents, rewards.tolist(), strict=True)),
+            dict.fromkeys(agents, terminated),
+            dict.fromkeys(agents, truncated),
+            self._infos(info),
+        )
+
+    def step_arrays(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, np.ndarray]]:
+        """:meth:`step` with arrays, one row per agent (row i is ``agent_i``).
+
+        All agents terminate or truncate together in this env, so the episode's end is two
+        booleans. After either, call :meth:`reset_arrays` (or :meth:`reset`).
+
+        Parameters
+        ----------
+        actions : array-like, shape (n_agents, 2)
+            Velocity commands (see the Action Space table); not modified.
+
+        Returns
+        -------
+        observations : ndarray, shape (n_agents, obs_dim), float32
+        rewards : ndarray, shape (n_agents,), float64
+        terminated : bool
+            The swarm reached the goal (success).
+        truncated : bool
+            ``max_steps`` reached without success.
+        info : dict of str to ndarray, each shape (n_agents,)
+            ``tree_contacts``, ``agent_contacts``, ``path_length``, ``in_goal`` as in the
+            Info section (fresh arrays, the caller may keep them).
+
+        Raises
+        ------
+        ValueError
+            On a wrong shape or dtype, non-finite values, or an ended episode; the
+            environment is then unchanged.
+        """
+        self._require_live()
+        velocities = velocity_array(actions, self.config.n_agents, self.config.max_speed)
+        return self._advance(velocities)
+
+    def _require_live(self) -> None:
+        self._require_reset()
+        if not self.agents:
+            raise ValueError("the episode has ended: call reset()")
+
+    def _advance(
+        self, velocities: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, np.ndarray]]:
+        """One control period with checked velocities (n, 2): the body of both steps."""
         cfg = self.config
         before = self.world.positions.copy()
         # D_t(x_t): the distance to the target of this step's start, so that an agent the
@@ -427,17 +516,12 @@ class ForestEnv(ParallelEnv):
         success = bool(in_goal.mean() >= cfg.success_fraction)
         rewards = reward(progress, touching_tree, touching_agent, success)
         truncated = self.t >= cfg.max_steps and not success
-        agents = self.agents
-        observations = self._per_agent(obs)
-        reward_dict = dict(zip(agents, rewards.tolist(), strict=True))
-        terminations = dict.fromkeys(agents, success)
-        truncations = dict.fromkeys(agents, truncated)
-        infos = self._infos(in_goal)
+        info = self._info_arrays(in_goal)
         if success or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return observations, reward_dict, terminations, truncations, infos
+        return obs, rewards, success, truncated, info
 
     # -- observation ----------------------------------------------------------------------
 
@@ -452,7 +536,15 @@ class ForestEnv(ParallelEnv):
     def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         return dict(zip(self.possible_agents, obs, strict=True))
 
-    def _infos(self, in_goal: np.ndarray) -> dict[str, dict[str, Any]]:
+    def _info_arrays(self, in_goal: np.ndarray) -> dict[str, np.ndarray]:
+        return {
+            "tree_contacts": self._tree_contacts.copy(),
+            "agent_contacts": self._agent_contacts.copy(),
+            "path_length": self._path_length.copy(),
+            "in_goal": in_goal,
+        }
+
+    def _infos(self, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
         return {
             a: {
                 "tree_contacts": tc,
@@ -462,10 +554,10 @@ class ForestEnv(ParallelEnv):
             }
             for a, tc, ac, pl, g in zip(
                 self.possible_agents,
-                self._tree_contacts.tolist(),
-                self._agent_contacts.tolist(),
-                self._path_length.tolist(),
-                in_goal.tolist(),
+                info["tree_contacts"].tolist(),
+                info["agent_contacts"].tolist(),
+                info["path_length"].tolist(),
+                info["in_goal"].tolist(),
                 strict=True,
             )
         }

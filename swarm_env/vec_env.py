@@ -1,0 +1,279 @@
+"""A native stable-baselines3 ``VecEnv`` over swarm envs: one slot per agent, arrays end to end.
+
+``SwarmVecEnv(envs)`` stacks one or more env copies (``ForestEnv`` or a subclass, e.g.
+forest_v1; anything with ``n_agents``, ``possible_agents``, ``observation_space(agent)``,
+``action_space(agent)``, ``reset_arrays`` and ``step_arrays``) into ``num_envs = Σ n_agents``
+slots: copy j's agents occupy the slots ``offsets[j] .. offsets[j+1]-1`` in agent order, and
+one shared network acts for all of them. Observations, actions, rewards and dones stay numpy
+arrays; no per-agent dict is built on an ordinary step (each slot's info is an empty dict;
+the step's info arrays are :attr:`SwarmVecEnv.step_info`).
+
+When a copy's episode ends (success or the time limit; all its agents end together), the
+step returns for every slot of that copy:
+
+- ``done = True`` and the first observation of the copy's next episode (automatic reset,
+  as stable-baselines3's ``DummyVecEnv`` does);
+- ``infos[i]["terminal_observation"]``: the slot's last observation of the episode;
+- ``infos[i]["TimeLimit.truncated"] = truncated and not terminated``, so stable-baselines3
+  bootstraps the value of a time limit (``OnPolicyAlgorithm.collect_rollouts``);
+- the episode's own info, not the reset's: ``tree_contacts``, ``agent_contacts``,
+  ``path_length``, ``in_goal`` at the end of the episode, and ``is_success`` (the swarm
+  terminated by success);
+- ``infos[i]["episode"] = {"r", "l", "t"}``: the agent's return, the episode's length and
+  the wall time since this VecEnv was built, rounded as stable-baselines3's ``Monitor``
+  does, so ``model.ep_info_buffer`` works without ``VecMonitor`` (do not add one: it would
+  count each agent-episode again).
+
+Seeding follows stable-baselines3 2.x: ``seed(s)`` (which ``PPO(seed=s)`` calls) stores the
+seeds for the next :meth:`~SwarmVecEnv.reset`, where copy j resets with ``s + j``; later
+automatic resets pass no seed and continue each copy's ``np_random`` stream, so the same
+seed gives the same rollout bit for bit. ``set_options`` likewise reaches the next reset.
+
+Importing this module needs stable-baselines3 (the ``learn`` extra); ``import swarm_env``
+does not import it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
+
+__all__ = ["SwarmVecEnv"]
+
+
+class SwarmVecEnv(VecEnv):
+    """stable-baselines3 ``VecEnv`` with one slot per agent over swarm env copies.
+
+    Parameters
+    ----------
+    envs : sequence of env or of zero-argument callables returning one
+        The copies, in slot order (a callable is called once, so each copy is its own
+        object). All must share the observation and action spaces and the render mode.
+
+    Attributes
+    ----------
+    envs : list
+        The copies (unwrapped).
+    offsets : ndarray, shape (n_copies + 1,), int
+        Copy j holds the slots ``offsets[j]:offsets[j + 1]``.
+    step_info : dict of str to ndarray, each shape (num_envs,)
+        The last step's (or reset's) ``tree_contacts``, ``agent_contacts``,
+        ``path_length``, ``in_goal`` per slot; for a copy that ended on that step, the
+        episode's final values (its reset's are in ``reset_infos``).
+
+    Raises
+    ------
+    ValueError
+        On no copies, the same object given twice, or copies whose spaces or render modes
+        differ.
+    """
+
+    def __init__(self, envs: Sequence[Any | Callable[[], Any]]) -> None:
+        made = [env() if callable(env) and not hasattr(env, "step_arrays") else env for env in envs]
+        made = [getattr(env, "unwrapped", env) for env in made]
+        if not made:
+            raise ValueError("envs must hold at least one env copy; got none")
+        if len({id(env) for env in made}) != len(made):
+            raise ValueError("envs must be distinct objects; the same env was given twice")
+        for j, env in enumerate(made):
+            if not hasattr(env, "step_arrays") or not hasattr(env, "reset_arrays"):
+                raise ValueError(
+                    f"envs[{j}] ({type(env).__name__}) has no step_arrays/reset_arrays"
+                )
+        self.envs = made
+        first = made[0].possible_agents[0]
+        observation_space = made[0].observation_space(first)
+        action_space = made[0].action_space(first)
+        for j, env in enumerate(made[1:], start=1):
+            agent = env.possible_agents[0]
+            if env.observation_space(agent) != observation_space:
+                raise ValueError(
+                    f"envs[{j}]'s observation space {env.observation_space(agent)} differs "
+                    f"from envs[0]'s {observation_space}"
+                )
+            if env.action_space(agent) != action_space:
+                raise ValueError(
+                    f"envs[{j}]'s action space {env.action_space(agent)} differs from "
+                    f"envs[0]'s {action_space}"
+                )
+        sizes = [int(env.n_agents) for env in made]
+        self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self._copy_of_slot = np.repeat(np.arange(len(made)), sizes)
+        n = int(self.offsets[-1])
+        if len({getattr(env, "render_mode", None) for env in made}) > 1:
+            raise ValueError("envs must share one render_mode")
+        super().__init__(n, observation_space, action_space)
+        self._obs = np.zeros((n, *observation_space.shape), dtype=observation_space.dtype)
+        self._returns = np.zeros(n)
+        self._lengths = np.zeros(len(made), dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self._t_start = time.time()
+        self.step_info: dict[str, np.ndarray] = {}
+
+    # -- the VecEnv interface -----------------------------------------------------------
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Store seeds for the next :meth:`reset`: copy j resets with ``seed + j``.
+
+        Returns the seed of each slot (its copy's). Without a seed one is drawn from fresh
+        entropy (stable-baselines3 draws it from numpy's global generator).
+        """
+        if seed is None:
+            seed = int(np.random.default_rng().integers(np.iinfo(np.uint32).max))
+        self._seeds = [int(seed) + int(j) for j in self._copy_of_slot]
+        return self._seeds
+
+    def reset(self) -> VecEnvObs:
+        """Reset every copy with the stored seeds and options (used once).
+
+        Returns
+        -------
+        ndarray, shape (num_envs, obs_dim), float32
+        """
+        infos = []
+        for j, env in enumerate(self.envs):
+            first = int(self.offsets[j])
+            options = self._options[first] or None
+            obs, info = env.reset_arrays(seed=self._seeds[first], options=options)
+            self._obs[self._slots(j)] = obs
+            infos.append(info)
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        self.step_info = _concat(infos)
+        self.reset_infos = _slot_dicts(self.step_info)
+        self._reset_seeds()
+        self._reset_options()
+        return self._obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Store the actions, shape (num_envs, 2), for :meth:`step_wait`."""
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every copy; observations, rewards (float32), dones and infos per slot."""
+        actions = np.asarray(self._actions)
+        if actions.shape[0] != self.num_envs:
+            raise ValueError(
+                f"actions must have one row per slot ({self.num_envs}); got shape {actions.shape}"
+            )
+        n = self.num_envs
+        rewards = np.empty(n, dtype=np.float32)
+        dones = np.zeros(n, dtype=bool)
+        infos: list[dict[str, Any]] = [{} for _ in range(n)]
+        step_infos = []
+        for j, env in enumerate(self.envs):
+            slots = self._slots(j)
+            obs, rew, terminated, truncated, info = env.step_arrays(actions[slots])
+            rewards[slots] = rew
+            self._returns[slots] += rew
+            self._lengths[j] += 1
+            step_infos.append(info)
+            if terminated or truncated:
+                dones[slots] = True
+                self._finish(j, obs, info, terminated, truncated, infos)
+                obs, reset_info = env.reset_arrays()
+                self._store_reset_infos(j, reset_info)
+            self._obs[slots] = obs
+        self.step_info = _concat(step_infos)
+        return self._obs.copy(), rewards, dones, infos
+
+    def _finish(
+        self,
+        j: int,
+        obs: np.ndarray,
+        info: dict[str, np.ndarray],
+        terminated: bool,
+        truncated: bool,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Fill the done step's infos of copy j's slots with its episode's end."""
+        first = int(self.offsets[j])
+        length = int(self._lengths[j])
+        elapsed = round(time.time() - self._t_start, 6)
+        time_limit = bool(truncated and not terminated)
+        columns = {key: value.tolist() for key, value in info.items()}
+        returns = self._returns[self._slots(j)].tolist()
+        for k in range(obs.shape[0]):
+            slot_info = infos[first + k]
+            slot_info["terminal_observation"] = obs[k]
+            slot_info["TimeLimit.truncated"] = time_limit
+            slot_info["is_success"] = bool(terminated)
+            slot_info["episode"] = {"r": round(returns[k], 6), "l": length, "t": elapsed}
+            for key, values in columns.items():
+                slot_info[key] = values[k]
+        self._returns[self._slots(j)] = 0.0
+        self._lengths[j] = 0
+
+    def _store_reset_infos(self, j: int, info: dict[str, np.ndarray]) -> None:
+        first = int(self.offsets[j])
+        for k, slot_info in enumerate(_slot_dicts(info)):
+            self.reset_infos[first + k] = slot_info
+
+    def close(self) -> None:
+        """Close every copy."""
+        for env in self.envs:
+            env.close()
+
+    # -- attributes and methods: slots map to their copies --------------------------------
+
+    def _slots(self, j: int) -> slice:
+        return slice(int(self.offsets[j]), int(self.offsets[j + 1]))
+
+    def _copies(self, indices: VecEnvIndices) -> list[int]:
+        """The copies of the slots, one per slot, in slot order."""
+        return [int(self._copy_of_slot[i]) for i in self._get_indices(indices)]
+
+    def _distinct_copies(self, indices: VecEnvIndices) -> list[int]:
+        return list(dict.fromkeys(self._copies(indices)))
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of each slot's copy, one entry per slot."""
+        return [getattr(self.envs[j], attr_name) for j in self._copies(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set the attribute once on each copy that holds one of the slots."""
+        for j in self._distinct_copies(indices):
+            setattr(self.envs[j], attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs
+    ) -> list[Any]:
+        """Call the method once per copy holding one of the slots; its result for each slot."""
+        results = {
+            j: getattr(self.envs[j], method_name)(*method_args, **method_kwargs)
+            for j in self._distinct_copies(indices)
+        }
+        return [results[j] for j in self._copies(indices)]
+
+    def env_is_wrapped(
+        self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
+        """False for every slot: the copies are PettingZoo envs, never gymnasium wrappers."""
+        return [False for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One frame per copy (not per slot: a copy's slots share its picture)."""
+        if self.render_mode != "rgb_array":
+            return [None for _ in self.envs]
+        return [env.render() for env in self.envs]
+
+
+def _concat(infos: Iterable[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    infos = list(infos)
+    return {key: np.concatenate([info[key] for info in infos]) for key in infos[0]}
+
+
+def _slot_dicts(info: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+    columns = {key: value.tolist() for key, value in info.items()}
+    n = len(next(iter(columns.values()))) if columns else 0
+    return [{key: values[k] for key, values in columns.items()} for k in range(n)]
