@@ -149,16 +149,8 @@ def truncated_moments(
     nodes, log_q, centre, F = _free_nodes(quadrature, means)
     log_c, w = numerics.grid_masses(nodes, log_q, quadrature.cell_area, means, prec_chol)
     M = w @ F.T  # (K, 5): E[x'^2], E[x'y'], E[y'^2], E[x'], E[y'] with x' = X - centre
-    m1 = M[:, 3:5]
-    second = np.stack([M[:, 0], M[:, 1], M[:, 1], M[:, 2]], axis=1).reshape(-1, 2, 2)
-    d = means - centre
-    # E[(X - μ)(X - μ)^T] = E[x'x'^T] - μ' E[x']^T - E[x'] μ'^T + μ'μ'^T
-    scatter = (
-        second
-        - d[:, :, None] * m1[:, None, :]
-        - m1[:, :, None] * d[:, None, :]
-        + d[:, :, None] * d[:, None, :]
-    )
+    raw = np.column_stack([np.ones(len(M)), M[:, 3], M[:, 4], M[:, 0], M[:, 1], M[:, 2]])
+    m1, scatter = numerics.moments_about(raw, means - centre)  # about μ' = μ - centre
     return log_c, m1 + centre, scatter
 
 

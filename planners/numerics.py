@@ -40,6 +40,7 @@ __all__ = [
     "grid_masses",
     "log_gaussian",
     "logsumexp_rows",
+    "moments_about",
     "precision_cholesky",
     "responsibilities",
     "squared_mahalanobis",
@@ -368,6 +369,44 @@ def grid_masses(
     """
     _, e, log_c = _grid_terms(points, log_q, cell_area, means, prec_chol)
     return log_c, e / e.sum(axis=1, keepdims=True)
+
+
+def moments_about(raw: np.ndarray, about: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and scatter about a point of each density, from its raw moments.
+
+    The truncated moments of the BRF-SN components on a grid (``planners.brfsn`` and the APF
+    potentials both read them here): with ``raw[k] = ∫ [1, x, y, x^2, xy, y^2] f_k``
+    (any positive scale: the moments are divided by the mass ``raw[k, 0]``),
+
+    ``mean_k = E_fk[X]`` and ``scatter_k = E_fk[(X - a_k)(X - a_k)^T]``, computed as
+    ``E_fk[X X^T] - a_k mean_k^T - mean_k a_k^T + a_k a_k^T``
+
+    with ``a = about``, in that order of operations (the APF planners' step counts depend on
+    the last bit). In centred coordinates the cancellation costs at most a few digits.
+
+    Parameters
+    ----------
+    raw : ndarray, shape (K, 6)
+        Mass, first and second raw moments [m0, m_x, m_y, m_xx, m_xy, m_yy].
+    about : ndarray, shape (K, 2)
+        The point a_k of each scatter (the Gaussian's μ_k for a BRF-SN component).
+
+    Returns
+    -------
+    mean : ndarray, shape (K, 2)
+    scatter : ndarray, shape (K, 2, 2)
+    """
+    m = raw / raw[:, :1]
+    mean = m[:, 1:3]
+    second = np.stack([m[:, 3], m[:, 4], m[:, 4], m[:, 5]], axis=1).reshape(-1, 2, 2)
+    a = about
+    scatter = (
+        second
+        - a[:, :, None] * mean[:, None, :]
+        - mean[:, :, None] * a[:, None, :]
+        + a[:, :, None] * a[:, None, :]
+    )
+    return mean, scatter
 
 
 def grid_log_densities(

@@ -44,7 +44,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.numerics import grid_log_densities, logsumexp_rows, precision_cholesky
+from planners.numerics import (
+    grid_log_densities,
+    logsumexp_rows,
+    moments_about,
+    precision_cholesky,
+)
 from planners.occupancy import Quadrature
 
 __all__ = ["GridPotential", "PotentialValue"]
@@ -219,15 +224,14 @@ class GridPotential:
         # on the workspace, so the cancellation costs at most ~3 digits).
         K = mu.shape[0]
         mom = (np.concatenate([f, r]) @ self.features) * dA  # (2K, 6)
-        fm, rm = mom[:K] / mom[:K, :1], mom[K:]
+        means_f, scatters_f = moments_about(mom[:K], mu)  # E_fi[X], E_fi[(X - μ_i)(.)^T]
+        rm = mom[K:]
         grad_means = np.empty((K, 2))
         grad_chol = np.zeros((K, 2, 2))
         for k in range(K):
             m = mu[k]
-            mean_f = fm[k, 1:3]
-            second_f = np.array([[fm[k, 3], fm[k, 4]], [fm[k, 4], fm[k, 5]]])
-            e = mean_f - m  # m_i - μ_i
-            S = second_f - np.outer(m, mean_f) - np.outer(mean_f, m) + np.outer(m, m)
+            e = means_f[k] - m  # m_i - μ_i
+            S = scatters_f[k]
             R0, R1 = rm[k, 0], rm[k, 1:3]
             R2raw = np.array([[rm[k, 3], rm[k, 4]], [rm[k, 4], rm[k, 5]]])
             R2 = R2raw - np.outer(R1, m) - np.outer(m, R1) + R0 * np.outer(m, m)

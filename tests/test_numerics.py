@@ -163,3 +163,19 @@ def test_a_component_without_free_mass_is_an_error_naming_it():
 def test_check_covariances_names_the_bad_matrix(covariances, message):
     with pytest.raises(ValueError, match=message):
         numerics.check_covariances(covariances)
+
+
+def test_moments_about_gives_the_mean_and_the_scatter_about_a_point():
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(500, 2)) @ np.array([[1.0, 0.3], [0.0, 0.7]]) + [2.0, -1.0]
+    w = rng.uniform(0.5, 2.0, size=500)  # a weighted sample: any positive mass
+    features = np.column_stack([np.ones(500), X, X[:, 0] ** 2, X[:, 0] * X[:, 1], X[:, 1] ** 2])
+    about = np.array([[1.5, -0.5], [0.0, 0.0]])
+    raw = np.stack([3.0 * w @ features, w @ features])  # the scale of a row does not matter
+    mean, scatter = numerics.moments_about(raw, about)
+    want_mean = w @ X / w.sum()
+    for k in range(2):
+        d = X - about[k]
+        want_scatter = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / w.sum()
+        np.testing.assert_allclose(mean[k], want_mean, rtol=1e-12)
+        np.testing.assert_allclose(scatter[k], want_scatter, rtol=1e-10, atol=1e-12)
