@@ -3,7 +3,9 @@
 Two disjoint ranges of layout seeds keep training and judging apart:
 
 - :data:`TRAINING_SEEDS` (``range(0, 10**9)``): the only seeds :func:`sample_training_forest`
-  draws (forest_v1's ``forest="random"`` draws its layouts through it);
+  draws (forest_v1's ``forest="random"`` draws its layouts through it), less Forest-II's
+  seed (:data:`~swarm_env.forests.FOREST_II_SEED`), which it skips since the suite judges on
+  Forest-II;
 - :data:`HELD_OUT_SEEDS` (``range(10**9, 10**9 + 10**6)``): the only seeds
   :func:`held_out_forest` accepts; the benchmark suite (``agents.benchmark``) is built from
   them, so a policy is never judged on a layout it could have been trained on.
@@ -30,6 +32,7 @@ import numpy as np
 from planners.validation import check_array, check_float, check_int, check_seed
 from swarm_env.forests import (
     FOREST_II_MIN_GAP,
+    FOREST_II_SEED,
     FOREST_II_X_RANGE,
     WORKSPACE,
     Forest,
@@ -159,7 +162,7 @@ def sample_training_forest(spec: RandomForestSpec, rng: np.random.Generator) -> 
 
     Each draw takes, from ``rng`` and in this order, a tree count (uniform integer in
     ``spec.n_trees``), a radius (uniform on the 1 cm grid in ``spec.radius``) and a layout
-    seed (uniform in :data:`TRAINING_SEEDS`). A draw covering more than
+    seed (uniform in :data:`TRAINING_SEEDS`). A draw of Forest-II's seed, a draw covering more than
     ``spec.max_coverage`` of the tree band, or whose layout is impossible (the trees do
     not fit, or :class:`~swarm_env.forests.Forest` refuses it), is replaced by the next
     draw, so the result depends only on ``spec`` and the generator's state.
@@ -194,6 +197,9 @@ def sample_training_forest(spec: RandomForestSpec, rng: np.random.Generator) -> 
         seed = int(rng.integers(TRAINING_SEEDS.start, TRAINING_SEEDS.stop))
         if seed not in TRAINING_SEEDS or seed in HELD_OUT_SEEDS:  # by construction never
             raise AssertionError(f"drew layout seed {seed} outside TRAINING_SEEDS")
+        if seed == FOREST_II_SEED:  # Forest-II's layout seed: the benchmark suite judges on it
+            last = f"seed {seed} is Forest-II's"
+            continue
         if spec.coverage(n_trees, radius) > spec.max_coverage:
             last = f"{n_trees} trees of {radius:.2f} m cover more than {spec.max_coverage:g}"
             continue

@@ -1,0 +1,345 @@
+"""The held-out benchmark suite: fixed layouts, fixed episode seeds, one summary.
+
+:data:`SUITE` (``forest-suite-v1``) is what ``snmm-swarm benchmark`` runs: Forest-I,
+Forest-II and the 22 random forests of :data:`HELD_OUT_LAYOUTS`, an explicit table of
+(tree count, radius, layout seed) with every seed in
+:data:`swarm_env.layouts.HELD_OUT_SEEDS`, which the training sampler
+(:func:`swarm_env.layouts.sample_training_forest`) never draws, so a policy trained on
+random forests is judged only on layouts it cannot have seen. The tree counts (10 to 60) and
+radii (0.3 to 1 m) lie inside the default :class:`~swarm_env.layouts.RandomForestSpec`.
+Every layout is run for the episode seeds :data:`EPISODE_SEEDS` (0 and 1: the env's
+``reset(seed=...)`` draws the start positions, and the random policy uses the same seed).
+Changing a layout, a seed or the environment's settings makes a new suite: give it a new
+name.
+
+The environment is ``swarm_env.forest_v1`` (``swarm_env.forest_v0`` where forest_v1 is not
+installed; every row names the one used) with ``reference="snmm-di"``, ``n_agents`` agents
+and the env's default ``max_steps``.
+
+:func:`run_suite` runs every (layout, seed) episode, each in a fresh env, in parallel
+worker processes; the rows come back sorted by layout then seed and are the same for any
+number of workers. :func:`summarise` reduces them to one number a metric and its spread
+over layouts.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from planners.validation import check_bool, check_int
+from swarm_env.forests import FORESTS, Forest
+from swarm_env.layouts import HELD_OUT_SEEDS, held_out_forest
+
+__all__ = [
+    "EPISODE_SEEDS",
+    "HELD_OUT_LAYOUTS",
+    "METRICS",
+    "SUITE",
+    "SUITE_REFERENCE",
+    "BenchmarkSuite",
+    "SuiteLayout",
+    "check_policy",
+    "env_name",
+    "run_suite",
+    "summarise",
+]
+
+#: The suite's random layouts: (tree count, radius m, layout seed in HELD_OUT_SEEDS).
+HELD_OUT_LAYOUTS: tuple[tuple[int, float, int], ...] = (
+    (10, 0.30, 1_000_000_000),
+    (10, 0.60, 1_000_000_001),
+    (10, 1.00, 1_000_000_002),
+    (12, 0.80, 1_000_000_003),
+    (14, 0.70, 1_000_000_004),
+    (15, 0.50, 1_000_000_005),
+    (18, 0.90, 1_000_000_006),
+    (20, 0.35, 1_000_000_007),
+    (20, 0.60, 1_000_000_008),
+    (24, 0.45, 1_000_000_009),
+    (25, 0.75, 1_000_000_010),
+    (30, 0.30, 1_000_000_011),
+    (30, 0.50, 1_000_000_012),
+    (35, 0.40, 1_000_000_013),
+    (36, 0.65, 1_000_000_014),
+    (40, 0.55, 1_000_000_015),
+    (45, 0.35, 1_000_000_016),
+    (50, 0.40, 1_000_000_017),
+    (50, 0.50, 1_000_000_018),
+    (55, 0.30, 1_000_000_019),
+    (60, 0.30, 1_000_000_020),
+    (60, 0.45, 1_000_000_021),
+)
+#: Episode seeds run on every layout.
+EPISODE_SEEDS = (0, 1)
+#: The reference planner of every episode.
+SUITE_REFERENCE = "snmm-di"
+
+#: Summary metrics: name -> (row key, how the episodes are reduced).
+METRICS: dict[str, tuple[str, str]] = {
+    "success_rate": ("success", "mean"),
+    "episode_steps": ("episode_steps", "median"),
+    "path_length": ("length_mean", "median"),
+    "tree_contacts": ("tree_contacts", "median"),
+    "agent_contacts": ("agent_contacts", "median"),
+    "final_w2": ("final_distance", "median"),
+}
+
+
+@dataclass(frozen=True)
+class SuiteLayout:
+    """One layout of a suite: a named forest, or a held-out random one.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`swarm_env.FORESTS`, or the layout's
+        :func:`~swarm_env.layouts.layout_name`.
+    n_trees, radius, seed : int, float, int, optional
+        A held-out random layout's parameters (None for a named forest).
+    """
+
+    name: str
+    n_trees: int | None = None
+    radius: float | None = None
+    seed: int | None = None
+
+    def build(self) -> Forest:
+        """The layout's :class:`~swarm_env.Forest` (raises ValueError if it cannot be built)."""
+        if self.seed is None:
+            return FORESTS[self.name]()
+        return held_out_forest(self.n_trees, self.radius, self.seed)
+
+
+@dataclass(frozen=True)
+class BenchmarkSuite:
+    """A named, fixed set of layouts and the episode seeds run on each.
+
+    Parameters
+    ----------
+    name : str
+        The suite's version, recorded in every result file.
+    layouts : tuple of SuiteLayout
+    episode_seeds : tuple of int
+    """
+
+    name: str
+    layouts: tuple[SuiteLayout, ...]
+    episode_seeds: tuple[int, ...] = EPISODE_SEEDS
+
+    def episodes(self) -> list[tuple[int, int]]:
+        """Every (layout index, episode seed), in the order rows are returned."""
+        return [(i, s) for i in range(len(self.layouts)) for s in self.episode_seeds]
+
+
+def _held_out(n_trees: int, radius: float, seed: int) -> SuiteLayout:
+    from swarm_env.layouts import layout_name
+
+    if seed not in HELD_OUT_SEEDS:  # the table above is checked when the module loads
+        raise ValueError(f"suite layout seed {seed} is not in HELD_OUT_SEEDS")
+    return SuiteLayout(layout_name(n_trees, radius, seed), n_trees, radius, seed)
+
+
+#: The held-out benchmark suite, version 1.
+SUITE = BenchmarkSuite(
+    name="forest-suite-v1",
+    layouts=(
+        SuiteLayout("forest-i"),
+        SuiteLayout("forest-ii"),
+        *(_held_out(n, r, s) for n, r, s in HELD_OUT_LAYOUTS),
+    ),
+)
+
+
+def env_name() -> str:
+    """The env module the suite runs: ``forest_v1`` where it exists, else ``forest_v0``."""
+    try:
+        import swarm_env.forest_v1  # noqa: F401
+    except ImportError:
+        return "forest_v0"
+    return "forest_v1"
+
+
+def _make_env(forest: Forest, n_agents: int, max_steps: int | None) -> Any:
+    from importlib import import_module
+
+    module = import_module(f"swarm_env.{env_name()}")
+    kwargs: dict[str, Any] = {"n_agents": n_agents, "forest": forest, "reference": SUITE_REFERENCE}
+    if max_steps is not None:
+        kwargs["max_steps"] = max_steps
+    return module.parallel_env(**kwargs)
+
+
+def _episode(
+    suite: BenchmarkSuite,
+    index: int,
+    seed: int,
+    policy: str,
+    n_agents: int,
+    max_steps: int | None,
+) -> dict[str, Any]:
+    """One suite episode in a fresh env; its row (no timings, so reruns are equal)."""
+    from agents.evaluation import run_episode
+
+    layout = suite.layouts[index]
+    env = _make_env(layout.build(), n_agents, max_steps)
+    try:
+        row, _ = run_episode(env, policy, seed, verbose=False)
+    finally:
+        env.close()
+    row.pop("planning_seconds")
+    return {"suite": suite.name, "env": env_name(), "layout": index, **row}
+
+
+def check_policy(policy: str, n_agents: int = 300) -> None:
+    """Fail fast: build ``policy`` for the suite's first layout (a file must fit the env).
+
+    Raises
+    ------
+    ValueError
+        For a missing or misfitting policy file, or no pretrained policy.
+    """
+    from agents.evaluation import make_policy
+
+    env = _make_env(SUITE.layouts[0].build(), n_agents, None)
+    try:
+        env.reset(seed=0)
+        make_policy(policy, env, 0)
+    finally:
+        env.close()
+
+
+def run_suite(
+    policy: str,
+    *,
+    n_agents: int = 300,
+    workers: int = 2,
+    progress: bool = True,
+    suite: BenchmarkSuite = SUITE,
+    max_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Run every episode of ``suite`` with one policy, in parallel worker processes.
+
+    Parameters
+    ----------
+    policy : str
+        ``baseline``, ``random``, ``pretrained`` or the path of a stable-baselines3 zip
+        (:func:`agents.evaluation.make_policy`), built afresh for every episode.
+    n_agents : int, >= 1
+    workers : int, >= 1
+        Worker processes (spawned); 1 runs the episodes in this process.
+    progress : bool
+        A tqdm bar over the episodes.
+    suite : BenchmarkSuite
+        Default :data:`SUITE`; a smaller one for tests.
+    max_steps : int, optional
+        The episode limit (the env's default when None; the suite's results use the default).
+
+    Returns
+    -------
+    list of dict
+        One row per (layout, seed) of ``suite.episodes()``, in that order: the keys of
+        :data:`agents.evaluation.ROW_KEYS` without ``planning_seconds``, plus ``suite``,
+        ``env``, ``layout`` (its index) and ``max_tree_penetration``. Equal for any
+        ``workers``.
+
+    Raises
+    ------
+    ValueError
+        On bad arguments or a policy that cannot be built.
+    """
+    from tqdm.auto import tqdm
+
+    n_agents = check_int(n_agents, "n_agents", low=1)
+    workers = check_int(workers, "workers", low=1)
+    progress = check_bool(progress, "progress")
+    if max_steps is not None:
+        max_steps = check_int(max_steps, "max_steps", low=1)
+    if not isinstance(suite, BenchmarkSuite):
+        raise ValueError(f"suite must be a BenchmarkSuite; got {suite!r}")
+    episodes = suite.episodes()
+    rows: dict[tuple[int, int], dict[str, Any]] = {}
+    bar = tqdm(total=len(episodes), disable=not progress, desc=suite.name, unit="episode")
+    args = (policy, n_agents, max_steps)
+    if workers == 1:
+        for i, s in episodes:
+            rows[i, s] = _episode(suite, i, s, *args)
+            bar.update(1)
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = {pool.submit(_episode, suite, i, s, *args): (i, s) for i, s in episodes}
+            for future in as_completed(futures):
+                rows[futures[future]] = future.result()
+                bar.update(1)
+    bar.close()
+    return [rows[key] for key in episodes]
+
+
+def _reduce(values: np.ndarray, how: str) -> float:
+    return float(np.mean(values) if how == "mean" else np.median(values))
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The suite's summary: each metric over episodes, and its spread over layouts.
+
+    For each metric of :data:`METRICS`: ``value`` reduces the episodes' values (success
+    rate: the mean of ``success``; the others the median over episodes of the episode's
+    ``episode_steps``, ``length_mean`` (path length averaged over agents),
+    ``tree_contacts``, ``agent_contacts``, ``final_distance`` (final W2 to the goal)). The
+    spread is over layouts: the same reduction over each layout's episodes gives one value a
+    layout, and ``layout_q25`` / ``layout_q75`` (numpy's linear percentiles, the IQR's ends),
+    ``layout_min`` / ``layout_max`` are taken over those.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`run_suite` (each needs ``forest`` and the metrics' keys).
+
+    Returns
+    -------
+    dict
+        ``episodes``, ``layouts`` (counts) and, per metric name, a dict with ``value``,
+        ``layout_q25``, ``layout_q75``, ``layout_min``, ``layout_max``.
+
+    Raises
+    ------
+    ValueError
+        If ``rows`` is empty.
+    """
+    if not rows:
+        raise ValueError("rows must hold at least one episode; got none")
+    layouts: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        layouts.setdefault(row["forest"], []).append(row)
+    summary: dict[str, Any] = {"episodes": len(rows), "layouts": len(layouts)}
+    for metric, (key, how) in METRICS.items():
+        values = np.array([float(r[key]) for r in rows])
+        per_layout = np.array(
+            [_reduce(np.array([float(r[key]) for r in group]), how) for group in layouts.values()]
+        )
+        q25, q75 = np.percentile(per_layout, [25.0, 75.0])
+        summary[metric] = {
+            "value": _reduce(values, how),
+            "layout_q25": float(q25),
+            "layout_q75": float(q75),
+            "layout_min": float(per_layout.min()),
+            "layout_max": float(per_layout.max()),
+        }
+    return summary
+
+
+def _check_table(layouts: tuple[tuple[int, float, int], ...]) -> None:
+    seeds = [s for _, _, s in layouts]
+    if len(set(seeds)) != len(seeds) or any(s not in HELD_OUT_SEEDS for s in seeds):
+        raise ValueError("HELD_OUT_LAYOUTS must use distinct seeds from HELD_OUT_SEEDS")
+    if any(not math.isclose(r, round(r, 2)) for _, r, _ in layouts):
+        raise ValueError("HELD_OUT_LAYOUTS radii must be multiples of 1 cm")
+
+
+_check_table(HELD_OUT_LAYOUTS)
