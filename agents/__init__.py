@@ -4,12 +4,14 @@ The paper's potential-field controller, a random floor, and trained stable-basel
 policies loaded from a file. All three follow one protocol (:class:`agents.protocol.Policy`):
 ``actions = policy(observations)``, a dict of agent to observation in, a dict of agent to
 action of shape (2,) out, for exactly the live agents given; each is built for one env
-(``PotentialFieldPolicy(env)``, ``RandomPolicy(env, seed)``, ``load_policy(path, env)``).
+(``PotentialFieldPolicy(env)``, ``RandomPolicy(env, seed)``, ``load_policy(path, env)``;
+``load_policy("pretrained", env)`` is the policy shipped in the package).
 The module :mod:`agents.protocol` states what each reads from the env beyond observations.
 """
 
 from agents.attraction import attraction_gradient, kde_on_grid, planned_density_on_grid
 from agents.avoidance import avoidance_gradient, avoidance_potential, nearest_surface
+from agents.benchmark import SUITE, BenchmarkSuite, run_suite, summarise
 from agents.config import PotentialFieldConfig
 from agents.controller import PotentialFieldController
 from agents.evaluation import (
@@ -30,6 +32,8 @@ from agents.safety import limit_step, safety_filter, saturate
 
 __all__ = [
     "ROW_KEYS",
+    "SUITE",
+    "BenchmarkSuite",
     "Policy",
     "PotentialFieldConfig",
     "PotentialFieldController",
@@ -52,7 +56,9 @@ __all__ = [
     "resolve_reference",
     "responsibilities",
     "run_episode",
+    "run_suite",
     "safety_filter",
     "saturate",
+    "summarise",
     "swarm_goal_distance",
 ]

@@ -6,11 +6,16 @@ into a callable with the same interface as the baseline controller,
 observations are stacked into one batch of shape (n_agents, obs_dim) and predicted at once.
 To add another kind of learned controller, add a loader here and a branch in
 :func:`load_policy`; the evaluation harness needs nothing else.
+
+The name ``pretrained`` (:data:`PRETRAINED`) means the policy shipped in the package,
+:data:`PRETRAINED_FILE` in ``agents/pretrained/`` (package data, read with
+``importlib.resources``).
 """
 
 from __future__ import annotations
 
 import zipfile
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -19,10 +24,29 @@ import numpy as np
 from agents._observations import live_agents
 from planners.validation import check_bool, check_choice
 
-__all__ = ["ALGORITHMS", "SB3Policy", "load_policy"]
+__all__ = [
+    "ALGORITHMS",
+    "NO_PRETRAINED",
+    "PRETRAINED",
+    "PRETRAINED_FILE",
+    "SB3Policy",
+    "load_policy",
+    "pretrained_resource",
+]
 
 #: stable-baselines3 algorithms a policy file may come from.
 ALGORITHMS = ("a2c", "ppo", "sac", "td3")
+#: The policy name meaning the shipped policy.
+PRETRAINED = "pretrained"
+#: The shipped policy's file name in the package ``agents.pretrained``.
+PRETRAINED_FILE = "forest_v1_ppo.zip"
+#: The error when no policy is shipped.
+NO_PRETRAINED = "no pretrained policy shipped in this installation"
+
+
+def pretrained_resource() -> Any:
+    """The shipped policy as an ``importlib.resources`` Traversable (it may not exist)."""
+    return resources.files("agents.pretrained").joinpath(PRETRAINED_FILE)
 
 
 class SB3Policy:
@@ -74,7 +98,9 @@ def load_policy(path: str | Path, env: Any, algorithm: str = "ppo") -> SB3Policy
     Parameters
     ----------
     path : str or Path
-        The ``.zip`` written by ``model.save(...)``.
+        The ``.zip`` written by ``model.save(...)``, or ``"pretrained"``
+        (:data:`PRETRAINED`): the PPO policy shipped in the package
+        (:func:`pretrained_resource`).
     env : ParallelEnv
         The environment it will act in; its per-agent spaces must match the model's.
     algorithm : str, default "ppo"
@@ -87,11 +113,20 @@ def load_policy(path: str | Path, env: Any, algorithm: str = "ppo") -> SB3Policy
     Raises
     ------
     ValueError
-        If the file does not exist, is not a stable-baselines3 zip of that algorithm, or its
-        spaces do not fit the environment's.
+        If the file does not exist (for ``pretrained``: :data:`NO_PRETRAINED`), is not a
+        stable-baselines3 zip of that algorithm, or its spaces do not fit the environment's.
     """
-    path = Path(path)
     check_choice(algorithm, "algorithm", ALGORITHMS)
+    if isinstance(path, str) and path == PRETRAINED:
+        resource = pretrained_resource()
+        if not resource.is_file():
+            raise ValueError(NO_PRETRAINED)
+        with resources.as_file(resource) as file:  # a real file even from a zipped package
+            return _load_file(file, env, "ppo")
+    return _load_file(Path(path), env, algorithm)
+
+
+def _load_file(path: Path, env: Any, algorithm: str) -> SB3Policy:
     if not path.is_file():
         raise ValueError(f"policy file {str(path)!r} does not exist")
     if not zipfile.is_zipfile(path):
