@@ -5,6 +5,7 @@ subcommand                what it runs
 ========================  =============================================================
 ``plan``                  :func:`snmm_swarm.plan.command`: one planner through a forest
 ``evaluate``              :func:`snmm_swarm.evaluate.command` over :mod:`agents.evaluation`
+``benchmark``             :func:`snmm_swarm.benchmark.command` over :mod:`agents.benchmark`
 ``train``                 :func:`snmm_swarm.train.command`: PPO with stable-baselines3
 ``experiment-a``          :func:`snmm_swarm.experiment_a.command`: the paper's Experiment A
 ``table-i``               :func:`snmm_swarm.table_i.command`: the paper's Table I end to end
@@ -41,6 +42,7 @@ PROG = "snmm-swarm"
 SUBCOMMANDS = {
     "plan": "snmm_swarm.plan",
     "evaluate": "snmm_swarm.evaluate",
+    "benchmark": "snmm_swarm.benchmark",
     "train": "snmm_swarm.train",
     "experiment-a": "snmm_swarm.experiment_a",
     "table-i": "snmm_swarm.table_i",
@@ -126,37 +128,25 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
     _quiet(p)
 
 
+def _add_benchmark(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--policy",
+        type=types.suite_policy,
+        default="baseline",
+        help="baseline, random, pretrained, or a trained policy .zip",
+    )
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument(
+        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the results"
+    )
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    _quiet(p, "no progress bar")
+
+
 def _add_train(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--forest", type=types.forest_name, default="forest-i")
-    p.add_argument("--reference", choices=REFERENCES, default="none")
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=20)
-    p.add_argument("--max-steps", type=types.int_at_least(1), default=300)
-    p.add_argument("--timesteps", type=types.int_at_least(1), default=4096)
-    p.add_argument(
-        "--n-steps", type=types.int_at_least(1), default=128, help="PPO rollout length per agent"
-    )
-    p.add_argument(
-        "--batch-size",
-        type=types.int_at_least(1),
-        default=None,
-        help="PPO minibatch (default: --n-steps)",
-    )
-    p.add_argument("--n-epochs", type=types.int_at_least(1), default=4)
-    p.add_argument("--learning-rate", type=types.float_in(0.0, low_open=True), default=3e-4)
-    p.add_argument(
-        "--gamma", type=types.float_in(0.0, 1.0, low_open=True), default=0.99, help="in (0, 1]"
-    )
-    p.add_argument("--seed", type=types.seed, default=0)
-    p.add_argument("--out", type=types.output_file, default="results/ppo_forest.zip")
-    p.add_argument("--figure", type=types.figure_file, default="results/train_ppo.png")
-    p.add_argument("--curve-json", type=types.output_file, default=None)
-    p.add_argument(
-        "--checkpoint-every",
-        type=types.int_at_least(0),
-        default=0,
-        help="save the model to --out every this many rollouts (0: only at the end)",
-    )
-    _quiet(p, "no progress lines")
+    from snmm_swarm.train import add_arguments
+
+    add_arguments(p)
 
 
 def _add_experiment_a(p: argparse.ArgumentParser) -> None:
@@ -223,13 +213,9 @@ def _check_plan(args: argparse.Namespace) -> None:
 
 
 def _check_train(args: argparse.Namespace) -> None:
-    if args.checkpoint_every > 0:
-        from snmm_swarm.train import curve_path
+    from snmm_swarm.train import check_arguments
 
-        _checked(check_output_file, curve_path(args.out), "--out")
-    from snmm_swarm.train import require_learning_extra
-
-    require_learning_extra()
+    check_arguments(args)
 
 
 def _check_demo(args: argparse.Namespace) -> None:
@@ -250,6 +236,7 @@ def _checked(check: Callable[[Path], Path], path: Path, argument: str = "--figur
 _SETUP: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable | None]] = {
     "plan": (_add_plan, _check_plan),
     "evaluate": (_add_evaluate, None),
+    "benchmark": (_add_benchmark, None),
     "train": (_add_train, _check_train),
     "experiment-a": (_add_experiment_a, None),
     "table-i": (_add_table_i, None),

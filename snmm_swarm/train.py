@@ -1,47 +1,80 @@
-"""Train one shared PPO policy for every agent of forest_v0 with stable-baselines3.
+"""Train one shared PPO policy for every agent of forest_v1 (or v0) with stable-baselines3.
 
 Usage::
 
-    snmm-swarm train [--forest forest-i] [--reference none] [--n-agents 20]
-        [--max-steps 300] [--timesteps 4096] [--n-steps 128] [--batch-size N]
-        [--n-epochs 4] [--learning-rate 3e-4] [--gamma 0.99]
-        [--seed 0] [--out results/ppo_forest.zip] [--figure results/train_ppo.png]
-        [--curve-json PATH] [--checkpoint-every K] [--quiet]
+    snmm-swarm train [--env forest_v1] [--forest random] [--reference snmm-di]
+        [--n-agents 20] [--n-envs 1] [--max-steps 400] [--timesteps 4096] [--seed 0]
+        [--n-steps 128] [--batch-size N] [--n-epochs 4] [--learning-rate 3e-4]
+        [--gamma 0.99] [--gae-lambda 0.95] [--ent-coef 0.0] [--net-arch 64,64]
+        [--normalize] [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
+        [--curve-json PATH] [--tensorboard DIR] [--checkpoint-every 10]
+        [--resume CHECKPOINT] [--quiet]
 
-SuperSuit's ``pettingzoo_env_to_vec_env_v1`` turns the ParallelEnv into a vector env with
-one slot per agent (all agents share the observation and action spaces, so one network
-acts for all of them), ``concat_vec_envs_v1`` makes it a stable-baselines3 ``VecEnv``, and
-``VecMonitor`` records episode returns. The default budget is a smoke-sized 4096
-agent-steps: enough to show the pipeline works, not to learn to cross a forest. The saved
-zip is what ``snmm-swarm evaluate --policy PATH`` loads (same ``forest_v0`` observation
-settings required). The figure shows the mean episode return per rollout;
-``--curve-json`` also writes it as ``[{"timesteps", "mean_return", "seconds"}, ...]``. Unless
-``--quiet``, one line per rollout reports agent-steps so far, the mean episode return over
-the last 100 agent-episodes, and the wall time.
+The env copies (``--n-envs`` of ``--n-agents`` agents each) are stacked by
+:class:`swarm_env.vec_env.SwarmVecEnv` into one stable-baselines3 ``VecEnv`` with one slot
+per agent, so one network acts for every agent; a time limit reaches PPO as a truncation
+(it bootstraps there). Copy j is seeded ``--seed + j``. With ``--forest random`` (forest_v1
+only) every reset of every copy draws a new training layout from the env's generator.
 
-The reward is the env's own: progress toward the moving planned region, contact penalties,
-the success bonus (see ``help(swarm_env.ForestEnv)``). The README gives the run behind its
-PPO-against-baseline comparison. The stable-baselines3 route needs the ``learn`` extra
+What a run writes, every path checked before training starts:
+
+- ``--out``: the checkpoint, a PPO zip that ``snmm-swarm evaluate --policy PATH`` loads.
+  It is saved every ``--checkpoint-every`` rollouts (after PPO's update on them) and at
+  the end, each time into a temporary file in the same directory that is then renamed over
+  the previous one, so a kill never leaves half a zip. With ``--normalize`` (a
+  ``VecNormalize`` of observations and rewards) its statistics go beside it, as
+  ``NAME.vecnormalize.pkl``, just as atomically.
+- ``--log`` (default ``NAME.log.jsonl`` beside ``--out``): one JSON line per rollout,
+  flushed at once, so ``tail -f`` shows the run (fields: :mod:`snmm_swarm.training_monitor`).
+- ``NAME.curve.json`` beside ``--out`` with every checkpoint, and at the end ``--figure``
+  and ``--curve-json`` if given: the mean agent-episode return per rollout,
+  ``[{"timesteps", "mean_return", "seconds"}, ...]``.
+- ``--tensorboard DIR``: stable-baselines3's TensorBoard log (needs ``tensorboard``).
+
+``--resume CHECKPOINT`` continues a run: the model, its optimiser and ``num_timesteps``
+(and the normalisation statistics with ``--normalize``) come from the checkpoint, PPO's
+settings too (the command line's are ignored), the log is appended to and the curve
+continues. ``--timesteps`` is the run's total, so a resumed run trains what is left. The
+env restarts from fresh resets (seeded from ``--seed`` and the step count), so a resumed
+run is not bit-identical to an uninterrupted one.
+
+Ctrl-C (SIGINT) stops after the current step, saves a final checkpoint (and the curve and
+figure) and exits with status 130; a second Ctrl-C quits at once, leaving the last
+checkpoint. Unless ``--quiet``, a tqdm bar on stderr counts agent-steps.
+
+The reward is the env's own (``help(swarm_env.ForestEnv)``). Needs the ``learn`` extra
 (``pip install 'snmm-swarm[learn]'``).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import time
+from dataclasses import dataclass
+from importlib import import_module
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import resolve_forest, resolve_reference
-from snmm_swarm.output import save_figure, write_atomic, write_json
+from planners.validation import check_bool, check_choice, check_float, check_int
+from snmm_swarm.checkpoints import normalization_path
+from snmm_swarm.output import check_output_file, save_figure, write_json
 
 __all__ = [
     "DEFAULT_FIGURE",
     "DEFAULT_OUT",
+    "ENVS",
+    "RANDOM_FOREST",
+    "EnvSettings",
+    "PPOSettings",
+    "add_arguments",
+    "check_arguments",
     "command",
     "curve_path",
+    "log_path",
     "make_vec_env",
+    "read_curve",
     "require_learning_extra",
-    "save_model",
     "train",
     "write_curve",
     "write_figure",
@@ -49,14 +82,17 @@ __all__ = [
 
 DEFAULT_OUT = Path("results") / "ppo_forest.zip"
 DEFAULT_FIGURE = Path("results") / "train_ppo.png"
+#: The envs ``snmm-swarm train`` can train on.
+ENVS = ("forest_v1", "forest_v0")
+#: ``--forest`` value for a new training layout at every reset (forest_v1 only).
+RANDOM_FOREST = "random"
+#: Exit status after Ctrl-C (128 + SIGINT), once the final checkpoint is saved.
+INTERRUPTED = 130
 
 
 def require_learning_extra() -> None:
-    """A ValueError naming the missing package unless stable-baselines3 and SuperSuit import.
-
-    Called before any work, so that a missing extra is one line, not a traceback.
-    """
-    for module in ("stable_baselines3", "supersuit"):
+    """A ValueError naming the missing package unless stable-baselines3 and torch import."""
+    for module in ("stable_baselines3", "torch"):
         try:
             __import__(module)
         except ImportError as exc:
@@ -68,120 +104,151 @@ def require_learning_extra() -> None:
 
 def curve_path(checkpoint: Path) -> Path:
     """The learning-curve JSON written beside a checkpoint."""
-    return checkpoint.with_suffix(".curve.json")
+    return Path(checkpoint).with_suffix(".curve.json")
 
 
-def save_model(model: Any, path: Path) -> Path:
-    """``model.save`` into exactly ``path`` (no ``.zip`` appended), atomically."""
-
-    def write(tmp: Path) -> None:
-        with tmp.open("wb") as f:
-            model.save(f)
-
-    return write_atomic(path, write)
+def log_path(checkpoint: Path) -> Path:
+    """The default training log beside a checkpoint: ``NAME.log.jsonl``."""
+    return Path(checkpoint).with_suffix(".log.jsonl")
 
 
-def make_vec_env(
-    forest: str,
-    reference: str,
-    n_agents: int,
-    max_steps: int,
-    seed: int,
-) -> Any:
-    """The forest_v0 ParallelEnv as a monitored stable-baselines3 VecEnv of n_agents slots."""
-    import supersuit as ss
-    from stable_baselines3.common.vec_env import VecMonitor
+@dataclass(frozen=True)
+class EnvSettings:
+    """What the policy trains on; validated on construction.
 
-    from swarm_env import forest_v0
-
-    env = forest_v0.parallel_env(
-        n_agents=n_agents,
-        forest=resolve_forest(forest),
-        reference=resolve_reference(reference),
-        max_steps=max_steps,
-    )
-    vec = ss.pettingzoo_env_to_vec_env_v1(env)
-    vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
-    # Seed the env's own generator once (SuperSuit copies the env, so through the wrapper);
-    # the resets stable-baselines3 makes later, without a seed, continue that stream.
-    vec.venv.reset(seed=seed)
-    return VecMonitor(vec)
-
-
-def train(
-    forest: str = "forest-i",
-    reference: str = "none",
-    n_agents: int = 20,
-    max_steps: int = 300,
-    timesteps: int = 4096,
-    seed: int = 0,
-    n_steps: int = 128,
-    verbose: bool = True,
-    *,
-    batch_size: int | None = None,
-    n_epochs: int = 4,
-    learning_rate: float = 3e-4,
-    gamma: float = 0.99,
-    checkpoint: Path | None = None,
-    checkpoint_every: int = 10,
-) -> tuple[Any, list[tuple[int, float, float]]]:
-    """Train PPO; return the model and (timesteps, mean episode return, seconds) per rollout.
-
-    ``n_steps`` is PPO's rollout length per slot: one rollout holds ``n_steps * n_agents``
-    agent-steps, split into minibatches of ``batch_size`` (default ``n_steps``) for
-    ``n_epochs`` passes. The mean episode return is over the last 100 agent-episodes
-    (stable-baselines3's ``ep_info_buffer``); seconds is wall time since training began.
-    With ``checkpoint`` set,
-    the model is saved there every ``checkpoint_every`` rollouts
-    (and its curve beside it as JSON), so a long run can be stopped early and still used.
+    ``env`` is a name in :data:`ENVS`; ``forest`` :data:`RANDOM_FOREST` (forest_v1 only) or
+    a name ``swarm_env.make_forest`` reads; ``reference`` a planner name or ``"none"``;
+    ``n_envs`` copies of ``n_agents`` agents, episodes of at most ``max_steps`` control
+    periods; ``normalize`` wraps the VecEnv in ``VecNormalize`` (observations and rewards).
     """
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.utils import set_random_seed
 
-    vec = make_vec_env(forest, reference, n_agents, max_steps, seed)
-    # PPO(seed=...) would call vec.seed(), which SuperSuit's vector env lacks.
-    set_random_seed(seed)
-    model = PPO(
-        "MlpPolicy",
-        vec,
-        n_steps=n_steps,
-        batch_size=n_steps if batch_size is None else batch_size,
-        n_epochs=n_epochs,
-        learning_rate=learning_rate,
-        gamma=gamma,
-        device="cpu",
-        verbose=0,
+    env: str = "forest_v1"
+    forest: str = RANDOM_FOREST
+    reference: str = "snmm-di"
+    n_agents: int = 20
+    max_steps: int = 400
+    n_envs: int = 1
+    normalize: bool = False
+
+    def __post_init__(self) -> None:
+        from agents.evaluation import REFERENCES
+        from swarm_env.forests import parse_forest_name
+
+        check_choice(self.env, "env", ENVS)
+        if self.forest == RANDOM_FOREST:
+            if self.env == "forest_v0":
+                raise ValueError("forest 'random' (a layout per reset) needs env forest_v1")
+        else:
+            parse_forest_name(self.forest)
+        check_choice(self.reference, "reference", REFERENCES)
+        check_int(self.n_agents, "n_agents", low=1)
+        check_int(self.max_steps, "max_steps", low=1)
+        check_int(self.n_envs, "n_envs", low=1)
+        check_bool(self.normalize, "normalize")
+
+    @property
+    def n_slots(self) -> int:
+        """Agents over all copies: the VecEnv's ``num_envs``."""
+        return self.n_agents * self.n_envs
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """PPO's settings; validated on construction.
+
+    ``n_steps`` is the rollout length per slot (a rollout holds ``n_steps * n_slots``
+    agent-steps), split into minibatches of ``batch_size`` (None: a quarter of the rollout
+    when it divides by 4, else all of it) for ``n_epochs`` passes. ``net_arch`` are the
+    hidden layer widths of both the policy and the value network.
+    """
+
+    n_steps: int = 128
+    batch_size: int | None = None
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.0
+    net_arch: tuple[int, ...] = (64, 64)
+
+    def __post_init__(self) -> None:
+        check_int(self.n_steps, "n_steps", low=1)
+        if self.batch_size is not None:
+            check_int(self.batch_size, "batch_size", low=1)
+        check_int(self.n_epochs, "n_epochs", low=1)
+        check_float(self.learning_rate, "learning_rate", low=0.0, low_open=True)
+        check_float(self.gamma, "gamma", low=0.0, high=1.0, low_open=True)
+        check_float(self.gae_lambda, "gae_lambda", low=0.0, high=1.0)
+        check_float(self.ent_coef, "ent_coef", low=0.0)
+        if not isinstance(self.net_arch, tuple) or not self.net_arch:
+            raise ValueError(f"net_arch must be a non-empty tuple of widths; got {self.net_arch!r}")
+        for width in self.net_arch:
+            check_int(width, "net_arch width", low=1)
+
+    def batch(self, n_slots: int) -> int:
+        """The minibatch size for ``n_slots`` slots.
+
+        Raises
+        ------
+        ValueError
+            If ``batch_size`` exceeds a rollout.
+        """
+        rollout = self.n_steps * n_slots
+        if self.batch_size is None:
+            return rollout // 4 if rollout % 4 == 0 else rollout
+        if self.batch_size > rollout:
+            raise ValueError(
+                f"--batch-size {self.batch_size} exceeds a rollout of --n-steps x --n-agents "
+                f"x --n-envs = {rollout} agent-steps"
+            )
+        return self.batch_size
+
+    def kwargs(self, n_slots: int) -> dict[str, Any]:
+        """Keyword arguments of ``stable_baselines3.PPO``."""
+        arch = list(self.net_arch)
+        return {
+            "n_steps": self.n_steps,
+            "batch_size": self.batch(n_slots),
+            "n_epochs": self.n_epochs,
+            "learning_rate": self.learning_rate,
+            "gamma": self.gamma,
+            "gae_lambda": self.gae_lambda,
+            "ent_coef": self.ent_coef,
+            "policy_kwargs": {"net_arch": {"pi": arch, "vf": list(arch)}},
+        }
+
+
+def make_vec_env(settings: EnvSettings) -> Any:
+    """The env copies as one :class:`swarm_env.vec_env.SwarmVecEnv` (not yet seeded).
+
+    Seeding is the VecEnv's (``vec.seed(s)``, as ``PPO(seed=s)`` calls it): copy j resets
+    with ``s + j``. With ``normalize``, the caller wraps it in ``VecNormalize``.
+    """
+    from agents.evaluation import resolve_forest, resolve_reference
+    from swarm_env.vec_env import SwarmVecEnv
+
+    module = import_module(f"swarm_env.{settings.env}")
+    forest = (
+        settings.forest if settings.forest == RANDOM_FOREST else resolve_forest(settings.forest)
     )
-    curve: list[tuple[int, float, float]] = []
-    t0 = time.perf_counter()
 
-    class Curve(BaseCallback):
-        def _on_step(self) -> bool:
-            return True
+    def make() -> Any:
+        return module.parallel_env(
+            n_agents=settings.n_agents,
+            forest=forest,
+            reference=resolve_reference(settings.reference),
+            max_steps=settings.max_steps,
+        )
 
-        def _on_rollout_end(self) -> None:
-            buffer = self.model.ep_info_buffer
-            if buffer:
-                mean = sum(e["r"] for e in buffer) / len(buffer)
-                seconds = time.perf_counter() - t0
-                curve.append((int(self.model.num_timesteps), float(mean), seconds))
-                if verbose:
-                    print(
-                        f"{self.model.num_timesteps} agent-steps  mean return {mean:.2f}  "
-                        f"{seconds:.0f} s",
-                        flush=True,
-                    )
-            self.rollouts = getattr(self, "rollouts", 0) + 1
-            if checkpoint is not None and self.rollouts % checkpoint_every == 0:
-                save_model(self.model, checkpoint)
-                write_curve(curve, curve_path(checkpoint))
+    return SwarmVecEnv([make() for _ in range(settings.n_envs)])
 
-    model.learn(total_timesteps=timesteps, callback=Curve(), progress_bar=False)
-    vec.close()
-    if verbose:
-        print(f"trained {model.num_timesteps} agent-steps")
-    return model, curve
+
+def read_curve(path: Path) -> list[tuple[int, float, float]]:
+    """A curve :func:`write_curve` wrote ([] if the file does not exist)."""
+    if not Path(path).is_file():
+        return []
+    rows = json.loads(Path(path).read_text())
+    return [(int(r["timesteps"]), float(r["mean_return"]), float(r["seconds"])) for r in rows]
 
 
 def write_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
@@ -190,8 +257,8 @@ def write_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
     write_json(path, rows, indent=1)
 
 
-def write_figure(curve: list[tuple[int, float, float]], path: Path) -> None:
-    """Mean episode return per rollout against agent-steps."""
+def write_figure(curve: list[tuple[int, float, float]], path: Path, title: str = "") -> None:
+    """Mean agent-episode return per rollout against agent-steps."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -200,79 +267,343 @@ def write_figure(curve: list[tuple[int, float, float]], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     if curve:
         x, y = [c[0] for c in curve], [c[1] for c in curve]
-        ax.plot(x, y, marker="o")
+        ax.plot(x, y, marker="o", markersize=3)
     else:
         ax.text(0.5, 0.5, "no episode finished yet", ha="center", transform=ax.transAxes)
     ax.set_xlabel("agent-steps")
     ax.set_ylabel("mean episode return")
-    ax.set_title("PPO, shared policy on forest_v0")
+    ax.set_title(title or "PPO, one policy shared by every agent")
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
     plt.close(fig)
 
 
+def _last_log_line(path: Path) -> dict[str, Any]:
+    """The last JSON line of a training log ({} if there is none or it is unreadable)."""
+    if not path.is_file():
+        return {}
+    lines = path.read_text().splitlines()
+    for line in reversed(lines):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a kill
+        if isinstance(row, dict):
+            return row
+    return {}
+
+
+def _resume_seed(seed: int, num_timesteps: int) -> int:
+    """The seed a resumed run's envs start from: a deterministic mix of both."""
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, num_timesteps]).generate_state(1)[0])
+
+
+def train(
+    env: EnvSettings,
+    ppo: PPOSettings,
+    *,
+    timesteps: int,
+    seed: int = 0,
+    out: Path = DEFAULT_OUT,
+    log: Path | None = None,
+    checkpoint_every: int = 10,
+    tensorboard: Path | None = None,
+    resume: Path | None = None,
+    progress: bool = True,
+    announce: bool = True,
+) -> tuple[Any, list[tuple[int, float, float]], bool]:
+    """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
+
+    Returns
+    -------
+    model : stable_baselines3.PPO
+        After its final checkpoint (written to ``out``).
+    curve : list of (int, float, float)
+        ``(agent_steps, mean_return, wall_time)`` per rollout in which episodes ended,
+        the resumed run's included.
+    interrupted : bool
+        Whether a SIGINT stopped training early.
+
+    Raises
+    ------
+    ValueError
+        For an unusable ``resume`` (one line), or when the run is already complete.
+    """
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint
+    from snmm_swarm.training_monitor import TrainingMonitor, stop_on_sigint
+
+    check_int(timesteps, "timesteps", low=1)
+    log = log_path(out) if log is None else Path(log)
+    tb = None if tensorboard is None else str(tensorboard)
+    vec = make_vec_env(env)
+    try:
+        if resume is not None:
+            model, venv = load_checkpoint(resume, vec, normalize=env.normalize, tensorboard_log=tb)
+            done = int(model.num_timesteps)
+            if done >= timesteps:
+                raise ValueError(
+                    f"--resume {str(resume)!r} is at {done} agent-steps, already --timesteps "
+                    f"{timesteps}: raise --timesteps to train more"
+                )
+            model.set_random_seed(_resume_seed(seed, done))
+            curve = read_curve(curve_path(Path(resume)))
+        else:
+            venv = VecNormalize(vec) if env.normalize else vec
+            model = PPO(
+                "MlpPolicy",
+                venv,
+                seed=seed,
+                device="cpu",
+                verbose=0,
+                tensorboard_log=tb,
+                **ppo.kwargs(env.n_slots),
+            )
+            done, curve = 0, []
+        normalizer = venv if isinstance(venv, VecNormalize) else None
+
+        def on_checkpoint(path: Path) -> None:
+            write_curve(curve, curve_path(path))
+
+        last = _last_log_line(log) if resume is not None else {}
+        mode = "a" if resume is not None else "w"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with log.open(mode) as log_file, stop_on_sigint(announce) as stop:
+            monitor = TrainingMonitor(
+                total_timesteps=timesteps,
+                log=log_file,
+                curve=curve,
+                checkpoint=Path(out),
+                checkpoint_every=checkpoint_every,
+                normalizer=normalizer,
+                progress=progress,
+                wall_offset=float(last.get("wall_time", curve[-1][2] if curve else 0.0)),
+                first_rollout=int(last.get("rollout", 0)),
+                stop=stop,
+                on_checkpoint=on_checkpoint,
+            )
+            model.learn(
+                total_timesteps=timesteps - done,
+                callback=monitor,
+                reset_num_timesteps=resume is None,
+                tb_log_name="ppo",
+            )
+            save_checkpoint(model, Path(out), normalizer)
+            on_checkpoint(Path(out))
+    finally:
+        vec.close()
+    return model, curve, monitor.interrupted
+
+
+def _net_arch(text: str) -> tuple[int, ...]:
+    from snmm_swarm.arguments import int_at_least
+
+    parts = [p for p in text.replace(" ", "").split(",") if p]
+    if not parts:
+        raise argparse.ArgumentTypeError(f"must be widths like 64,64; got {text!r}")
+    return tuple(int_at_least(1)(p) for p in parts)
+
+
+def _train_forest(text: str) -> str:
+    if text == RANDOM_FOREST:
+        return text
+    from snmm_swarm.arguments import forest_name
+
+    return forest_name(text)
+
+
+def _resume_file(text: str) -> Path:
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"checkpoint {text!r} does not exist")
+    return path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm train`` options (see the module docstring)."""
+    from agents.evaluation import REFERENCES
+    from snmm_swarm import arguments as types
+
+    p.add_argument("--env", choices=ENVS, default="forest_v1")
+    p.add_argument(
+        "--forest",
+        type=_train_forest,
+        default=RANDOM_FOREST,
+        help="random (a new layout every reset; forest_v1), forest-i, forest-ii, random-SEED, "
+        "or a forest .json",
+    )
+    p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=20, help="per env copy")
+    p.add_argument("--n-envs", type=types.int_at_least(1), default=1, help="env copies")
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=400)
+    p.add_argument(
+        "--timesteps", type=types.int_at_least(1), default=4096, help="the run's agent-steps"
+    )
+    p.add_argument("--seed", type=types.seed, default=0)
+    p.add_argument(
+        "--n-steps", type=types.int_at_least(1), default=128, help="PPO rollout length per agent"
+    )
+    p.add_argument(
+        "--batch-size",
+        type=types.int_at_least(1),
+        default=None,
+        help="PPO minibatch (default: a quarter of a rollout)",
+    )
+    p.add_argument("--n-epochs", type=types.int_at_least(1), default=4)
+    p.add_argument("--learning-rate", type=types.float_in(0.0, low_open=True), default=3e-4)
+    p.add_argument(
+        "--gamma", type=types.float_in(0.0, 1.0, low_open=True), default=0.99, help="in (0, 1]"
+    )
+    p.add_argument("--gae-lambda", type=types.float_in(0.0, 1.0), default=0.95)
+    p.add_argument("--ent-coef", type=types.float_in(0.0), default=0.0)
+    p.add_argument("--net-arch", type=_net_arch, default=(64, 64), help="hidden widths, e.g. 64,64")
+    p.add_argument("--normalize", action="store_true", help="VecNormalize observations and rewards")
+    p.add_argument("--out", type=types.output_file, default=str(DEFAULT_OUT))
+    p.add_argument(
+        "--log", type=types.output_file, default=None, help="JSON lines (default NAME.log.jsonl)"
+    )
+    p.add_argument("--figure", type=types.figure_file, default=str(DEFAULT_FIGURE))
+    p.add_argument("--curve-json", type=types.output_file, default=None)
+    p.add_argument(
+        "--tensorboard", metavar="DIR", type=types.output_dir, default=None, help="log dir"
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=types.int_at_least(0),
+        default=10,
+        help="save --out every this many rollouts (0: only at the end)",
+    )
+    p.add_argument(
+        "--resume", metavar="CHECKPOINT", type=_resume_file, default=None, help="continue a run"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Checks across options, before any work: derived paths, the extra, TensorBoard.
+
+    Raises
+    ------
+    ValueError
+        One line naming the argument.
+    """
+
+    def checked(check: Any, path: Path, argument: str) -> Path:
+        try:
+            return check(path)
+        except ValueError as exc:
+            raise ValueError(f"argument {argument}: {exc}") from None
+
+    out = Path(args.out)
+    checked(check_output_file, curve_path(out), "--out")
+    if args.normalize:
+        checked(check_output_file, normalization_path(out), "--out")
+    if args.log is None:
+        args.log = checked(check_output_file, log_path(out), "--out")
+    require_learning_extra()
+    if args.tensorboard is not None:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            raise ValueError(
+                "argument --tensorboard: needs the tensorboard package (pip install tensorboard)"
+            ) from None
+    if args.forest == RANDOM_FOREST and args.env == "forest_v0":
+        raise ValueError("argument --forest: random (a layout per reset) needs --env forest_v1")
+
+
 def command(
     *,
-    forest: str = "forest-i",
-    reference: str = "none",
+    env: str = "forest_v1",
+    forest: str = RANDOM_FOREST,
+    reference: str = "snmm-di",
     n_agents: int = 20,
-    max_steps: int = 300,
+    n_envs: int = 1,
+    max_steps: int = 400,
     timesteps: int = 4096,
+    seed: int = 0,
     n_steps: int = 128,
     batch_size: int | None = None,
     n_epochs: int = 4,
     learning_rate: float = 3e-4,
     gamma: float = 0.99,
-    seed: int = 0,
+    gae_lambda: float = 0.95,
+    ent_coef: float = 0.0,
+    net_arch: tuple[int, ...] = (64, 64),
+    normalize: bool = False,
     out: Path = DEFAULT_OUT,
+    log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
     curve_json: Path | None = None,
-    checkpoint_every: int = 0,
+    tensorboard: Path | None = None,
+    checkpoint_every: int = 10,
+    resume: Path | None = None,
     quiet: bool = False,
 ) -> Any:
-    """``snmm-swarm train``: train, then write the model, the curve figure and its JSON.
+    """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
 
-    With ``checkpoint_every`` > 0 the model is also saved to ``out`` every that many
-    rollouts. Returns the trained model.
+    Returns the trained model. After Ctrl-C the final checkpoint, curve and figure are
+    written and ``SystemExit(130)`` is raised.
 
     Raises
     ------
     ValueError
-        If the learn extra is missing, a minibatch exceeds a rollout, or the env refuses a
-        setting.
+        If the learn extra is missing, a setting is refused, or ``resume`` is unusable.
     """
     require_learning_extra()
-    batch = n_steps if batch_size is None else batch_size
-    if batch > n_steps * n_agents:
-        raise ValueError(
-            f"--batch-size {batch} exceeds a rollout of --n-steps x --n-agents = "
-            f"{n_steps * n_agents} agent-steps"
-        )
-    t0 = time.perf_counter()
-    model, curve = train(
-        forest,
-        reference,
-        n_agents,
-        max_steps,
-        timesteps,
-        seed,
-        n_steps,
-        verbose=not quiet,
-        batch_size=batch,
+    env_settings = EnvSettings(
+        env=env,
+        forest=forest,
+        reference=reference,
+        n_agents=n_agents,
+        max_steps=max_steps,
+        n_envs=n_envs,
+        normalize=normalize,
+    )
+    ppo = PPOSettings(
+        n_steps=n_steps,
+        batch_size=batch_size,
         n_epochs=n_epochs,
         learning_rate=learning_rate,
         gamma=gamma,
-        checkpoint=out if checkpoint_every > 0 else None,
-        checkpoint_every=max(checkpoint_every, 1),
+        gae_lambda=gae_lambda,
+        ent_coef=ent_coef,
+        net_arch=tuple(net_arch),
     )
-    save_model(model, out)
-    write_figure(curve, figure)
-    if curve_json is not None:
-        write_curve(curve, curve_json)
-    if not quiet:
-        print(f"saved {out} and {figure} in {time.perf_counter() - t0:.1f} s")
-        print(
-            f"evaluate it: snmm-swarm evaluate --forest {forest} "
-            f"--reference {reference} --policy {out}"
+    ppo.batch(env_settings.n_slots)
+    t0 = time.perf_counter()
+    try:
+        model, curve, interrupted = train(
+            env_settings,
+            ppo,
+            timesteps=timesteps,
+            seed=seed,
+            out=Path(out),
+            log=None if log is None else Path(log),
+            checkpoint_every=checkpoint_every,
+            tensorboard=tensorboard,
+            resume=resume,
+            progress=not quiet,
+            announce=not quiet,
         )
+    except KeyboardInterrupt:
+        # The second Ctrl-C: the last checkpoint written stays as it was.
+        print(f"\ninterrupted again: {out} holds the last checkpoint", flush=True)
+        raise SystemExit(INTERRUPTED) from None
+    title = f"PPO on {env}, forest {forest}, {n_agents} agents x {n_envs}"
+    write_figure(curve, Path(figure), title)
+    if curve_json is not None:
+        write_curve(curve, Path(curve_json))
+    if not quiet:
+        print(
+            f"{'stopped' if interrupted else 'trained'} at {model.num_timesteps} agent-steps; "
+            f"saved {out} and {figure} in {time.perf_counter() - t0:.1f} s"
+        )
+        print(f"evaluate it: snmm-swarm evaluate --reference {reference} --policy {out}")
+    if interrupted:
+        raise SystemExit(INTERRUPTED)
     return model
