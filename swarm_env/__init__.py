@@ -1,7 +1,8 @@
 """The simulator: forest layouts, the pymunk world, the tree index, the PettingZoo ParallelEnv."""
 
-from swarm_env import forest_v0
+from swarm_env import forest_v0, forest_v1
 from swarm_env.forest_env import ForestEnv
+from swarm_env.forest_env_v1 import ForestEnvV1
 from swarm_env.forests import (
     FORESTS,
     Forest,
@@ -18,10 +19,12 @@ __all__ = [
     "FORESTS",
     "Forest",
     "ForestEnv",
+    "ForestEnvV1",
     "TreeIndex",
     "forest_i",
     "forest_ii",
     "forest_v0",
+    "forest_v1",
     "load",
     "make_forest",
     "random_forest",
