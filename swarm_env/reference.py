@@ -88,10 +88,11 @@ class PullField:
         self.weights = np.asarray(trajectory.weights, dtype=np.float64)
         self.means = np.asarray(trajectory.means, dtype=np.float64)
         self.covariances = np.asarray(trajectory.covariances, dtype=np.float64)
-        self.precisions = np.linalg.inv(self.covariances)
         T, K = self.means.shape[:2]
         flat = numerics.precision_cholesky(self.covariances.reshape(T * K, 2, 2))
         self._prec_chol = flat.reshape(T, K, 2, 2)
+        # Σ_i^-1 = L_i L_i^T from the same factors (numerics.precision_cholesky).
+        self.precisions = self._prec_chol @ np.swapaxes(self._prec_chol, -1, -2)
         self.sigmas = sigmas
         self._regions: tuple[int, Regions] | None = None
         self._occupancy = trajectory.density_occupancy
@@ -129,16 +130,16 @@ class PullField:
         """T, the number of planned times."""
         return self.means.shape[0]
 
-    def log_responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
-        """The log responsibilities log γ_i(x) at time index k, shape (n, K)."""
+    def responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
+        """The responsibilities γ_i(x) at time index k, shape (n, K), by ``numerics``."""
         joint = numerics.log_gaussian(X, self.means[k], self._prec_chol[k]) + self._mix(k)
-        return joint - numerics.logsumexp_rows(joint)[:, None]
+        return numerics.responsibilities(joint)[1]
 
     def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
         """g(x), the gradient of the planned log-density away from obstacles, (n, 2)."""
         if self.means.shape[1] == 1:  # one component: γ = 1
             return (self.means[k, 0] - X) @ self.precisions[k, 0].T
-        gamma = np.exp(self.log_responsibilities(X, k))  # (n, K)
+        gamma = self.responsibilities(X, k)  # (n, K)
         d = self.means[k][None, :, :] - X[:, None, :]  # (n, K, 2)
         pulled = np.einsum("kij,nkj->nki", self.precisions[k], d)
         return np.einsum("nk,nki->ni", gamma, pulled)

@@ -45,8 +45,9 @@ def test_pull_field_responsibilities_match_scipy(field):
             ],
             axis=1,
         ) - _scipy_log_normalizers(traj, k)
-        want = log_joint - logsumexp(log_joint, axis=1, keepdims=True)
-        np.testing.assert_allclose(field.log_responsibilities(X, k), want, atol=1e-9)
+        want = np.exp(log_joint - logsumexp(log_joint, axis=1, keepdims=True))
+        np.testing.assert_allclose(field.responsibilities(X, k), want, atol=1e-9)
+        np.testing.assert_allclose(field.precisions[k], np.linalg.inv(traj.covariances[k]))
 
 
 def test_regions_measure_mahalanobis_distances_like_scipy():
