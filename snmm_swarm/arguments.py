@@ -26,6 +26,7 @@ __all__ = [
     "output_file",
     "policy_name",
     "seed",
+    "suite_policy",
 ]
 
 
@@ -153,4 +154,24 @@ def policy_name(text: str) -> str:
     raise argparse.ArgumentTypeError(
         f"policy file {text!r} does not exist (use {' or '.join(POLICIES)} or the path of a "
         "trained policy .zip)"
+    )
+
+
+def suite_policy(text: str) -> str:
+    """A ``type=`` for ``benchmark --policy``: :func:`policy_name` or ``pretrained``.
+
+    ``pretrained`` is refused when the installation ships no policy.
+    """
+    from agents.evaluation import POLICIES
+    from agents.loading import NO_PRETRAINED, PRETRAINED, pretrained_resource
+
+    if text == PRETRAINED:
+        if not pretrained_resource().is_file():
+            raise argparse.ArgumentTypeError(NO_PRETRAINED)
+        return text
+    if text in POLICIES or Path(text).is_file():
+        return text
+    raise argparse.ArgumentTypeError(
+        f"policy file {text!r} does not exist (use {', '.join(POLICIES)}, {PRETRAINED} or the "
+        "path of a trained policy .zip)"
     )

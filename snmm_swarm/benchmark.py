@@ -1,0 +1,95 @@
+"""Run a controller on the held-out benchmark suite and print its summary.
+
+Usage::
+
+    snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--n-agents N]
+        [--json PATH] [--workers N] [--quiet]
+
+Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
+and 22 random forests from held-out layout seeds, episode seeds 0 and 1, an SNMM-DI
+reference, the env's default ``max_steps``) runs in ``--workers`` processes with a
+progress bar over episodes. The table gives, for each metric, its value over the episodes
+(success rate: the fraction of episodes; the others: the median over episodes), the
+interquartile range of the per-layout values and their minimum and maximum
+(:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
+``random``, ``pretrained`` (the policy shipped in the package) or the path of a
+stable-baselines3 zip. With ``--json PATH`` the suite, the settings, the summary and every
+row are written (atomically).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from agents.benchmark import METRICS, SUITE, check_policy, env_name, run_suite, summarise
+from snmm_swarm.output import write_json
+
+__all__ = ["command", "format_summary", "report"]
+
+_LABELS = {
+    "success_rate": "success rate",
+    "episode_steps": "episode steps",
+    "path_length": "path length m",
+    "tree_contacts": "tree contacts",
+    "agent_contacts": "agent contacts",
+    "final_w2": "final W2 m",
+}
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A fixed-width table of :func:`agents.benchmark.summarise`'s output."""
+    head = f"{'metric':<15} {'value':>10} {'layout IQR':>21} {'layout min..max':>21}"
+    lines = [head, "-" * len(head)]
+    for metric in METRICS:
+        m = summary[metric]
+        iqr = f"{m['layout_q25']:.2f}..{m['layout_q75']:.2f}"
+        span = f"{m['layout_min']:.2f}..{m['layout_max']:.2f}"
+        lines.append(f"{_LABELS[metric]:<15} {m['value']:>10.2f} {iqr:>21} {span:>21}")
+    lines.append(f"({summary['episodes']} episodes on {summary['layouts']} layouts)")
+    return "\n".join(lines)
+
+
+def report(
+    policy: str, n_agents: int, rows: list[dict[str, Any]], summary: dict[str, Any]
+) -> dict[str, Any]:
+    """The JSON document: the suite, its settings, the summary and the rows."""
+    return {
+        "suite": SUITE.name,
+        "env": env_name(),
+        "reference": rows[0]["reference"] if rows else None,
+        "policy": policy,
+        "n_agents": n_agents,
+        "episode_seeds": list(SUITE.episode_seeds),
+        "layouts": [
+            {"name": x.name, "n_trees": x.n_trees, "radius": x.radius, "seed": x.seed}
+            for x in SUITE.layouts
+        ],
+        "summary": summary,
+        "rows": rows,
+    }
+
+
+def command(
+    *,
+    policy: str = "baseline",
+    n_agents: int = 300,
+    json_path: Path | None = None,
+    workers: int = 2,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON."""
+    t0 = time.perf_counter()
+    if policy not in ("baseline", "random"):
+        check_policy(policy, n_agents)  # a file that does not fit fails before the pool starts
+    rows = run_suite(policy, n_agents=n_agents, workers=workers, progress=not quiet)
+    summary = summarise(rows)
+    print(f"{SUITE.name} ({env_name()}, {n_agents} agents), policy {policy}")
+    print(format_summary(summary))
+    if not quiet:
+        print(f"({time.perf_counter() - t0:.1f} s with {workers} worker(s))")
+    document = report(policy, n_agents, rows, summary)
+    if json_path is not None:
+        write_json(json_path, document, indent=1)
+    return document
