@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from planners.validation import check_seed
+from planners.validation import check_int, check_seed
 from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_array, velocity_commands
 from swarm_env.config import RENDER_MODES, EnvConfig
@@ -222,6 +222,8 @@ class ForestEnv(ParallelEnv):
         verbose: bool = _DEFAULT.verbose,
         max_cycles: int | None = None,
     ) -> None:
+        if max_cycles is not None:
+            max_cycles = check_int(max_cycles, "max_cycles", low=1)
         if max_cycles is not None and max_steps is not None and max_cycles != max_steps:
             raise ValueError(
                 f"max_cycles is PettingZoo's name for max_steps: give one, or both equal; got "

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planners.obstacles import Circle
-from planners.validation import check_array, check_float, check_int
+from planners.validation import check_array, check_float, check_int, check_points
 
 __all__ = ["CELL", "TreeIndex", "nearest_neighbours"]
 
@@ -179,9 +179,7 @@ class TreeIndex:
         )
 
     def _check(self, X: Any, k: int | None) -> tuple[np.ndarray, int]:
-        X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
-        if not np.isfinite(X).all():
-            raise ValueError("points must be finite")
+        X = check_points(X, "points")
         k = self.k if k is None else check_int(k, "k", low=0)
         if k > self.k:
             raise ValueError(f"k must be at most {self.k} for this index; got {k}")

@@ -38,6 +38,7 @@ import pymunk
 import pymunk.batch as pb
 
 from planners.obstacles import Circle
+from planners.validation import check_float, check_int
 
 __all__ = [
     "AGENT_MASS",
@@ -109,9 +110,9 @@ class SwarmWorld:
     ) -> None:
         (x0, y0), (x1, y1) = bounds
         self.bounds = ((float(x0), float(y0)), (float(x1), float(y1)))
-        self.agent_radius = float(agent_radius)
-        self.control_period = float(control_period)
-        self.substeps = int(substeps)
+        self.agent_radius = check_float(agent_radius, "agent_radius", low=0.0, low_open=True)
+        self.control_period = check_float(control_period, "control_period", low=0.0, low_open=True)
+        self.substeps = check_int(substeps, "substeps", low=1)
         self._dt = self.control_period / self.substeps
 
         space = pymunk.Space()

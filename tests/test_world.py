@@ -246,3 +246,29 @@ def test_a_copied_world_continues_bit_identically(how):
     assert not np.array_equal(twin.positions, _crowd()[0].positions)  # it moved
     np.testing.assert_array_equal(twin.positions, world.positions)
     np.testing.assert_array_equal(twin.velocities, world.velocities)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"substeps": 2.7}, "substeps must be an integer >= 1; got 2.7"),
+        ({"substeps": True}, "substeps must be an integer >= 1; got True"),
+        ({"substeps": 0}, "substeps must be an integer >= 1; got 0"),
+        ({"agent_radius": True}, "agent_radius must be a finite number > 0; got True"),
+        ({"agent_radius": "0.05"}, "agent_radius must be a finite number > 0"),
+        ({"control_period": 0.0}, "control_period must be a finite number > 0; got 0.0"),
+    ],
+)
+def test_swarm_world_refuses_loose_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SwarmWorld([], BOUNDS, [[5.0, 5.0]], **kwargs)
+
+
+def test_tree_index_refuses_points_that_are_not_numbers():
+    index = TreeIndex([[10.0, 10.0]], [1.0], BOUNDS, k=1)
+    with pytest.raises(ValueError, match="points must hold real numbers; got booleans"):
+        index.query(np.array([[True, False]]))
+    with pytest.raises(ValueError, match="points must have shape"):
+        index.query(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="points holds 1 non-finite row"):
+        index.query([[np.nan, 1.0]])
