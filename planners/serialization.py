@@ -17,7 +17,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from planners.occupancy import OccupancyMap
-from planners.validation import check_int
+from planners.validation import check_bool, check_int
 
 __all__ = [
     "MIXTURE_FORMAT",
@@ -130,10 +130,7 @@ def mixture_from_dict(cls: type, data: Any) -> Any:
         params,
         normalise=False,
     )
-    converged = data.get("converged", True)
-    if not isinstance(converged, bool):
-        raise ValueError(f"'converged' must be true or false; got {converged!r}")
-    model.converged_ = converged
+    model.converged_ = check_bool(data.get("converged", True), "'converged'")
     model.n_iter_ = check_int(data.get("n_iter", 0), "n_iter", low=0)
     return model
 

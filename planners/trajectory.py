@@ -37,7 +37,7 @@ from planners.numerics import free_nodes, grid_log_densities, precision_cholesky
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.transport import gaussian_geodesic
-from planners.validation import check_array, check_bool, check_float
+from planners.validation import check_array, check_bool, check_float, check_int
 
 __all__ = ["DensityTrajectory"]
 
@@ -246,9 +246,7 @@ class DensityTrajectory:
     def _check_index(self, k: Any) -> int:
         """``k`` as an iterate index, or a ValueError."""
         T = self.means.shape[0]
-        if isinstance(k, bool) or not isinstance(k, int | np.integer) or not -T <= k < T:
-            raise ValueError(f"k must be an integer in [{-T}, {T - 1}]; got {k!r}")
-        return int(k)
+        return check_int(k, "k", low=-T, high=T - 1)
 
     def _resolution(self, resolution: float | None) -> float:
         """The given grid cell size, checked, or the plan's."""

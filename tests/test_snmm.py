@@ -572,7 +572,7 @@ def test_numpy_scalar_hyperparameters_survive_the_json_round_trip(occ):
         (lambda d: d.update(occupancy={"bounds": 3}), "bounds"),
         (lambda d: d.update(n_iter=None), "n_iter must be an integer >= 0; got None"),
         (lambda d: d.update(n_iter="12"), "n_iter must be an integer"),
-        (lambda d: d.update(converged="no"), "'converged' must be true or false; got 'no'"),
+        (lambda d: d.update(converged="no"), "'converged' must be True or False; got 'no'"),
         (
             lambda d: d["occupancy"].update(obstacles=[{"kind": ["circle"]}]),
             "unknown obstacle kind",
