@@ -12,9 +12,10 @@ Every layout is run for the episode seeds :data:`EPISODE_SEEDS` (0 and 1: the en
 Changing a layout, a seed or the environment's settings makes a new suite: give it a new
 name.
 
-The environment is ``swarm_env.forest_v1`` (``swarm_env.forest_v0`` where forest_v1 is not
-installed; every row names the one used) with ``reference="snmm-di"``, ``n_agents`` agents
-and the env's default ``max_steps``.
+The environment is :data:`SUITE_ENV` (``swarm_env.forest_v1``, the egocentric env a learned
+controller is trained in; the paper's controller acts in it as in forest_v0) with
+``reference="snmm-di"``, ``n_agents`` agents and the env's default ``max_steps``; every row
+names the suite and the env.
 
 :func:`run_suite` runs every (layout, seed) episode, each in a fresh env, in parallel
 worker processes; the rows come back sorted by layout then seed and are the same for any
@@ -41,11 +42,11 @@ __all__ = [
     "HELD_OUT_LAYOUTS",
     "METRICS",
     "SUITE",
+    "SUITE_ENV",
     "SUITE_REFERENCE",
     "BenchmarkSuite",
     "SuiteLayout",
     "check_policy",
-    "env_name",
     "run_suite",
     "summarise",
 ]
@@ -79,6 +80,8 @@ HELD_OUT_LAYOUTS: tuple[tuple[int, float, int], ...] = (
 EPISODE_SEEDS = (0, 1)
 #: The reference planner of every episode.
 SUITE_REFERENCE = "snmm-di"
+#: The env module (in ``swarm_env``) every episode runs in.
+SUITE_ENV = "forest_v1"
 
 #: Summary metrics: name -> (row key, how the episodes are reduced).
 METRICS: dict[str, tuple[str, str]] = {
@@ -156,19 +159,10 @@ SUITE = BenchmarkSuite(
 )
 
 
-def env_name() -> str:
-    """The env module the suite runs: ``forest_v1`` where it exists, else ``forest_v0``."""
-    try:
-        import swarm_env.forest_v1  # noqa: F401
-    except ImportError:
-        return "forest_v0"
-    return "forest_v1"
-
-
 def _make_env(forest: Forest, n_agents: int, max_steps: int | None) -> Any:
     from importlib import import_module
 
-    module = import_module(f"swarm_env.{env_name()}")
+    module = import_module(f"swarm_env.{SUITE_ENV}")
     kwargs: dict[str, Any] = {"n_agents": n_agents, "forest": forest, "reference": SUITE_REFERENCE}
     if max_steps is not None:
         kwargs["max_steps"] = max_steps
@@ -193,7 +187,7 @@ def _episode(
     finally:
         env.close()
     row.pop("planning_seconds")
-    return {"suite": suite.name, "env": env_name(), "layout": index, **row}
+    return {"suite": suite.name, "env": SUITE_ENV, "layout": index, **row}
 
 
 def check_policy(policy: str, n_agents: int = 300) -> None:

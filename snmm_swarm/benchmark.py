@@ -6,8 +6,8 @@ Usage::
         [--json PATH] [--workers N] [--quiet]
 
 Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
-and 22 random forests from held-out layout seeds, episode seeds 0 and 1, an SNMM-DI
-reference, the env's default ``max_steps``) runs in ``--workers`` processes with a
+and 22 random forests from held-out layout seeds, episode seeds 0 and 1, forest_v1 with an
+SNMM-DI reference and its default ``max_steps``) runs in ``--workers`` processes with a
 progress bar over episodes. The table gives, for each metric, its value over the episodes
 (success rate: the fraction of episodes; the others: the median over episodes), the
 interquartile range of the per-layout values and their minimum and maximum
@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.benchmark import METRICS, SUITE, check_policy, env_name, run_suite, summarise
+from agents.benchmark import METRICS, SUITE, SUITE_ENV, check_policy, run_suite, summarise
 from snmm_swarm.output import write_json
 
 __all__ = ["command", "format_summary", "report"]
@@ -57,7 +57,7 @@ def report(
     """The JSON document: the suite, its settings, the summary and the rows."""
     return {
         "suite": SUITE.name,
-        "env": env_name(),
+        "env": SUITE_ENV,
         "reference": rows[0]["reference"] if rows else None,
         "policy": policy,
         "n_agents": n_agents,
@@ -85,7 +85,7 @@ def command(
         check_policy(policy, n_agents)  # a file that does not fit fails before the pool starts
     rows = run_suite(policy, n_agents=n_agents, workers=workers, progress=not quiet)
     summary = summarise(rows)
-    print(f"{SUITE.name} ({env_name()}, {n_agents} agents), policy {policy}")
+    print(f"{SUITE.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
     print(format_summary(summary))
     if not quiet:
         print(f"({time.perf_counter() - t0:.1f} s with {workers} worker(s))")

@@ -18,7 +18,7 @@ from agents.benchmark import (
 )
 from agents.evaluation import run_episode
 from snmm_swarm.cli import main
-from swarm_env import forest_v0
+from swarm_env import forest_v1
 from swarm_env.forests import FOREST_II_SEED, FORESTS
 from swarm_env.layouts import (
     HELD_OUT_SEEDS,
@@ -202,16 +202,13 @@ def test_run_suite_in_two_processes_equals_one_and_an_independent_episode():
     assert [(r["layout"], r["seed"]) for r in serial] == TINY.episodes()
     assert [r["forest"] for r in serial] == ["forest-ii"] * 2 + [TINY.layouts[1].name] * 2
     assert serial[0] != serial[1]  # the seed matters
-    env = forest_v0.parallel_env(
+    assert bench.SUITE_ENV == "forest_v1"
+    env = forest_v1.parallel_env(
         n_agents=6, forest=TINY.layouts[1].build(), reference="snmm-di", max_steps=15
     )
     row, _ = run_episode(env, "random", 3, verbose=False)
     row.pop("planning_seconds")
-    expected = {"suite": "tiny", "env": bench.env_name(), "layout": 1, **row}
-    if bench.env_name() == "forest_v0":
-        assert serial[3] == expected
-    else:  # forest_v1 rows differ in the observations only; check the row's form
-        assert set(serial[3]) == set(expected)
+    assert serial[3] == {"suite": "tiny", "env": "forest_v1", "layout": 1, **row}
 
 
 def test_run_suite_checks_its_arguments():
@@ -308,7 +305,7 @@ def _tiny_zip(env, path):
 
 def test_pretrained_is_a_one_line_error_when_none_is_shipped(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "absent.zip")
-    env = forest_v0.parallel_env(n_agents=3, forest="forest-i")
+    env = forest_v1.parallel_env(n_agents=3, forest="forest-i")
     with pytest.raises(ValueError, match=r"^no pretrained policy shipped in this installation$"):
         loading.load_policy("pretrained", env)
     assert main(["benchmark", "--policy", "pretrained"]) == 2
@@ -320,7 +317,7 @@ def test_pretrained_is_a_one_line_error_when_none_is_shipped(monkeypatch, tmp_pa
 
 
 def test_pretrained_loads_the_shipped_zip(monkeypatch, tmp_path):
-    env = forest_v0.parallel_env(n_agents=3, forest="forest-i")
+    env = forest_v1.parallel_env(n_agents=3, forest="forest-i")
     model = _tiny_zip(env, tmp_path / "forest_v1_ppo.zip")
     monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "forest_v1_ppo.zip")
     policy = loading.load_policy("pretrained", env)
