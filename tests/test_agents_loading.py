@@ -135,7 +135,8 @@ def test_random_policy_is_seeded_and_in_the_box(env):
 
 def test_train_ppo_writes_a_policy_the_harness_loads(tmp_path):
     out, fig = tmp_path / "ppo.zip", tmp_path / "curve.png"
-    args = ["train", "--n-agents", "6", "--max-steps", "16", "--timesteps", "192"]
+    args = ["train", "--env", "forest_v0", "--forest", "forest-i", "--reference", "none"]
+    args += ["--n-agents", "6", "--max-steps", "16", "--timesteps", "192"]
     args += ["--n-steps", "32"]
     assert main([*args, "--out", str(out), "--figure", str(fig), "--quiet"]) == 0
     assert out.is_file() and fig.is_file()

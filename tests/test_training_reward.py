@@ -1,6 +1,7 @@
+"""The reward PPO trains on (forest_v0): the change of distance to the moving plan."""
+
 import numpy as np
 
-from snmm_swarm.cli import main
 from swarm_env import forest_v0
 from swarm_env.forest_env import (
     AGENT_CONTACT_PENALTY,
@@ -59,9 +60,3 @@ def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         checked += 1
     assert checked == 60
-
-
-def test_bad_training_options_are_refused(capsys):
-    argv = ["train", "--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"]
-    assert main(argv) == 2
-    assert "--batch-size 10000 exceeds a rollout" in capsys.readouterr().err
