@@ -416,13 +416,6 @@ def _train_forest(text: str) -> str:
     return forest_name(text)
 
 
-def _resume_file(text: str) -> Path:
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"checkpoint {text!r} does not exist")
-    return path
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``snmm-swarm train`` options (see the module docstring)."""
     from agents.evaluation import REFERENCES
@@ -477,9 +470,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=10,
         help="save --out every this many rollouts (0: only at the end)",
     )
-    p.add_argument(
-        "--resume", metavar="CHECKPOINT", type=_resume_file, default=None, help="continue a run"
-    )
+    p.add_argument("--resume", metavar="CHECKPOINT", type=Path, default=None, help="continue a run")
     p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
 
 
@@ -504,6 +495,8 @@ def check_arguments(args: argparse.Namespace) -> None:
         checked(check_output_file, normalization_path(out), "--out")
     if args.log is None:
         args.log = checked(check_output_file, log_path(out), "--out")
+    if args.resume is not None and not Path(args.resume).is_file():
+        raise ValueError(f"argument --resume: checkpoint {str(args.resume)!r} does not exist")
     require_learning_extra()
     if args.tensorboard is not None:
         try:
