@@ -160,12 +160,21 @@ class SwarmVecEnv(VecEnv):
         self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
-        """Step every copy; observations, rewards (float32), dones and infos per slot."""
+        """Step every copy; observations, rewards (float32), dones and infos per slot.
+
+        Raises
+        ------
+        ValueError
+            On a wrong number of rows or non-finite actions, before any copy steps.
+        """
         actions = np.asarray(self._actions)
         if actions.shape[0] != self.num_envs:
             raise ValueError(
                 f"actions must have one row per slot ({self.num_envs}); got shape {actions.shape}"
             )
+        if actions.dtype.kind not in "iuf" or not np.isfinite(actions).all():
+            # Checked here too so that no copy steps when another copy's actions are bad.
+            raise ValueError("actions must be finite real numbers; got NaN, inf or non-numbers")
         n = self.num_envs
         rewards = np.empty(n, dtype=np.float32)
         dones = np.zeros(n, dtype=bool)

@@ -242,3 +242,28 @@ def test_refuses_mismatched_or_repeated_copies():
     vec.reset()
     with pytest.raises(ValueError, match="one row per slot"):
         vec.step(np.zeros((N + 1, 2), np.float32))
+
+
+def test_bad_actions_step_no_copy():
+    envs = [_env(), _env()]
+    vec = SwarmVecEnv(envs)
+    vec.reset()
+    before = [env.positions.copy() for env in envs]
+    bad = np.zeros((2 * N, 2), np.float32)
+    bad[-1, 0] = np.nan  # only the last copy's actions are bad
+    with pytest.raises(ValueError, match="finite"):
+        vec.step(bad)
+    assert [env.t for env in envs] == [0, 0]
+    for env, P in zip(envs, before, strict=True):
+        np.testing.assert_array_equal(env.positions, P)
+
+
+def test_render_gives_one_frame_per_copy_tiled():
+    vec = SwarmVecEnv([_env(render_mode="rgb_array"), _env(render_mode="rgb_array")])
+    vec.reset()
+    frames = vec.get_images()
+    assert len(frames) == 2 and frames[0].ndim == 3
+    tiled = vec.render()  # stable-baselines3 tiles 2 frames as 2 rows of 1
+    H, W, _ = frames[0].shape
+    assert tiled.shape == (2 * H, W, 3)
+    vec.close()
