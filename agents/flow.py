@@ -35,10 +35,14 @@ __all__ = ["feedforward", "mean_flow", "responsibilities"]
 def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any) -> np.ndarray:
     """γ_ni ∝ w_i φ(x_n | μ_i, Σ_i): which planned Gaussian component each agent follows, (N, K)."""
     X = check_points(positions, "positions")
-    w = np.asarray(weights, dtype=np.float64).reshape(-1)
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    L = _precision_cholesky(cov)
+    return _responsibilities(X, weights, mu, _precision_cholesky(cov))
+
+
+def _responsibilities(X: np.ndarray, weights: Any, mu: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """:func:`responsibilities` from checked points, means and precision factors L."""
+    w = np.asarray(weights, dtype=np.float64).reshape(-1)
     joint = numerics.log_gaussian(X, mu, L) + np.log(np.maximum(w, 1e-300))[None, :]
     return numerics.responsibilities(joint)[1]
 
@@ -77,9 +81,10 @@ def mean_flow(
     X = check_points(positions, "positions")
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    gamma = responsibilities(X, weights, mu, cov)
+    L = _precision_cholesky(cov)  # once, for the responsibilities and the distances
+    gamma = _responsibilities(X, weights, mu, L)
     diff = X[:, None, :] - mu[None, :, :]
-    d = np.sqrt(numerics.squared_mahalanobis(X, mu, _precision_cholesky(cov)))
+    d = np.sqrt(numerics.squared_mahalanobis(X, mu, L))
     scale = np.maximum(0.0, 1.0 - radius / np.maximum(d, 1e-12))
     return -np.einsum("nk,nkd->nd", gamma * scale, diff)
 

@@ -30,3 +30,21 @@ def test_mean_flow_closed_form():
     assert np.allclose(v[0], 0.0)  # Mahalanobis distance 1 < 1.5
     np.testing.assert_allclose(v[1], [-10.0 * (1 - 1.5 / 5.0), 0.0])
     np.testing.assert_allclose(v[2], [0.0, -5.0 * (1 - 1.5 / 5.0)])
+
+
+def test_mean_flow_factors_the_covariances_once(monkeypatch):
+    from agents import flow
+    from planners import numerics
+
+    calls = []
+    original = numerics.precision_cholesky
+
+    def counting(cov):
+        calls.append(cov.shape)
+        return original(cov)
+
+    monkeypatch.setattr(numerics, "precision_cholesky", counting)
+    X = np.array([[0.0, 0.0], [5.0, 1.0]])
+    covs = np.array([np.eye(2), 2.0 * np.eye(2)])
+    flow.mean_flow(X, [0.5, 0.5], [[1.0, 0.0], [4.0, 1.0]], covs, radius=1.0)
+    assert calls == [(2, 2, 2)]
