@@ -144,7 +144,7 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
 
 
 def _add_train(p: argparse.ArgumentParser) -> None:
-    from snmm_swarm.train import add_arguments
+    from snmm_swarm.train_arguments import add_arguments
 
     add_arguments(p)
 
@@ -213,7 +213,7 @@ def _check_plan(args: argparse.Namespace) -> None:
 
 
 def _check_train(args: argparse.Namespace) -> None:
-    from snmm_swarm.train import check_arguments
+    from snmm_swarm.train_arguments import check_arguments
 
     check_arguments(args)
 

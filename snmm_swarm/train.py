@@ -48,7 +48,6 @@ The reward is the env's own (``help(swarm_env.ForestEnv)``). Needs the ``learn``
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import dataclass
@@ -57,8 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from planners.validation import check_bool, check_choice, check_float, check_int
-from snmm_swarm.checkpoints import normalization_path
-from snmm_swarm.output import check_output_file, save_figure, write_json
+from snmm_swarm.output import save_figure, write_json
 
 __all__ = [
     "DEFAULT_FIGURE",
@@ -67,8 +65,6 @@ __all__ = [
     "RANDOM_FOREST",
     "EnvSettings",
     "PPOSettings",
-    "add_arguments",
-    "check_arguments",
     "command",
     "curve_path",
     "log_path",
@@ -397,116 +393,6 @@ def train(
     finally:
         vec.close()
     return model, curve, monitor.interrupted
-
-
-def _net_arch(text: str) -> tuple[int, ...]:
-    from snmm_swarm.arguments import int_at_least
-
-    parts = [p for p in text.replace(" ", "").split(",") if p]
-    if not parts:
-        raise argparse.ArgumentTypeError(f"must be widths like 64,64; got {text!r}")
-    return tuple(int_at_least(1)(p) for p in parts)
-
-
-def _train_forest(text: str) -> str:
-    if text == RANDOM_FOREST:
-        return text
-    from snmm_swarm.arguments import forest_name
-
-    return forest_name(text)
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The ``snmm-swarm train`` options (see the module docstring)."""
-    from agents.evaluation import REFERENCES
-    from snmm_swarm import arguments as types
-
-    p.add_argument("--env", choices=ENVS, default="forest_v1")
-    p.add_argument(
-        "--forest",
-        type=_train_forest,
-        default=RANDOM_FOREST,
-        help="random (a new layout every reset; forest_v1), forest-i, forest-ii, random-SEED, "
-        "or a forest .json",
-    )
-    p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=20, help="per env copy")
-    p.add_argument("--n-envs", type=types.int_at_least(1), default=1, help="env copies")
-    p.add_argument("--max-steps", type=types.int_at_least(1), default=400)
-    p.add_argument(
-        "--timesteps", type=types.int_at_least(1), default=4096, help="the run's agent-steps"
-    )
-    p.add_argument("--seed", type=types.seed, default=0)
-    p.add_argument(
-        "--n-steps", type=types.int_at_least(1), default=128, help="PPO rollout length per agent"
-    )
-    p.add_argument(
-        "--batch-size",
-        type=types.int_at_least(1),
-        default=None,
-        help="PPO minibatch (default: a quarter of a rollout)",
-    )
-    p.add_argument("--n-epochs", type=types.int_at_least(1), default=4)
-    p.add_argument("--learning-rate", type=types.float_in(0.0, low_open=True), default=3e-4)
-    p.add_argument(
-        "--gamma", type=types.float_in(0.0, 1.0, low_open=True), default=0.99, help="in (0, 1]"
-    )
-    p.add_argument("--gae-lambda", type=types.float_in(0.0, 1.0), default=0.95)
-    p.add_argument("--ent-coef", type=types.float_in(0.0), default=0.0)
-    p.add_argument("--net-arch", type=_net_arch, default=(64, 64), help="hidden widths, e.g. 64,64")
-    p.add_argument("--normalize", action="store_true", help="VecNormalize observations and rewards")
-    p.add_argument("--out", type=types.output_file, default=str(DEFAULT_OUT))
-    p.add_argument(
-        "--log", type=types.output_file, default=None, help="JSON lines (default NAME.log.jsonl)"
-    )
-    p.add_argument("--figure", type=types.figure_file, default=str(DEFAULT_FIGURE))
-    p.add_argument("--curve-json", type=types.output_file, default=None)
-    p.add_argument(
-        "--tensorboard", metavar="DIR", type=types.output_dir, default=None, help="log dir"
-    )
-    p.add_argument(
-        "--checkpoint-every",
-        type=types.int_at_least(0),
-        default=10,
-        help="save --out every this many rollouts (0: only at the end)",
-    )
-    p.add_argument("--resume", metavar="CHECKPOINT", type=Path, default=None, help="continue a run")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
-
-
-def check_arguments(args: argparse.Namespace) -> None:
-    """Checks across options, before any work: derived paths, the extra, TensorBoard.
-
-    Raises
-    ------
-    ValueError
-        One line naming the argument.
-    """
-
-    def checked(check: Any, path: Path, argument: str) -> Path:
-        try:
-            return check(path)
-        except ValueError as exc:
-            raise ValueError(f"argument {argument}: {exc}") from None
-
-    out = Path(args.out)
-    checked(check_output_file, curve_path(out), "--out")
-    if args.normalize:
-        checked(check_output_file, normalization_path(out), "--out")
-    if args.log is None:
-        args.log = checked(check_output_file, log_path(out), "--out")
-    if args.resume is not None and not Path(args.resume).is_file():
-        raise ValueError(f"argument --resume: checkpoint {str(args.resume)!r} does not exist")
-    require_learning_extra()
-    if args.tensorboard is not None:
-        try:
-            import tensorboard  # noqa: F401
-        except ImportError:
-            raise ValueError(
-                "argument --tensorboard: needs the tensorboard package (pip install tensorboard)"
-            ) from None
-    if args.forest == RANDOM_FOREST and args.env == "forest_v0":
-        raise ValueError("argument --forest: random (a layout per reset) needs --env forest_v1")
 
 
 def command(
