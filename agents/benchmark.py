@@ -7,7 +7,7 @@ Forest-II and the 22 random forests of :data:`HELD_OUT_LAYOUTS`, an explicit tab
 (:func:`swarm_env.layouts.sample_training_forest`) never draws, so a policy trained on
 random forests is judged only on layouts it cannot have seen. The tree counts (10 to 60) and
 radii (0.3 to 1 m) lie inside the default :class:`~swarm_env.layouts.RandomForestSpec`.
-Every layout is run for the episode seeds :data:`EPISODE_SEEDS` (0 and 1: the env's
+Every layout is run for the episode seeds :data:`EPISODE_SEEDS` (10**9 and 10**9 + 1: the env's
 ``reset(seed=...)`` draws the start positions, and the random policy uses the same seed).
 Changing a layout, a seed or the environment's settings makes a new suite: give it a new
 name.
@@ -76,8 +76,10 @@ HELD_OUT_LAYOUTS: tuple[tuple[int, float, int], ...] = (
     (60, 0.30, 1_000_000_020),
     (60, 0.45, 1_000_000_021),
 )
-#: Episode seeds run on every layout.
-EPISODE_SEEDS = (0, 1)
+#: Episode seeds run on every layout (``reset(seed=...)``: the start positions). They come
+#: from HELD_OUT_SEEDS like the layouts, and training refuses them (``snmm-swarm train``
+#: seeds its env copies from TRAINING_SEEDS only), so no training run resets with them.
+EPISODE_SEEDS = (HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + 1)
 #: The reference planner of every episode.
 SUITE_REFERENCE = "snmm-di"
 #: The env module (in ``swarm_env``) every episode runs in.

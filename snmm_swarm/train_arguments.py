@@ -23,6 +23,7 @@ from snmm_swarm.train import (
     log_path,
     require_learning_extra,
 )
+from swarm_env.layouts import TRAINING_SEEDS
 
 __all__ = ["add_arguments", "check_arguments"]
 
@@ -125,6 +126,12 @@ def check_arguments(args: argparse.Namespace) -> None:
         args.log = checked(check_output_file, log_path(out), "--out")
     if args.resume is not None and not Path(args.resume).is_file():
         raise ValueError(f"argument --resume: checkpoint {str(args.resume)!r} does not exist")
+    last_seed = args.seed + args.n_envs - 1  # env copy j resets with seed + j
+    if last_seed not in TRAINING_SEEDS:
+        raise ValueError(
+            f"argument --seed: {args.seed} + {args.n_envs} env copies reaches seed {last_seed}, "
+            f"outside the training seeds {TRAINING_SEEDS} (the held-out suite's seeds lie above)"
+        )
     require_learning_extra()
     if args.tensorboard is not None:
         try:

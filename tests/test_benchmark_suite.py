@@ -359,3 +359,21 @@ def test_the_command_prints_the_summary_and_writes_the_json(monkeypatch, tmp_pat
     assert len(document["rows"]) == 4
     assert document["summary"] == summarise(document["rows"])
     assert all(math.isfinite(r["final_distance"]) for r in document["rows"])
+
+
+def test_no_training_run_resets_with_a_suite_episode_seed(tmp_path, capsys):
+    from agents.benchmark import EPISODE_SEEDS
+    from snmm_swarm.cli import main
+    from swarm_env.layouts import HELD_OUT_SEEDS, TRAINING_SEEDS
+
+    assert all(s in HELD_OUT_SEEDS and s not in TRAINING_SEEDS for s in EPISODE_SEEDS)
+    # copy j of a training run resets with seed + j: the last copy must stay a training seed
+    last = TRAINING_SEEDS[-1]
+    for argv in (
+        ["--seed", str(EPISODE_SEEDS[0])],
+        ["--seed", str(last), "--n-envs", "2"],
+    ):
+        code = main(["train", *argv, "--out", str(tmp_path / "p.zip"), "--quiet"])
+        assert code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "argument --seed" in err[0]
