@@ -3,7 +3,11 @@
 The class docstring of :class:`ForestEnv` is the user manual. Use it through the versioned
 module: ``from swarm_env import forest_v0; env = forest_v0.parallel_env(...)``. The scenario
 (start state, observation, reward) lives in :mod:`swarm_env.scenario`, the arguments'
-validation in :mod:`swarm_env.config`, the physics in :mod:`swarm_env.world`.
+validation in :mod:`swarm_env.config`, the physics in :mod:`swarm_env.world`. This module
+holds the episode on arrays (``reset_arrays``, ``step_arrays``); mixins add the per-agent
+dicts of ``reset`` / ``step`` and the spaces (:mod:`swarm_env.parallel_api`), the read-only
+views (:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
+(:mod:`swarm_env.render_support`).
 """
 
 from __future__ import annotations
@@ -17,10 +21,13 @@ from pettingzoo import ParallelEnv
 
 from planners.validation import check_int, check_seed
 from swarm_env import reference as reference_module
-from swarm_env.actions import velocity_array, velocity_commands
+from swarm_env.actions import velocity_array
 from swarm_env.config import RENDER_MODES, EnvConfig
+from swarm_env.env_state import StateViews
 from swarm_env.forests import Forest, make_forest
+from swarm_env.parallel_api import PerAgentDicts
 from swarm_env.reference import Regions
+from swarm_env.render_support import RenderSupport
 from swarm_env.scenario import (
     AGENT_CONTACT_PENALTY,
     CONTACT_TOLERANCE,
@@ -49,7 +56,7 @@ __all__ = [
 _DEFAULT = EnvConfig()
 
 
-class ForestEnv(ParallelEnv):
+class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     r"""A swarm of disc agents crossing a forest from a start distribution to a goal.
 
     ## Description
@@ -285,44 +292,7 @@ class ForestEnv(ParallelEnv):
         self.t = 0
         self._renderer = None
 
-    # -- spaces ---------------------------------------------------------------------------
-
-    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The observation space, the same object for every agent."""
-        return self._observation_space
-
-    def action_space(self, agent: str) -> gymnasium.spaces.Box:
-        """The action space, the same object for every agent."""
-        return self._action_space
-
-    # -- state ----------------------------------------------------------------------------
-
-    @property
-    def positions(self) -> np.ndarray:
-        """Agent centres, shape (n_agents, 2), metres (read-only)."""
-        self._require_reset()
-        return self.world.positions
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """Agent velocities, shape (n_agents, 2), m/s (read-only)."""
-        self._require_reset()
-        return self.world.velocities
-
-    @property
-    def reference(self):
-        """The planned density at the current time (a SkewNormalMixture), or None."""
-        if self.trajectory is None:
-            return None
-        k = self._reference_index(self.t)
-        if self._reference_cache is None or self._reference_cache[0] != k:
-            self._reference_cache = (k, self.trajectory.at(k))
-        return self._reference_cache[1]
-
-    def state(self) -> np.ndarray:
-        """Global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``, float32."""
-        self._require_reset()
-        return self._observer.state(self.world.positions, self.world.velocities, self.t)
+    # -- checks, the plan's clock ---------------------------------------------------------
 
     def _require_reset(self) -> None:
         if self.world is None:
@@ -332,26 +302,6 @@ class ForestEnv(ParallelEnv):
         return min(t, self.trajectory.means.shape[0] - 1)
 
     # -- reset ----------------------------------------------------------------------------
-
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
-        """Start an episode: a fresh pymunk space, agents drawn from the start mixture.
-
-        :meth:`reset_arrays` with its arrays turned into per-agent dicts.
-
-        Parameters
-        ----------
-        seed : int, optional
-            Seeds ``self.np_random``; the same seed gives the same episode.
-        options : dict, optional
-            Ignored (PettingZoo's API test passes some).
-
-        Returns
-        -------
-        observations : dict of agent to ndarray, shape (obs_dim,)
-        infos : dict of agent to dict
-        """
-        obs, info = self.reset_arrays(seed=seed, options=options)
-        return self._per_agent(obs), self._infos(info)
 
     def reset_arrays(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -418,41 +368,6 @@ class ForestEnv(ParallelEnv):
         """
 
     # -- step -----------------------------------------------------------------------------
-
-    def step(self, actions: dict[str, Any]):
-        """Apply one velocity command per agent for one control period.
-
-        :meth:`step_arrays` with the actions stacked from a dict and its arrays turned into
-        per-agent dicts.
-
-        Parameters
-        ----------
-        actions : dict of agent to array-like, shape (2,)
-            One command for every live agent (see the Action Space table).
-
-        Returns
-        -------
-        observations, rewards, terminations, truncations, infos : dicts keyed by agent
-
-        Raises
-        ------
-        ValueError
-            On missing or extra agents, non-finite values or wrong shapes; the environment
-            is then unchanged.
-        """
-        self._require_live()
-        velocities = velocity_commands(
-            actions, self.agents, self.possible_agents, self.config.max_speed
-        )
-        agents = self.agents
-        obs, rewards, terminated, truncated, info = self._advance(velocities)
-        return (
-            self._per_agent(obs),
-            dict(zip(agents, rewards.tolist(), strict=True)),
-            dict.fromkeys(agents, terminated),
-            dict.fromkeys(agents, truncated),
-            self._infos(info),
-        )
 
     def step_arrays(
         self, actions: np.ndarray
@@ -535,9 +450,6 @@ class ForestEnv(ParallelEnv):
             pull = self._pull_field.pull(P, self._reference_index(self.t))
         return self._observer.observe(P, self.world.velocities, pull, self.t)
 
-    def _per_agent(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return dict(zip(self.possible_agents, obs, strict=True))
-
     def _info_arrays(self, in_goal: np.ndarray) -> dict[str, np.ndarray]:
         return {
             "tree_contacts": self._tree_contacts.copy(),
@@ -546,78 +458,8 @@ class ForestEnv(ParallelEnv):
             "in_goal": in_goal,
         }
 
-    def _infos(self, info: dict[str, np.ndarray]) -> dict[str, dict[str, Any]]:
-        return {
-            a: {
-                "tree_contacts": tc,
-                "agent_contacts": ac,
-                "path_length": pl,
-                "in_goal": g,
-            }
-            for a, tc, ac, pl, g in zip(
-                self.possible_agents,
-                info["tree_contacts"].tolist(),
-                info["agent_contacts"].tolist(),
-                info["path_length"].tolist(),
-                info["in_goal"].tolist(),
-                strict=True,
-            )
-        }
-
     def _target_distance(self, X: np.ndarray, t: int) -> np.ndarray:
         """D(x): how far each point lies outside the target's region, shape (n,)."""
         if self._pull_field is None:
             return self._goal_regions.outside_distance(X)
         return self._pull_field.regions(self._reference_index(t)).outside_distance(X)
-
-    # -- success --------------------------------------------------------------------------
-
-    def in_goal(self) -> np.ndarray:
-        """Whether each agent lies in the goal region now, shape (n_agents,) of bool."""
-        self._require_reset()
-        return self._goal_regions.inside(self.world.positions)
-
-    # -- rendering ------------------------------------------------------------------------
-
-    def render(self, mode: str | None = None) -> np.ndarray | None:
-        """An RGB image (rgb_array) or a window (human); see :mod:`swarm_env.rendering`.
-
-        ``mode`` is accepted and ignored (RLlib's ``ParallelPettingZooEnv.render()`` passes
-        one): the env renders in its ``render_mode``.
-        """
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; returning None")
-            return None
-        self._require_reset()
-        if self._renderer is None:
-            from swarm_env.rendering import ForestRenderer
-
-            self._renderer = ForestRenderer(self.forest, human=self.render_mode == "human")
-        frame = self._renderer.draw(
-            self.world.positions,
-            reference=self._reference_grid(),
-            title=f"{self.forest.name}   t = {self.t * self.config.control_period:.1f} s",
-        )
-        if self.render_mode == "human":
-            self._renderer.show()
-            return None
-        return frame
-
-    def _reference_grid(self):
-        if self.trajectory is None:
-            return None
-        return self._pull_field.density_grid(self._reference_index(self.t))
-
-    def close(self) -> None:
-        """Close the rendering window, if any."""
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    # -- pickling -------------------------------------------------------------------------
-
-    def __getstate__(self) -> dict[str, Any]:
-        """Everything but the rendering figure, which the copy recreates when it renders."""
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
