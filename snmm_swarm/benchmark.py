@@ -6,11 +6,11 @@ Usage::
         [--json PATH] [--workers N] [--quiet]
 
 Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
-and 22 random forests from held-out layout seeds, episode seeds 10**9 and 10**9 + 1, forest_v1 with an
-SNMM-DI reference and its default ``max_steps``) runs in ``--workers`` processes with a
-progress bar over episodes. The table gives, for each metric, its value over the episodes
-(success rate: the fraction of episodes; the others: the median over episodes), the
-interquartile range of the per-layout values and their minimum and maximum
+and 22 random forests from held-out layout seeds, episode seeds 10**9 and 10**9 + 1,
+forest_v1 with an SNMM-DI reference and its default ``max_steps``) runs in ``--workers``
+processes with a progress bar over episodes. The table gives, for each metric, its value
+over the episodes (success rate: the fraction of episodes; the others: the median over
+episodes), the interquartile range of the per-layout values and their minimum and maximum
 (:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
 ``random``, ``pretrained`` (the policy shipped in the package) or the path of a
 stable-baselines3 zip. With ``--json PATH`` the suite, the settings, the summary and every
