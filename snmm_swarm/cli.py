@@ -73,6 +73,11 @@ def _quiet(p: argparse.ArgumentParser, what: str = "no progress lines or bars") 
     p.add_argument("--quiet", action="store_true", help=what)
 
 
+def _json(p: argparse.ArgumentParser, what: str) -> None:
+    """``--json PATH`` (checked before any work, stored as ``json_path``)."""
+    p.add_argument("--json", dest="json_path", metavar="PATH", type=types.output_file, help=what)
+
+
 def _add_plan(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--forest",
@@ -81,9 +86,7 @@ def _add_plan(p: argparse.ArgumentParser) -> None:
         help="forest-i, forest-ii, random-SEED, or a forest .json",
     )
     p.add_argument("--planner", choices=list(PLANNERS), default="snmm-di")
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the summary"
-    )
+    _json(p, "write the summary")
     p.add_argument(
         "--figure",
         type=types.figure_file,
@@ -121,9 +124,7 @@ def _add_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=types.seed, default=0, help="seed of the first episode")
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the rows"
-    )
+    _json(p, "write the rows")
     p.add_argument("--gif", type=types.gif_file, help="draw the first episode into this .gif")
     _quiet(p)
 
@@ -136,9 +137,7 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
         help="baseline, random, pretrained, or a trained policy .zip",
     )
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the results"
-    )
+    _json(p, "write the results")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
     _quiet(p, "no progress bar")
 
@@ -151,9 +150,7 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 
 def _add_experiment_a(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=types.seed, default=0, help="seed of the samples and fits")
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the results"
-    )
+    _json(p, "write the results")
     p.add_argument("--figure", type=types.figure_file, default="results/experiment_a.png")
     p.add_argument("--dpi", type=types.int_at_least(1), default=100, help="figure resolution")
     p.add_argument(
@@ -169,9 +166,7 @@ def _add_experiment_a(p: argparse.ArgumentParser) -> None:
 
 
 def _add_table_i(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the rows"
-    )
+    _json(p, "write the rows")
     p.add_argument(
         "--figures",
         type=types.output_dir,
@@ -190,9 +185,7 @@ def _add_ablation(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=types.seed, default=0)
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
-    p.add_argument(
-        "--json", dest="json_path", metavar="PATH", type=types.output_file, help="write the rows"
-    )
+    _json(p, "write the rows")
     p.add_argument("--figure", type=types.figure_file, default="results/ablation.png")
     _quiet(p)
 
