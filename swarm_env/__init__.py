@@ -1,6 +1,7 @@
 """The simulator: forest layouts, the pymunk world, the tree index, the PettingZoo ParallelEnv."""
 
 from swarm_env import forest_v0, forest_v1
+from swarm_env.config import RewardWeights
 from swarm_env.forest_env import ForestEnv
 from swarm_env.forest_env_v1 import ForestEnvV1
 from swarm_env.forests import (
@@ -20,6 +21,7 @@ __all__ = [
     "Forest",
     "ForestEnv",
     "ForestEnvV1",
+    "RewardWeights",
     "TreeIndex",
     "forest_i",
     "forest_ii",

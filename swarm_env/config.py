@@ -17,10 +17,40 @@ from swarm_env import reference as reference_module
 from swarm_env.forests import FORESTS, Forest
 from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, SUBSTEPS
 
-__all__ = ["RENDER_MODES", "EnvConfig"]
+__all__ = ["RENDER_MODES", "V0_REWARD_WEIGHTS", "EnvConfig", "RewardWeights"]
 
 #: The render modes of forest_v0 (``render_mode=None`` renders nothing).
 RENDER_MODES = ("rgb_array", "human")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """The weights of the reward's terms (see :func:`swarm_env.scenario.reward`).
+
+    Parameters
+    ----------
+    tree_contact : float, >= 0
+        Reward lost per control period in contact with a tree.
+    agent_contact : float, >= 0
+        Reward lost per control period in contact with another agent.
+    success : float, >= 0
+        Reward given to every agent on the step the swarm reaches the goal.
+
+    The defaults are forest_v0's rewards; forest_v1 takes others for training.
+    """
+
+    tree_contact: float = 0.5
+    agent_contact: float = 0.1
+    success: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("tree_contact", "agent_contact", "success"):
+            value = check_float(getattr(self, name), name, low=0.0)
+            object.__setattr__(self, name, value)
+
+
+#: forest_v0's reward weights.
+V0_REWARD_WEIGHTS = RewardWeights()
 
 
 @dataclass(frozen=True)
@@ -48,6 +78,7 @@ class EnvConfig:
     success_fraction: float = 0.95
     planner_kwargs: dict[str, Any] | None = None
     verbose: bool = False
+    reward_weights: RewardWeights = V0_REWARD_WEIGHTS
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -78,6 +109,11 @@ class EnvConfig:
         check_choice(self.render_mode, "render_mode", [None, *RENDER_MODES])
         put("agent_collisions", check_bool(self.agent_collisions, "agent_collisions"))
         put("verbose", check_bool(self.verbose, "verbose"))
+        if not isinstance(self.reward_weights, RewardWeights):
+            raise ValueError(
+                "reward_weights must be a swarm_env.RewardWeights; got "
+                f"{self.reward_weights!r:.200}"
+            )
         if self.planner_kwargs is not None and not isinstance(self.planner_kwargs, dict):
             raise ValueError(f"planner_kwargs must be a dict or None; got {self.planner_kwargs!r}")
         if self.planner_kwargs and self.reference is None:

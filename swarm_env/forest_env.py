@@ -22,7 +22,7 @@ from pettingzoo import ParallelEnv
 from planners.validation import check_int, check_seed
 from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_array
-from swarm_env.config import RENDER_MODES, EnvConfig
+from swarm_env.config import RENDER_MODES, EnvConfig, RewardWeights
 from swarm_env.env_state import StateViews
 from swarm_env.forests import Forest, make_forest
 from swarm_env.parallel_api import PerAgentDicts
@@ -228,6 +228,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         planner_kwargs: dict[str, Any] | None = _DEFAULT.planner_kwargs,
         verbose: bool = _DEFAULT.verbose,
         max_cycles: int | None = None,
+        reward_weights: RewardWeights = _DEFAULT.reward_weights,
     ) -> None:
         if max_cycles is not None:
             max_cycles = check_int(max_cycles, "max_cycles", low=1)
@@ -254,6 +255,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             success_fraction=success_fraction,
             planner_kwargs=planner_kwargs,
             verbose=verbose,
+            reward_weights=reward_weights,
         )
         self.forest: Forest = (
             make_forest(config.forest) if isinstance(config.forest, str) else config.forest
@@ -431,7 +433,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         )
         in_goal = self._goal_regions.inside(after)
         success = bool(in_goal.mean() >= cfg.success_fraction)
-        rewards = reward(progress, touching_tree, touching_agent, success)
+        rewards = reward(progress, touching_tree, touching_agent, success, cfg.reward_weights)
         truncated = self.t >= cfg.max_steps and not success
         info = self._info_arrays(in_goal)
         if success or truncated:

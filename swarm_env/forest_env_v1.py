@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from planners import PlannedMixture
+from swarm_env.config import RewardWeights
 from swarm_env.egocentric import EgocentricObserver, PlannedComponents
 from swarm_env.forest_env import _DEFAULT, ForestEnv
 from swarm_env.forests import Forest
@@ -37,7 +38,8 @@ class ForestEnvV1(ForestEnv):
 
     ## Description
 
-    The world, actions, rewards, episode end and infos are forest_v0's
+    The world, actions, rewards (with ``reward_weights`` to weigh the contacts otherwise),
+    episode end and infos are forest_v0's
     (:class:`~swarm_env.forest_env.ForestEnv`, whose manual applies). What changes:
 
     - the observation holds no absolute position: offsets, velocities and distances, each
@@ -131,6 +133,7 @@ class ForestEnvV1(ForestEnv):
         planner_kwargs: dict[str, Any] | None = _DEFAULT.planner_kwargs,
         verbose: bool = _DEFAULT.verbose,
         max_cycles: int | None = None,
+        reward_weights: RewardWeights = _DEFAULT.reward_weights,
     ) -> None:
         self.random_layouts = isinstance(forest, str) and forest == RANDOM
         if forest_spec is not None and not self.random_layouts:
@@ -164,6 +167,7 @@ class ForestEnvV1(ForestEnv):
             planner_kwargs=planner_kwargs,
             verbose=verbose,
             max_cycles=max_cycles,
+            reward_weights=reward_weights,
         )
         cfg = self.config
         self._egocentric = EgocentricObserver(

@@ -12,7 +12,7 @@ import gymnasium
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarm_env.config import EnvConfig
+from swarm_env.config import V0_REWARD_WEIGHTS, EnvConfig, RewardWeights
 from swarm_env.forests import Forest
 from swarm_env.sensing import TreeIndex, nearest_neighbours
 
@@ -30,12 +30,12 @@ __all__ = [
 
 #: Two discs (or a disc and a tree) closer than this beyond touching count as a contact, m.
 CONTACT_TOLERANCE = 5e-3
-#: Reward lost per control period in contact with a tree.
-TREE_CONTACT_PENALTY = 0.5
-#: Reward lost per control period in contact with another agent.
-AGENT_CONTACT_PENALTY = 0.1
-#: Reward given to every agent on the step the swarm reaches the goal.
-SUCCESS_BONUS = 10.0
+#: Reward lost per control period in contact with a tree (forest_v0's weight).
+TREE_CONTACT_PENALTY = V0_REWARD_WEIGHTS.tree_contact
+#: Reward lost per control period in contact with another agent (forest_v0's weight).
+AGENT_CONTACT_PENALTY = V0_REWARD_WEIGHTS.agent_contact
+#: Reward given to every agent on the step the swarm reaches the goal (forest_v0's weight).
+SUCCESS_BONUS = V0_REWARD_WEIGHTS.success
 #: The goal region: points within this Mahalanobis distance of a goal component's mean.
 GOAL_REGION_SIGMAS = 3.0
 #: Distance (m) kept between a starting agent and any tree, wall or other agent.
@@ -204,19 +204,24 @@ class Observer:
 
 
 def reward(
-    progress: np.ndarray, touching_tree: np.ndarray, touching_agent: np.ndarray, success: bool
+    progress: np.ndarray,
+    touching_tree: np.ndarray,
+    touching_agent: np.ndarray,
+    success: bool,
+    weights: RewardWeights = V0_REWARD_WEIGHTS,
 ) -> np.ndarray:
     """Every agent's reward for one control period, shape (n,).
 
-    ``clip(progress, -1, 1) - TREE_CONTACT_PENALTY [touching a tree]
-    - AGENT_CONTACT_PENALTY [touching an agent] + SUCCESS_BONUS [success]``, with
-    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv).
+    ``clip(progress, -1, 1) - w.tree_contact [touching a tree]
+    - w.agent_contact [touching an agent] + w.success [success]``, with
+    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv) and
+    ``w = weights``.
     """
     rewards = (
         np.clip(progress, -1.0, 1.0)
-        - TREE_CONTACT_PENALTY * touching_tree
-        - AGENT_CONTACT_PENALTY * touching_agent
+        - weights.tree_contact * touching_tree
+        - weights.agent_contact * touching_agent
     )
     if success:
-        rewards = rewards + SUCCESS_BONUS
+        rewards = rewards + weights.success
     return rewards

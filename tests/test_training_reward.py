@@ -1,8 +1,9 @@
 """The reward PPO trains on (forest_v0): the change of distance to the moving plan."""
 
 import numpy as np
+import pytest
 
-from swarm_env import forest_v0
+from swarm_env import RewardWeights, forest_v0, forest_v1
 from swarm_env.forest_env import (
     AGENT_CONTACT_PENALTY,
     GOAL_REGION_SIGMAS,
@@ -60,3 +61,32 @@ def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         checked += 1
     assert checked == 60
+
+
+def test_reward_weights_change_only_the_contact_and_success_terms():
+    # The same seed and actions give the same motion; the rewards differ from the default
+    # weights' by the weight differences times the contacts the infos count.
+    weights = RewardWeights(tree_contact=2.0, agent_contact=0.7, success=5.0)
+    runs = []
+    for w in (None, weights):
+        kwargs = {} if w is None else {"reward_weights": w}
+        env = forest_v1.parallel_env(
+            n_agents=30, forest="forest-i", reference="snmm-di", max_steps=40, **kwargs
+        )
+        env.reset(seed=5)
+        rng = np.random.default_rng(1)
+        runs.append([(res[1], res[4]) for _, _, res in _drive(env, 40, rng)])
+    contacts = np.zeros((30, 2))
+    touched = 0
+    for (r0, infos), (r1, _) in zip(*runs, strict=True):
+        now = np.array([[infos[a]["tree_contacts"], infos[a]["agent_contacts"]] for a in infos])
+        touch, contacts = now - contacts, now
+        touched += touch.sum()
+        got = np.array([r1[a] - r0[a] for a in infos])
+        expected = -(2.0 - 0.5) * touch[:, 0] - (0.7 - 0.1) * touch[:, 1]
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
+    assert touched > 0
+    with pytest.raises(ValueError, match="tree_contact"):
+        RewardWeights(tree_contact=-1.0)
+    with pytest.raises(ValueError, match="reward_weights"):
+        forest_v1.parallel_env(n_agents=4, forest="forest-i", reward_weights=(1.0, 0.1, 10.0))
