@@ -6,7 +6,8 @@ Usage::
         [--n-agents 20] [--n-envs 1] [--max-steps 400] [--timesteps 4096] [--seed 0]
         [--n-steps 128] [--batch-size N] [--n-epochs 4] [--learning-rate 3e-4]
         [--gamma 0.99] [--gae-lambda 0.95] [--ent-coef 0.0] [--net-arch 64,64]
-        [--normalize] [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
+        [--normalize] [--tree-contact-penalty 0.5] [--agent-contact-penalty 0.1]
+        [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
         [--curve-json PATH] [--tensorboard DIR] [--checkpoint-every 10]
         [--resume CHECKPOINT] [--quiet]
 
@@ -125,6 +126,8 @@ class EnvSettings:
     max_steps: int = 400
     n_envs: int = 1
     normalize: bool = False
+    tree_contact_penalty: float = 0.5
+    agent_contact_penalty: float = 0.1
 
     def __post_init__(self) -> None:
         from agents.evaluation import REFERENCES
@@ -141,6 +144,15 @@ class EnvSettings:
         check_int(self.max_steps, "max_steps", low=1)
         check_int(self.n_envs, "n_envs", low=1)
         check_bool(self.normalize, "normalize")
+        self.reward_weights()  # checks the penalties
+
+    def reward_weights(self) -> Any:
+        """The env's :class:`swarm_env.RewardWeights`: these penalties, v0's success bonus."""
+        from swarm_env import RewardWeights
+
+        return RewardWeights(
+            tree_contact=self.tree_contact_penalty, agent_contact=self.agent_contact_penalty
+        )
 
     @property
     def n_slots(self) -> int:
@@ -234,6 +246,7 @@ def make_vec_env(settings: EnvSettings) -> Any:
             forest=forest,
             reference=resolve_reference(settings.reference),
             max_steps=settings.max_steps,
+            reward_weights=settings.reward_weights(),
         )
 
     return SwarmVecEnv([make() for _ in range(settings.n_envs)])
@@ -414,6 +427,8 @@ def command(
     ent_coef: float = 0.0,
     net_arch: tuple[int, ...] = (64, 64),
     normalize: bool = False,
+    tree_contact_penalty: float = 0.5,
+    agent_contact_penalty: float = 0.1,
     out: Path = DEFAULT_OUT,
     log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
@@ -442,6 +457,8 @@ def command(
         max_steps=max_steps,
         n_envs=n_envs,
         normalize=normalize,
+        tree_contact_penalty=tree_contact_penalty,
+        agent_contact_penalty=agent_contact_penalty,
     )
     ppo = PPOSettings(
         n_steps=n_steps,

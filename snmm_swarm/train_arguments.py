@@ -84,6 +84,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ent-coef", type=types.float_in(0.0), default=0.0)
     p.add_argument("--net-arch", type=_net_arch, default=(64, 64), help="hidden widths, e.g. 64,64")
     p.add_argument("--normalize", action="store_true", help="VecNormalize observations and rewards")
+    p.add_argument(
+        "--tree-contact-penalty",
+        type=types.float_in(0.0),
+        default=0.5,
+        help="reward lost per control period touching a tree (forest_v0's: 0.5)",
+    )
+    p.add_argument(
+        "--agent-contact-penalty",
+        type=types.float_in(0.0),
+        default=0.1,
+        help="reward lost per control period touching an agent (forest_v0's: 0.1)",
+    )
     p.add_argument("--out", type=types.output_file, default=str(DEFAULT_OUT))
     p.add_argument(
         "--log", type=types.output_file, default=None, help="JSON lines (default NAME.log.jsonl)"
