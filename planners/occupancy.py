@@ -22,7 +22,7 @@ from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
 from scipy.special import expit
 
-from planners.obstacles import Obstacle, obstacle_from_dict
+from planners.obstacles import Circle, Obstacle, obstacle_from_dict
 from planners.validation import check_array, check_float, check_points
 
 __all__ = ["OccupancyMap", "Quadrature"]
@@ -240,11 +240,38 @@ class OccupancyMap:
             ys = y0 + dy * (np.arange(ny) + 0.5)
             gx, gy = np.meshgrid(xs, ys)
             points = np.stack([gx.ravel(), gy.ravel()], axis=1)
-            free = self.free_probability(points)
+            free = self._grid_free(points, xs, ys)
             points.setflags(write=False)
             free.setflags(write=False)
             self._cache[key] = Quadrature(points, free, (ny, nx), (dx, dy))
         return self._cache[key]
+
+    def _grid_free(self, points: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+        """Q at the cell centres ``points`` (M, 2) of the grid ``xs`` (nx,) by ``ys`` (ny,).
+
+        :meth:`free_probability` of the points, value for value. A binary map of circles
+        (a forest) marks each circle on the window of cells within one cell of it only,
+        so the cost grows with the number of trees times their area, not with the grid size
+        times the number of trees; every other map measures every point.
+        """
+        if (
+            self._grid is not None
+            or self.softness != 0.0
+            or not all(isinstance(ob, Circle) for ob in self.obstacles)
+        ):
+            return self.free_probability(points)
+        ny, nx = ys.size, xs.size
+        margin = max(xs[1] - xs[0], ys[1] - ys[0])
+        grid = points.reshape(ny, nx, 2)
+        free = np.ones((ny, nx))
+        for ob in self.obstacles:
+            (cx, cy), reach = ob.center, ob.radius + margin
+            j0, j1 = np.searchsorted(xs, [cx - reach, cx + reach])
+            i0, i1 = np.searchsorted(ys, [cy - reach, cy + reach])
+            window = grid[i0:i1, j0:j1].reshape(-1, 2)
+            inside = ob._signed_distance(window) <= 0.0  # Q = 1[d(x) > 0], as in free_probability
+            free[i0:i1, j0:j1][inside.reshape(i1 - i0, j1 - j0)] = 0.0
+        return free.ravel()
 
     # -- serialisation -------------------------------------------------------------------
 
