@@ -15,6 +15,7 @@ from planners.registry import PLANNERS
 from planners.validation import check_bool, check_choice, check_float, check_int
 from swarm_env import reference as reference_module
 from swarm_env.forests import FORESTS, Forest
+from swarm_env.learned_start import START_MODES
 from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, SUBSTEPS
 
 __all__ = ["RENDER_MODES", "V0_REWARD_WEIGHTS", "EnvConfig", "RewardWeights"]
@@ -79,6 +80,8 @@ class EnvConfig:
     planner_kwargs: dict[str, Any] | None = None
     verbose: bool = False
     reward_weights: RewardWeights = V0_REWARD_WEIGHTS
+    start: str = "nominal"
+    retime_speed: float | None = None
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -120,6 +123,14 @@ class EnvConfig:
             raise ValueError("planner_kwargs given but reference is None")
         if self.planner_kwargs:
             reference_module._check_planner_kwargs(self.reference, self.planner_kwargs)
+        check_choice(self.start, "start", START_MODES)
+        if self.start == "learned" and self.reference is None:
+            raise ValueError("start='learned' fits the plan's start mixture: it needs a reference")
+        if self.retime_speed is not None:
+            speed = check_float(
+                self.retime_speed, "retime_speed", low=0.0, high=self.max_speed, low_open=True
+            )
+            put("retime_speed", speed)
         step = self.max_speed * self.control_period / self.substeps
         if step > self.agent_radius:
             raise ValueError(

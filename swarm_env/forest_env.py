@@ -25,6 +25,7 @@ from swarm_env.actions import velocity_array
 from swarm_env.config import RENDER_MODES, EnvConfig, RewardWeights
 from swarm_env.env_state import StateViews
 from swarm_env.forests import Forest, make_forest
+from swarm_env.learned_start import planning_forest
 from swarm_env.parallel_api import PerAgentDicts
 from swarm_env.reference import Regions
 from swarm_env.render_support import RenderSupport
@@ -165,7 +166,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ``ForestEnv(*, n_agents=300, forest="forest-i", reference=None, max_steps=1500,
     render_mode=None, agent_radius=0.05, agent_collisions=True, max_speed=1.0,
     control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
-    success_fraction=0.95, planner_kwargs=None, verbose=False, max_cycles=None)``, all
+    success_fraction=0.95, planner_kwargs=None, verbose=False, max_cycles=None,
+    reward_weights=RewardWeights(), start="nominal", retime_speed=None)``, all
     keyword-only; ``forest_v0.parallel_env(**kwargs)`` takes the same.
 
     - ``forest``: a name of :data:`swarm_env.FORESTS` (``"forest-i"``, ``"forest-ii"``) or
@@ -174,6 +176,11 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
       ``"snmm-apf"``, ``"gmm-apf"``). The planner runs at the first reset with
       ``planner_kwargs``; plans are cached per process by layout and parameters.
       ``verbose`` shows the planner's progress bar.
+    - ``start``: ``"nominal"`` plans from the forest's start mixture; ``"learned"`` (needs a
+      reference) plans, at every reset, from the mixture fitted to the agents' start
+      positions, as the paper does (:mod:`swarm_env.learned_start`).
+    - ``retime_speed``: the speed (m/s, at most ``max_speed``) for which the plan is
+      re-timed; ``None``: ``max_speed``.
     - ``max_steps``: the episode limit in control periods (default 1500); ``max_cycles`` is
       PettingZoo's name for it (giving both, with different values, is an error).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
@@ -229,6 +236,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         verbose: bool = _DEFAULT.verbose,
         max_cycles: int | None = None,
         reward_weights: RewardWeights = _DEFAULT.reward_weights,
+        start: str = _DEFAULT.start,
+        retime_speed: float | None = _DEFAULT.retime_speed,
     ) -> None:
         if max_cycles is not None:
             max_cycles = check_int(max_cycles, "max_cycles", low=1)
@@ -256,6 +265,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             planner_kwargs=planner_kwargs,
             verbose=verbose,
             reward_weights=reward_weights,
+            start=start,
+            retime_speed=retime_speed,
         )
         self.forest: Forest = (
             make_forest(config.forest) if isinstance(config.forest, str) else config.forest
@@ -329,19 +340,20 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             self._seeded = True
         self._next_forest()
         cfg = self.config
-        if cfg.reference is not None and self.trajectory is None:
+        positions = start_positions(
+            self.forest, self.trees, cfg.n_agents, cfg.agent_radius, self.np_random
+        )
+        if cfg.reference is not None and (self.trajectory is None or cfg.start == "learned"):
+            self._reference_cache = None
             self.planned_trajectory, self.trajectory, self._pull_field = reference_module.plan(
-                self.forest,
+                planning_forest(self.forest, positions, self.np_random, cfg.start),
                 cfg.reference,
-                max_speed=cfg.max_speed,
+                max_speed=cfg.max_speed if cfg.retime_speed is None else cfg.retime_speed,
                 dt=cfg.control_period,
                 planner_kwargs=cfg.planner_kwargs or {},
                 sigmas=GOAL_REGION_SIGMAS,
                 verbose=cfg.verbose,
             )
-        positions = start_positions(
-            self.forest, self.trees, cfg.n_agents, cfg.agent_radius, self.np_random
-        )
         self.world = SwarmWorld(
             self.forest.trees,
             self.forest.bounds,
