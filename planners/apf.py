@@ -12,6 +12,16 @@ BRF-SN components (eq. potential); GMM-APF on the same terms with Q ≡ 1 plus
 trajectory; "Step" is the number of iterations until the goal is reached, at most ``max_steps``
 (3000, as in the paper).
 
+The repulsive indicator. The paper writes GMM-APF's last term γ_Rep 1(U_Rep(t), η) ln U_Rep(t)
+and calls η "the tolerant maximum cumulated probability of agents over the occupied areas".
+The paper defines its two-argument indicator only for U_CA, where 1(ρ_n, ρ_0) is one if
+ρ_n <= ρ_0 (the first argument at most the second). Read the same way, 1(U_Rep, η) would be
+one while the mass over obstacles is within the tolerance and zero beyond it: the other way
+round from what η is said to be. The code follows the description of η, a tolerated maximum:
+the term is on when U_Rep >= η, 1(U_Rep >= η), and off while the mass over obstacles is
+below η. (With U_Rep in [0, 1], ln U_Rep <= 0 and its gradient grows like 1 / U_Rep, so the
+other reading would push hardest on plans that already keep out of the trees.)
+
 The goal is reached when the relative L2 distance δ = ||p - f_goal|| / ||f_goal|| between the
 iterate's density and the goal's (see :mod:`planners.trajectory`) is at most ``tol`` (1%).
 
@@ -56,7 +66,10 @@ from planners.validation import check_bool, check_float, check_int
 __all__ = ["APFSettings", "PlannerDivergenceWarning", "plan_gmm_apf", "plan_snmm_apf"]
 
 
-_HISTORY = ("U", "U_SN", "U_CS", "U_Rep", "step_scale", "MW2")
+#: What the descent records at every iterate (the potential, its terms, the step scale).
+_TIMED_HISTORY = ("U", "U_SN", "U_CS", "U_Rep", "step_scale")
+#: ... and, after the timed planning, the GMM-OT parameter distance to the goal.
+_HISTORY = (*_TIMED_HISTORY, "MW2")
 _MAX_HALVINGS = 40
 
 
@@ -205,17 +218,17 @@ class _Descent:
 
 def _descend(
     potential: GridPotential,
-    weights: np.ndarray,
     means: np.ndarray,
     covariances: np.ndarray,
-    goal: tuple[np.ndarray, np.ndarray, np.ndarray],
     settings: APFSettings,
     verbose: bool,
     label: str,
 ) -> _Descent:
     """Gradient descent with step halving on the potential (see the module docstring)."""
     mu, L, cov = means.copy(), precision_cholesky(covariances), covariances.copy()
-    out = _Descent([mu.copy()], [cov.copy()], [], {k: [] for k in _HISTORY}, False, "max_steps")
+    out = _Descent(
+        [mu.copy()], [cov.copy()], [], {k: [] for k in _TIMED_HISTORY}, False, "max_steps"
+    )
     (x0, y0), (x1, y1) = potential.bounds
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
     diagonal = float(np.hypot(x1 - x0, y1 - y0))
@@ -225,10 +238,9 @@ def _descend(
     def record(v: PotentialValue, scale: float) -> float:
         # δ = sqrt(∫(p - f_goal)^2 / ∫f_goal^2) = exp(U_SN) / ||f_goal||.
         dist = math.exp(v.u_sn - 0.5 * potential.log_goal_sq)
-        mw2 = mixture_distance(weights, mu, cov, *goal)
         out.distances.append(dist)
-        values = (v.total, v.u_sn, v.u_cs, v.u_rep, scale, mw2)
-        for key, value in zip(_HISTORY, values, strict=True):
+        values = (v.total, v.u_sn, v.u_cs, v.u_rep, scale)
+        for key, value in zip(_TIMED_HISTORY, values, strict=True):
             out.history[key].append(value)
         return dist
 
@@ -317,16 +329,22 @@ def _plan(
         )
         run = _descend(
             potential,
-            s.weights,
             s.means,
             s.covariances,
-            (g.weights, g.means, g.covariances),
             settings,
             verbose,
             planner,
         )
+    # Table I's Time is the time to obtain the planned densities: the descent above. The
+    # per-iterate MW2 diagnostic is not part of planning, so it is computed after the clock.
+    planning_seconds = time.perf_counter() - t0
+    with threadpool_limits(limits=1, user_api="blas"):
+        run.history["MW2"] = [
+            mixture_distance(s.weights, mu, cov, g.weights, g.means, g.covariances)
+            for mu, cov in zip(run.means, run.covariances, strict=True)
+        ]
     T = len(run.means)
-    diagnostics = {k: np.asarray(v, dtype=np.float64) for k, v in run.history.items()}
+    diagnostics = {k: np.asarray(run.history[k], dtype=np.float64) for k in _HISTORY}
     return DensityTrajectory(
         planner=planner,
         weights=np.broadcast_to(s.weights, (T, s.weights.size)).copy(),
@@ -339,7 +357,7 @@ def _plan(
         goal_covariances=g.covariances,
         skewed=skewed,
         converged=run.converged,
-        planning_seconds=time.perf_counter() - t0,
+        planning_seconds=planning_seconds,
         distances=np.asarray(run.distances),
         tolerance=settings.tol,
         termination=run.termination,
