@@ -35,15 +35,18 @@ import numpy as np
 
 from planners.validation import check_bool, check_int
 from swarm_env.forests import FORESTS, Forest
-from swarm_env.layouts import HELD_OUT_SEEDS, held_out_forest
+from swarm_env.layouts import HELD_OUT_SEEDS, TRAINING_SEEDS, held_out_forest, training_forest
 
 __all__ = [
     "EPISODE_SEEDS",
     "HELD_OUT_LAYOUTS",
     "METRICS",
     "SUITE",
+    "SUITES",
     "SUITE_ENV",
     "SUITE_REFERENCE",
+    "VALIDATION_LAYOUTS",
+    "VALIDATION_SUITE",
     "BenchmarkSuite",
     "SuiteLayout",
     "check_policy",
@@ -76,6 +79,22 @@ HELD_OUT_LAYOUTS: tuple[tuple[int, float, int], ...] = (
     (60, 0.30, 1_000_000_020),
     (60, 0.45, 1_000_000_021),
 )
+#: The validation suite's layouts: (tree count, radius m, layout seed in TRAINING_SEEDS),
+#: the first 12 draws of ``sample_training_forest(RandomForestSpec(), default_rng(2026))``.
+VALIDATION_LAYOUTS: tuple[tuple[int, float, int], ...] = (
+    (53, 0.42, 26_417_538),
+    (42, 0.55, 79_828_050),
+    (25, 0.41, 966_962_200),
+    (16, 0.66, 644_543_242),
+    (33, 0.54, 157_239_618),
+    (24, 0.40, 226_333_056),
+    (31, 0.49, 663_180_620),
+    (52, 0.30, 465_818_301),
+    (18, 0.43, 477_551_855),
+    (40, 0.53, 435_313_155),
+    (43, 0.51, 935_244_700),
+    (27, 0.62, 946_819_790),
+)
 #: Episode seeds run on every layout (``reset(seed=...)``: the start positions). They come
 #: from HELD_OUT_SEEDS like the layouts, and training refuses them (``snmm-swarm train``
 #: seeds its env copies from TRAINING_SEEDS only), so no training run resets with them.
@@ -106,19 +125,25 @@ class SuiteLayout:
         A key of :data:`swarm_env.FORESTS`, or the layout's
         :func:`~swarm_env.layouts.layout_name`.
     n_trees, radius, seed : int, float, int, optional
-        A held-out random layout's parameters (None for a named forest).
+        A random layout's parameters (None for a named forest).
+    held_out : bool
+        Whether ``seed`` is a held-out seed (:func:`~swarm_env.layouts.held_out_forest`) or
+        a training one (:func:`~swarm_env.layouts.training_forest`, validation suites only).
     """
 
     name: str
     n_trees: int | None = None
     radius: float | None = None
     seed: int | None = None
+    held_out: bool = True
 
     def build(self) -> Forest:
         """The layout's :class:`~swarm_env.Forest` (raises ValueError if it cannot be built)."""
         if self.seed is None:
             return FORESTS[self.name]()
-        return held_out_forest(self.n_trees, self.radius, self.seed)
+        if self.held_out:
+            return held_out_forest(self.n_trees, self.radius, self.seed)
+        return training_forest(self.n_trees, self.radius, self.seed)
 
 
 @dataclass(frozen=True)
@@ -159,6 +184,23 @@ SUITE = BenchmarkSuite(
         *(_held_out(n, r, s) for n, r, s in HELD_OUT_LAYOUTS),
     ),
 )
+
+
+def _training(n_trees: int, radius: float, seed: int) -> SuiteLayout:
+    from swarm_env.layouts import layout_name
+
+    return SuiteLayout(layout_name(n_trees, radius, seed), n_trees, radius, seed, held_out=False)
+
+
+#: The validation suite, version 1: training-range layouts and episode seeds, on which
+#: settings (rewards, PPO's settings) are tuned, so that :data:`SUITE` is never used to tune.
+VALIDATION_SUITE = BenchmarkSuite(
+    name="forest-validation-v1",
+    layouts=tuple(_training(n, r, s) for n, r, s in VALIDATION_LAYOUTS),
+    episode_seeds=(7,),
+)
+#: The suites by name: ``snmm-swarm benchmark --suite NAME``.
+SUITES: dict[str, BenchmarkSuite] = {s.name: s for s in (SUITE, VALIDATION_SUITE)}
 
 
 def _make_env(forest: Forest, n_agents: int, max_steps: int | None) -> Any:
@@ -339,3 +381,7 @@ def _check_table(layouts: tuple[tuple[int, float, int], ...]) -> None:
 
 
 _check_table(HELD_OUT_LAYOUTS)
+if any(s not in TRAINING_SEEDS for _, _, s in VALIDATION_LAYOUTS) or any(
+    s not in TRAINING_SEEDS for s in VALIDATION_SUITE.episode_seeds
+):
+    raise ValueError("VALIDATION_LAYOUTS and its episode seeds must come from TRAINING_SEEDS")

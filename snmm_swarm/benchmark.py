@@ -3,7 +3,7 @@
 Usage::
 
     snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--n-agents N]
-        [--json PATH] [--workers N] [--quiet]
+        [--suite forest-suite-v1|forest-validation-v1] [--json PATH] [--workers N] [--quiet]
 
 Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
 and 22 random forests from held-out layout seeds, episode seeds 10**9 and 10**9 + 1,
@@ -15,6 +15,10 @@ episodes), the interquartile range of the per-layout values and their minimum an
 ``random``, ``pretrained`` (the policy shipped in the package) or the path of a
 stable-baselines3 zip. With ``--json PATH`` the suite, the settings, the summary and every
 row are written (atomically).
+
+``--suite forest-validation-v1`` (:data:`agents.benchmark.VALIDATION_SUITE`) runs 12
+training-range layouts instead: tune rewards and settings there, and judge once on the
+held-out suite.
 """
 
 from __future__ import annotations
@@ -23,7 +27,16 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.benchmark import METRICS, SUITE, SUITE_ENV, check_policy, run_suite, summarise
+from agents.benchmark import (
+    METRICS,
+    SUITE,
+    SUITE_ENV,
+    SUITES,
+    BenchmarkSuite,
+    check_policy,
+    run_suite,
+    summarise,
+)
 from snmm_swarm.output import write_json
 
 __all__ = ["command", "format_summary", "report"]
@@ -52,19 +65,23 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def report(
-    policy: str, n_agents: int, rows: list[dict[str, Any]], summary: dict[str, Any]
+    policy: str,
+    n_agents: int,
+    rows: list[dict[str, Any]],
+    summary: dict[str, Any],
+    suite: BenchmarkSuite = SUITE,
 ) -> dict[str, Any]:
     """The JSON document: the suite, its settings, the summary and the rows."""
     return {
-        "suite": SUITE.name,
+        "suite": suite.name,
         "env": SUITE_ENV,
         "reference": rows[0]["reference"] if rows else None,
         "policy": policy,
         "n_agents": n_agents,
-        "episode_seeds": list(SUITE.episode_seeds),
+        "episode_seeds": list(suite.episode_seeds),
         "layouts": [
             {"name": x.name, "n_trees": x.n_trees, "radius": x.radius, "seed": x.seed}
-            for x in SUITE.layouts
+            for x in suite.layouts
         ],
         "summary": summary,
         "rows": rows,
@@ -78,18 +95,20 @@ def command(
     json_path: Path | None = None,
     workers: int = 2,
     quiet: bool = False,
+    suite: str = SUITE.name,
 ) -> dict[str, Any]:
     """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON."""
     t0 = time.perf_counter()
+    chosen = SUITES[suite]
     if policy not in ("baseline", "random"):
         check_policy(policy, n_agents)  # a file that does not fit fails before the pool starts
-    rows = run_suite(policy, n_agents=n_agents, workers=workers, progress=not quiet)
+    rows = run_suite(policy, n_agents=n_agents, workers=workers, progress=not quiet, suite=chosen)
     summary = summarise(rows)
-    print(f"{SUITE.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
+    print(f"{chosen.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
     print(format_summary(summary))
     if not quiet:
         print(f"({time.perf_counter() - t0:.1f} s with {workers} worker(s))")
-    document = report(policy, n_agents, rows, summary)
+    document = report(policy, n_agents, rows, summary, chosen)
     if json_path is not None:
         write_json(json_path, document, indent=1)
     return document

@@ -29,6 +29,7 @@ from importlib import import_module
 from pathlib import Path
 from typing import Any, NoReturn
 
+from agents.benchmark import SUITE, SUITES
 from agents.evaluation import REFERENCES
 from planners import PLANNERS
 from snmm_swarm import arguments as types
@@ -137,6 +138,12 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
         help="baseline, random, pretrained, or a trained policy .zip",
     )
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument(
+        "--suite",
+        choices=SUITES,
+        default=SUITE.name,
+        help="the held-out suite (default) or the validation suite of training layouts",
+    )
     _json(p, "write the results")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
     _quiet(p, "no progress bar")

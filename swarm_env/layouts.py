@@ -47,6 +47,7 @@ __all__ = [
     "held_out_forest",
     "layout_name",
     "sample_training_forest",
+    "training_forest",
 ]
 
 #: Layout seeds :func:`sample_training_forest` draws from.
@@ -244,6 +245,34 @@ def held_out_forest(
             f"seed must be a held-out layout seed in [{HELD_OUT_SEEDS.start}, "
             f"{HELD_OUT_SEEDS.stop}); got {seed!r}"
         )
+    return _seeded_forest(n_trees, radius, seed, spec)
+
+
+def training_forest(
+    n_trees: int, radius: float, seed: int, spec: RandomForestSpec | None = None
+) -> Forest:
+    """A forest :func:`sample_training_forest` can draw, from a seed in TRAINING_SEEDS.
+
+    The same as :func:`held_out_forest` but for a layout seed in :data:`TRAINING_SEEDS`
+    (not Forest-II's). For validation suites: settings are tuned on training layouts,
+    never on held-out ones.
+
+    Raises
+    ------
+    ValueError
+        If ``seed`` is not in TRAINING_SEEDS or is Forest-II's, ``radius`` is not on the 1 cm
+        grid, or the layout is impossible.
+    """
+    seed = check_seed(seed, allow_none=False)
+    if seed not in TRAINING_SEEDS or seed == FOREST_II_SEED:
+        raise ValueError(
+            f"seed must be a training layout seed in [{TRAINING_SEEDS.start}, "
+            f"{TRAINING_SEEDS.stop}) other than Forest-II's {FOREST_II_SEED}; got {seed!r}"
+        )
+    return _seeded_forest(n_trees, radius, seed, spec)
+
+
+def _seeded_forest(n_trees: int, radius: float, seed: int, spec: RandomForestSpec | None) -> Forest:
     n_trees = check_int(n_trees, "n_trees", low=0)
     radius = check_float(radius, "radius", low=0.0, low_open=True)
     if abs(radius - round(radius, 2)) > 1e-12:

@@ -92,6 +92,27 @@ def test_held_out_forest_refuses_any_other_seed():
     assert forest.name == f"random-n10-r0.50-s{HELD_OUT_SEEDS.start}"
 
 
+def test_the_validation_suite_holds_training_layouts_only():
+    from agents.benchmark import SUITES, VALIDATION_SUITE
+    from swarm_env.layouts import training_forest
+
+    assert SUITES == {"forest-suite-v1": SUITE, "forest-validation-v1": VALIDATION_SUITE}
+    suite_seeds = {x.seed for x in SUITE.layouts} | set(SUITE.episode_seeds)
+    for layout in VALIDATION_SUITE.layouts:
+        assert not layout.held_out and layout.seed in TRAINING_SEEDS
+        assert layout.seed not in suite_seeds and layout.seed != FOREST_II_SEED
+        forest = layout.build()
+        assert forest.name == layout.name and len(forest.trees) == layout.n_trees
+    assert all(s in TRAINING_SEEDS for s in VALIDATION_SUITE.episode_seeds)
+    # the first 12 draws of the training sampler from default_rng(2026), as documented
+    rng = np.random.default_rng(2026)
+    drawn = [sample_training_forest(RandomForestSpec(), rng).name for _ in range(12)]
+    assert drawn == [x.name for x in VALIDATION_SUITE.layouts]
+    for seed in (HELD_OUT_SEEDS.start, FOREST_II_SEED):
+        with pytest.raises(ValueError, match="training layout seed"):
+            training_forest(10, 0.5, seed)
+
+
 # -- the training sampler -----------------------------------------------------------------
 
 
@@ -350,7 +371,7 @@ def test_the_command_prints_the_summary_and_writes_the_json(monkeypatch, tmp_pat
     out = tmp_path / "sub" / "bench.json"
     status = main(["benchmark", "--policy", "random", "--n-agents", "4", "--json", str(out)])
     assert status == 0
-    assert seen == {"n_agents": 4, "workers": 2, "progress": True}
+    assert seen == {"n_agents": 4, "workers": 2, "progress": True, "suite": SUITE}
     text = capsys.readouterr().out
     assert "forest-suite-v1" in text and "success rate" in text and "final W2 m" in text
     document = json.loads(out.read_text())
