@@ -20,10 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from planners import numerics
 from planners._inputs import planner_inputs
 from planners.trajectory import DensityTrajectory
 from planners.transport import gaussian_geodesic, mixture_transport_plan
-from planners.validation import check_float, check_int
+from planners.validation import check_bool, check_float, check_int
 
 __all__ = ["plan_displacement_interpolation"]
 
@@ -31,6 +32,24 @@ __all__ = ["plan_displacement_interpolation"]
 DEFAULT_STEP_LENGTH = 0.025
 
 _TOLERANCE = 1e-6
+
+
+def _log_normalizers(
+    occupancy: Any, resolution: float, means: np.ndarray, covariances: np.ndarray
+) -> np.ndarray:
+    """The log normalisers log c_i at every iterate on the plan's grid, shape (T, K).
+
+    ``log c_i = logsumexp_m(log φ_i(ξ_m) + log Q(ξ_m)) + log ΔA`` over the free grid nodes
+    (:func:`planners.numerics.grid_log_normalizers`, all T K components in one call).
+    """
+    T, K = means.shape[:2]
+    quad = occupancy.quadrature(resolution)
+    _, nodes, log_q = numerics.free_nodes(quad)
+    prec_chol = numerics.precision_cholesky(covariances.reshape(T * K, 2, 2))
+    flat = numerics.grid_log_normalizers(
+        nodes, log_q, quad.cell_area, means.reshape(T * K, 2), prec_chol
+    )
+    return flat.reshape(T, K)
 
 
 def plan_displacement_interpolation(
@@ -41,6 +60,7 @@ def plan_displacement_interpolation(
     step_length: float = DEFAULT_STEP_LENGTH,
     resolution: float | None = None,
     plan_threshold: float = 1e-9,
+    normalizers: bool = False,
 ) -> DensityTrajectory:
     """Plan a trajectory of densities from ``start`` to ``goal`` by displacement interpolation.
 
@@ -62,6 +82,13 @@ def plan_displacement_interpolation(
     plan_threshold : float, in [0, 1)
         Entries of the GMM-OT plan with at most this mass are dropped (then the remaining
         pair weights are renormalised to sum to 1).
+    normalizers : bool, default False
+        Also compute, inside the timed region, every iterate's log normalisers
+        ``log c_i(s) = log ∫ φ(x | μ_i(s), Σ_i(s)) Q(x) dx`` on the plan's quadrature grid:
+        the constants that turn the interpolated parameters into the BRF-SNMM densities of
+        eq. SNMM_agent_PDF. The paper's Time counts obtaining those densities, so Table I
+        sets this; by default they are left to whoever evaluates the densities (the env
+        computes them per re-timed step when first needed).
 
     Returns
     -------
@@ -69,6 +96,8 @@ def plan_displacement_interpolation(
         ``planner="snmm-di"``, with ``distances`` left to :meth:`DensityTrajectory.goal_distances`
         (computing δ at every iterate costs more than the plan). The last iterate is the goal
         by construction; ``converged`` checks that its density is within δ <= 1e-6 of it.
+        With ``normalizers=True``, ``diagnostics["log_normalizers"]`` has shape (T, K) and
+        ``planning_seconds`` includes computing it.
 
     Raises
     ------
@@ -83,6 +112,7 @@ def plan_displacement_interpolation(
         n_steps = check_int(n_steps, "n_steps", low=1)
     step_length = check_float(step_length, "step_length", low=0, low_open=True)
     plan_threshold = check_float(plan_threshold, "plan_threshold", low=0, high=1, high_open=True)
+    normalizers = check_bool(normalizers, "normalizers")
 
     if g.weights.size == 1:
         pairs = [(i, 0) for i in range(s.weights.size)]
@@ -112,6 +142,9 @@ def plan_displacement_interpolation(
     grid = np.arange(n_steps + 1) / n_steps
     means, covs = gaussian_geodesic(m0, c0, m1, c1, grid)
     W = np.broadcast_to(weights, (n_steps + 1, weights.size))
+    diagnostics = {"s": grid}
+    if normalizers:
+        diagnostics["log_normalizers"] = _log_normalizers(occupancy, resolution, means, covs)
     traj = DensityTrajectory(
         planner="snmm-di",
         weights=np.array(W),
@@ -125,7 +158,7 @@ def plan_displacement_interpolation(
         skewed=True,
         tolerance=_TOLERANCE,
         termination="interpolated",
-        diagnostics={"s": grid},
+        diagnostics=diagnostics,
     )
     # The last iterate is the goal; check it on the grid rather than assume it.
     converged = traj.final_distance <= _TOLERANCE
