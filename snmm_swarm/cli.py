@@ -183,6 +183,11 @@ def _add_table_i(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="only Forest-I with SNMM-DI")
     p.add_argument("--seed", type=types.seed, default=0)
     p.add_argument("--n-agents", type=types.int_at_least(2), default=300, help="300 in the paper")
+    p.add_argument(
+        "--nominal-start",
+        action="store_true",
+        help="plan from the forest's start mixture, not the one fitted to the agents",
+    )
     _quiet(p)
 
 

@@ -3,16 +3,28 @@
 Usage::
 
     snmm-swarm table-i [--json PATH] [--figures DIR] [--quick] [--seed S] [--n-agents N]
-        [--quiet]
+        [--nominal-start] [--quiet]
 
 For both forests (``swarm_env.FORESTS``) and the three planners (``planners.PLANNERS``:
-SNMM-DI, SNMM-APF, GMM-APF) the environment plans at reset (the planner's iterates give
-Table I's Step and Time), and the paper's microscopic controller
-(:class:`agents.PotentialFieldPolicy`) drives 300 agents along the re-timed plan until the
-env's success test holds (95% of the agents within 3 standard deviations of the goal) or
-``max_steps`` runs out. Path Length is mean ± std over agents of the distance each
-travelled. The table is printed beside the paper's, and for every run a snapshot figure
-(agents and planned density at four times, as the paper's Figs. 4-8) is written to
+SNMM-DI, SNMM-APF, GMM-APF) the environment places the agents, fits the start mixture to
+their positions and plans from it at reset (the paper's learned start, ``start="learned"``
+of :mod:`swarm_env.learned_start`; ``--nominal-start`` plans from the forest's own start
+mixture instead). The planner's iterates give Table I's Step and Time, and the paper's
+microscopic controller (:class:`agents.PotentialFieldPolicy`) drives 300 agents along the
+re-timed plan until the env's success test holds (95% of the agents within 3 standard
+deviations of the goal) or ``max_steps`` runs out. Path Length is mean ± std over agents of
+the distance each travelled.
+
+What the columns mean, read from the paper: Time is the time to obtain the planned
+densities, so SNMM-DI's includes the normalisers c_i of every iterate
+(``normalizers=True`` of :func:`planners.plan_displacement_interpolation`) and the APF
+planners' excludes their per-iterate diagnostics. Success is the paper's: its one failure is
+a planner stuck in a local minimum, so a run succeeds only if the plan converged (reached
+the goal within its step budget) *and* the swarm reached the goal (the env's test); both
+are columns of their own.
+
+The table is printed beside the paper's, and for every run a snapshot figure (agents and
+planned density at four times, as the paper's Figs. 4-8) is written to
 ``DIR/<forest>_<planner>.png`` (default ``results/experiment_b``). ``--quick`` runs only
 Forest-I with SNMM-DI (what ``snmm-swarm demo --quick`` runs; ``make demo`` runs all six).
 
@@ -28,15 +40,16 @@ from typing import Any
 
 import numpy as np
 
-from agents.evaluation import make_env, run_episode
+from agents.evaluation import resolve_forest, run_episode
 from planners import PLANNERS
 from snmm_swarm.output import save_figure, write_json
-from swarm_env import FORESTS
+from swarm_env import FORESTS, forest_v0
 
 __all__ = [
     "DEFAULT_FIGURES",
     "N_AGENTS",
     "PAPER",
+    "PLANNER_KWARGS",
     "cells",
     "command",
     "format_table",
@@ -46,6 +59,9 @@ __all__ = [
 
 N_AGENTS = 300
 DEFAULT_FIGURES = Path("results") / "experiment_b"
+
+#: Planner arguments for Table I: SNMM-DI computes its densities' normalisers while timed.
+PLANNER_KWARGS = {"snmm-di": {"normalizers": True}}
 
 #: Table I of the paper: (Step, Time in min, Length mean, Length std, Success).
 PAPER = {
@@ -105,9 +121,21 @@ def run(
     figures: Path | None,
     verbose: bool,
     n_agents: int = N_AGENTS,
+    start: str = "learned",
 ) -> dict[str, Any]:
-    """One Table I cell: plan, drive the agents, measure, draw the snapshots."""
-    env = make_env(forest, planner, n_agents)
+    """One Table I cell: plan, drive the agents, measure, draw the snapshots.
+
+    The row is :func:`agents.evaluation.run_episode`'s with ``swarm_success`` (the env's
+    test), ``plan_converged`` (the planner reached the goal) and ``success`` = both, plus
+    ``start``, ``reset_seconds``, ``episode_seconds``, ``reference_steps`` and ``paper``.
+    """
+    env = forest_v0.parallel_env(
+        n_agents=n_agents,
+        forest=resolve_forest(forest),
+        reference=planner,
+        planner_kwargs=PLANNER_KWARGS.get(planner),
+        start=start,
+    )
     t0 = time.perf_counter()
     env.reset(seed=seed)  # plans (cached for the episode's own reset)
     reset_seconds = time.perf_counter() - t0
@@ -124,6 +152,10 @@ def run(
         reference_label=planner,
     )
     row["episode_seconds"] = time.perf_counter() - t1
+    row["start"] = start
+    row["swarm_success"] = row["success"]
+    row["plan_converged"] = bool(env.planned_trajectory.converged)
+    row["success"] = row["swarm_success"] and row["plan_converged"]
     row["reset_seconds"] = reset_seconds
     row["reference_steps"] = int(T)
     paper = PAPER[(forest, planner)]
@@ -147,21 +179,27 @@ def format_table(rows: list[dict[str, Any]]) -> str:
     """Our Table I beside the paper's."""
     head = (
         f"{'Forest':<10} {'Approach':<9} | {'Step':>5} {'Time s':>7} {'Length m':>13} "
-        f"{'Success':>7} {'ep.steps':>8} {'pen.mm':>6} | {'Step':>5} {'Time min':>8} "
-        f"{'Length m':>13} {'Success':>7}"
+        f"{'plan':>4} {'swarm':>5} {'Success':>7} {'ep.steps':>8} {'pen.mm':>6} | "
+        f"{'Step':>5} {'Time min':>8} {'Length m':>13} {'Success':>7}"
     )
-    lines = [f"{'':<20} | {'ours':^52} | {'paper (MATLAB)':^36}", head, "-" * len(head)]
+    lines = [f"{'':<20} | {'ours':^63} | {'paper (MATLAB)':^36}", head, "-" * len(head)]
     for r in rows:
         p = r["paper"]
         lines.append(
             f"{r['forest']:<10} {r['reference']:<9} | {r['steps']:>5} "
             f"{r['planning_seconds']:>7.2f} {r['length_mean']:>6.2f} ± {r['length_std']:<4.2f} "
-            f"{'yes' if r['success'] else 'no':>7} {r['episode_steps']:>8} "
+            f"{_yes(r['plan_converged']):>4} {_yes(r['swarm_success']):>5} "
+            f"{_yes(r['success']):>7} {r['episode_steps']:>8} "
             f"{1e3 * r['max_tree_penetration']:>6.1f} | {p['steps']:>5} {p['minutes']:>8.2f} "
             f"{p['length_mean']:>6.2f} ± {p['length_std']:<4.2f} "
-            f"{'yes' if p['success'] else 'no':>7}"
+            f"{_yes(p['success']):>7}"
         )
+    lines.append("plan: the planner reached the goal; swarm: the env's test; Success: both")
     return "\n".join(lines)
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "no"
 
 
 def cells(quick: bool = False) -> list[tuple[str, str]]:
@@ -178,9 +216,12 @@ def command(
     quick: bool = False,
     seed: int = 0,
     n_agents: int = N_AGENTS,
+    nominal_start: bool = False,
     quiet: bool = False,
 ) -> list[dict[str, Any]]:
     """``snmm-swarm table-i``: every cell, the table printed, figures and JSON written.
+
+    ``nominal_start`` plans from the forest's start mixture instead of the learned one.
 
     Raises
     ------
@@ -188,16 +229,23 @@ def command(
         If a run cannot start (e.g. more agents than the start region holds).
     """
     t0 = time.perf_counter()
+    start = "nominal" if nominal_start else "learned"
     rows = []
     for forest, planner in cells(quick):
         if not quiet:
             print(f"{forest} / {planner} ...", flush=True)
-        rows.append(run(forest, planner, seed, figures, not quiet, n_agents))
+        rows.append(run(forest, planner, seed, figures, not quiet, n_agents, start))
     wall = time.perf_counter() - t0
     print(format_table(rows))
-    print(f"wall time {wall:.1f} s for {len(rows)} run(s); figures in {figures}/")
+    print(f"{start} start; wall time {wall:.1f} s for {len(rows)} run(s); figures in {figures}/")
     if json_path is not None:
-        out = {"rows": rows, "wall_seconds": wall, "n_agents": n_agents, "seed": seed}
+        out = {
+            "rows": rows,
+            "wall_seconds": wall,
+            "n_agents": n_agents,
+            "seed": seed,
+            "start": start,
+        }
         write_json(json_path, out, indent=1, default=_jsonable)
     return rows
 
