@@ -1,7 +1,12 @@
 """PPO training throughput: swarm_env.vec_env.SwarmVecEnv against the SuperSuit route, same run.
 
 Usage: ``python benchmarks/bench_training.py [--n-agents 300] [--rollouts 3] [--repeats 2]
-[--forest forest-ii] [--reference snmm-di] [--quick] [--json PATH]``.
+[--forest forest-ii] [--reference snmm-di] [--shipped] [--quick] [--json PATH]``.
+
+``--shipped`` measures the shipped policy's training settings instead (the README's
+``snmm-swarm train`` command): forest_v1 with a random layout per reset, ``n_agents`` split
+into copies of 100 agents (``--n-envs``), ``n_steps`` 128, ``batch_size`` 12800, 4 epochs,
+2 x 64; the SuperSuit route stacks the same copies with ``concat_vec_envs_v1``.
 
 Both routes train the same stable-baselines3 PPO on forest_v0 with ``n_agents`` agents, one
 slot per agent:
@@ -37,23 +42,34 @@ BATCH_SIZE = 4800
 N_EPOCHS = 4
 
 
-def _swarm_vec_env(kwargs, seed):
-    from swarm_env.forest_env import ForestEnv
+SHIPPED_N_STEPS = 128
+SHIPPED_BATCH_SIZE = 12800
+SHIPPED_COPY_AGENTS = 100
+
+
+def _module(kwargs):
+    from importlib import import_module
+
+    return import_module(f"swarm_env.{kwargs.pop('env', 'forest_v0')}")
+
+
+def _swarm_vec_env(kwargs, seed, copies=1):
     from swarm_env.vec_env import SwarmVecEnv
 
-    vec = SwarmVecEnv([ForestEnv(**kwargs)])
+    kwargs = dict(kwargs)
+    module = _module(kwargs)
+    vec = SwarmVecEnv([module.parallel_env(**kwargs) for _ in range(copies)])
     vec.seed(seed)
     return vec
 
 
-def _supersuit_vec_env(kwargs, seed):
+def _supersuit_vec_env(kwargs, seed, copies=1):
     import supersuit as ss
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from swarm_env import forest_v0
-
-    vec = ss.pettingzoo_env_to_vec_env_v1(forest_v0.parallel_env(**kwargs))
-    vec = ss.concat_vec_envs_v1(vec, 1, num_cpus=0, base_class="stable_baselines3")
+    kwargs = dict(kwargs)
+    vec = ss.pettingzoo_env_to_vec_env_v1(_module(kwargs).parallel_env(**kwargs))
+    vec = ss.concat_vec_envs_v1(vec, copies, num_cpus=0, base_class="stable_baselines3")
     vec.venv.reset(seed=seed)
     return VecMonitor(vec)
 
@@ -104,25 +120,25 @@ def _timed_ppo():
     return TimedPPO
 
 
-def measure(route, env_kwargs, rollouts, seed=0):
+def measure(route, env_kwargs, rollouts, seed=0, copies=1, n_steps=N_STEPS, batch=BATCH_SIZE):
     """One training run through ``route``; seconds of env, policy, updates and agent-steps."""
     from stable_baselines3.common.utils import set_random_seed
 
-    vec = ROUTES[route](env_kwargs, seed)
+    vec = ROUTES[route](env_kwargs, seed, copies)
     clock = _Clock(vec)
     set_random_seed(seed)
     model = _timed_ppo()(
         "MlpPolicy",
         vec,
-        n_steps=N_STEPS,
-        batch_size=BATCH_SIZE,
+        n_steps=n_steps,
+        batch_size=batch,
         n_epochs=N_EPOCHS,
         learning_rate=3e-4,
         gamma=0.99,
         device="cpu",
         verbose=0,
     )
-    per_rollout = N_STEPS * vec.num_envs
+    per_rollout = n_steps * vec.num_envs
     model.learn(total_timesteps=per_rollout)  # warm-up: first reset, torch's first passes
     clock.seconds = model.rollout_seconds = model.train_seconds = 0.0
     model.learn(total_timesteps=rollouts * per_rollout, reset_num_timesteps=False)
@@ -145,6 +161,7 @@ def main(argv=None) -> int:
     parser.add_argument("--reference", default="snmm-di")
     parser.add_argument("--max-steps", type=int, default=400)
     parser.add_argument("--torch-threads", type=int, default=None, help="torch.set_num_threads")
+    parser.add_argument("--shipped", action="store_true", help="the shipped policy's settings")
     parser.add_argument("--quick", action="store_true", help="1 rollout, 1 repeat")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
@@ -160,14 +177,22 @@ def main(argv=None) -> int:
         "reference": None if args.reference == "none" else args.reference,
         "max_steps": args.max_steps,
     }
+    shape = {"copies": 1, "n_steps": N_STEPS, "batch": BATCH_SIZE}
+    if args.shipped:
+        if args.n_agents % SHIPPED_COPY_AGENTS:
+            parser.error(f"--shipped needs --n-agents a multiple of {SHIPPED_COPY_AGENTS}")
+        copies = args.n_agents // SHIPPED_COPY_AGENTS
+        env_kwargs |= {"env": "forest_v1", "forest": "random", "n_agents": SHIPPED_COPY_AGENTS}
+        shape = {"copies": copies, "n_steps": SHIPPED_N_STEPS, "batch": SHIPPED_BATCH_SIZE}
+        args.forest = f"random layouts (forest_v1, {copies} copies of {SHIPPED_COPY_AGENTS})"
     totals = {r: {"env": 0.0, "policy": 0.0, "updates": 0.0, "agent_steps": 0} for r in ROUTES}
     for _ in range(args.repeats):
         for route in ROUTES:
-            for key, value in measure(route, env_kwargs, args.rollouts).items():
+            for key, value in measure(route, env_kwargs, args.rollouts, **shape).items():
                 totals[route][key] += value
     print(
-        f"PPO MlpPolicy 2x64, n_steps {N_STEPS}, batch {BATCH_SIZE}, {N_EPOCHS} epochs; "
-        f"{args.n_agents} agents, {args.forest}, reference {args.reference}; "
+        f"PPO MlpPolicy 2x64, n_steps {shape['n_steps']}, batch {shape['batch']}, "
+        f"{N_EPOCHS} epochs; {args.n_agents} agents, {args.forest}, reference {args.reference}; "
         f"{args.rollouts} rollouts x {args.repeats} repeats per route; "
         f"torch threads {torch.get_num_threads()}"
     )
