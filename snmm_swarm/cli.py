@@ -1,17 +1,19 @@
 """The ``snmm-swarm`` command: one parser, a subcommand per experiment, each a thin layer.
 
-========================  =============================================================
-subcommand                what it runs
-========================  =============================================================
-``plan``                  :func:`snmm_swarm.plan.command`: one planner through a forest
-``evaluate``              :func:`snmm_swarm.evaluate.command` over :mod:`agents.evaluation`
-``benchmark``             :func:`snmm_swarm.benchmark.command` over :mod:`agents.benchmark`
-``train``                 :func:`snmm_swarm.train.command`: PPO with stable-baselines3
-``experiment-a``          :func:`snmm_swarm.experiment_a.command`: the paper's Experiment A
-``table-i``               :func:`snmm_swarm.table_i.command`: the paper's Table I end to end
-``ablation``              :func:`snmm_swarm.ablation.command`: the controller's terms
-``demo``                  :func:`snmm_swarm.demo.command`: what ``make demo`` runs
-========================  =============================================================
+============================  ==================================================================
+subcommand                    what it runs
+============================  ==================================================================
+``plan``                      :func:`snmm_swarm.plan.command`: one planner through a forest
+``evaluate``                  :func:`snmm_swarm.evaluate.command` over :mod:`agents.evaluation`
+``benchmark``                 :func:`snmm_swarm.benchmark.command` over :mod:`agents.benchmark`
+``train``                     :func:`snmm_swarm.train.command`: PPO with stable-baselines3
+``experiment-a``              :func:`snmm_swarm.experiment_a.command`: the paper's Experiment A
+``table-i``                   :func:`snmm_swarm.table_i.command`: the paper's Table I end to end
+``ablation``                  :func:`snmm_swarm.ablation.command`: the controller's terms
+``paper-controller-sweep``    :func:`snmm_swarm.paper_controller_sweep.command`: h, g_Att, speed
+``repulsion-sweep``           :func:`snmm_swarm.repulsion_sweep.command`: GMM-APF's weights
+``demo``                      :func:`snmm_swarm.demo.command`: what ``make demo`` runs
+============================  ==================================================================
 
 Every error is one line on stderr naming the argument and the value, with exit status 2
 and no traceback: numbers are parsed by typed ``type=`` functions
@@ -48,6 +50,8 @@ SUBCOMMANDS = {
     "experiment-a": "snmm_swarm.experiment_a",
     "table-i": "snmm_swarm.table_i",
     "ablation": "snmm_swarm.ablation",
+    "paper-controller-sweep": "snmm_swarm.paper_controller_sweep",
+    "repulsion-sweep": "snmm_swarm.repulsion_sweep",
     "demo": "snmm_swarm.demo",
 }
 
@@ -202,6 +206,54 @@ def _add_ablation(p: argparse.ArgumentParser) -> None:
     _quiet(p)
 
 
+def _add_paper_controller_sweep(p: argparse.ArgumentParser) -> None:
+    from snmm_swarm.paper_controller_sweep import BANDWIDTHS, GAINS, MAX_STEPS, SPEEDS
+
+    p.add_argument("--forest", type=types.forest_name, default="forest-i")
+    p.add_argument("--reference", choices=list(PLANNERS), default="snmm-di")
+    p.add_argument("--seed", type=types.seed, default=0)
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=MAX_STEPS)
+    positive = types.float_in(0.0, low_open=True)
+    p.add_argument(
+        "--bandwidths",
+        type=positive,
+        nargs="+",
+        metavar="H",
+        help=f"KDE bandwidths, m {BANDWIDTHS}",
+    )
+    p.add_argument(
+        "--gains", type=types.float_in(0.0), nargs="+", metavar="G", help=f"g_Att {GAINS}"
+    )
+    p.add_argument(
+        "--speeds",
+        type=types.float_in(0.0, 1.0, low_open=True),
+        nargs="+",
+        metavar="V",
+        help=f"re-timing speeds, m/s, at most the agents' 1 m/s {SPEEDS}",
+    )
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    _json(p, "write the grid and every result")
+    p.add_argument("--figure", type=types.figure_file, default="results/paper_controller_sweep.png")
+    _quiet(p, "no progress bar")
+
+
+def _add_repulsion_sweep(p: argparse.ArgumentParser) -> None:
+    from snmm_swarm.repulsion_sweep import GAMMA_CS, GAMMA_SN
+
+    p.add_argument("--forest", type=types.forest_name, default="forest-ii")
+    weight = types.float_in(0.0)
+    p.add_argument("--gamma-sn", type=weight, nargs="+", metavar="G", help=f"{GAMMA_SN}")
+    p.add_argument("--gamma-cs", type=weight, nargs="+", metavar="G", help=f"{GAMMA_CS}")
+    p.add_argument("--gamma-rep", type=weight, default=1.0, help="the paper's 1")
+    p.add_argument("--eta", type=types.float_in(0.0, 1.0), default=0.05, help="the paper's 0.05")
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=3000, help="the paper's 3000")
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    _json(p, "write the grid and every result")
+    p.add_argument("--figure", type=types.figure_file, default="results/repulsion_sweep.png")
+    _quiet(p, "no progress bar")
+
+
 def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--results", type=types.output_dir, default="results", help="where everything goes"
@@ -246,6 +298,8 @@ _SETUP: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable | No
     "experiment-a": (_add_experiment_a, None),
     "table-i": (_add_table_i, None),
     "ablation": (_add_ablation, None),
+    "paper-controller-sweep": (_add_paper_controller_sweep, None),
+    "repulsion-sweep": (_add_repulsion_sweep, None),
     "demo": (_add_demo, _check_demo),
 }
 
