@@ -23,7 +23,6 @@ the grid normalisers and the responsibilities come from :mod:`planners.numerics`
 from __future__ import annotations
 
 import math
-import weakref
 
 import numpy as np
 
@@ -47,31 +46,25 @@ __all__ = [
 #: Gaussian draws than this on average.
 MAX_REJECTION_DRAWS = 10**8
 
-_NODE_CACHE: dict[int, tuple] = {}
+
+def _build_node_constants(quadrature: Quadrature) -> tuple:
+    _, nodes, log_q = numerics.free_nodes(quadrature)
+    nodes = np.ascontiguousarray(nodes)
+    centre = 0.5 * (quadrature.points.min(axis=0) + quadrature.points.max(axis=0))
+    xc, yc = (nodes - centre).T
+    F = np.stack([xc * xc, xc * yc, yc * yc, xc, yc])
+    return nodes, log_q, centre, F
 
 
 def _node_cache(quadrature: Quadrature) -> tuple:
-    """Per-grid constants, cached while the grid lives.
+    """Per-grid constants, kept with the grid (:meth:`Quadrature.derived`) while it lives.
 
     Returns ``(nodes (m, 2), log_q (m,), centre (2,), F (5, m))``: the nodes with Q > 0,
     log Q there, the grid's centre, and the moment features
     ``F = [x'^2, x'y', y'^2, x', y']`` of the centred nodes x' = ξ - centre (centred to keep
     the moment sums well conditioned).
     """
-    key = id(quadrature)
-    hit = _NODE_CACHE.get(key)
-    if hit is not None and hit[0]() is quadrature:
-        return hit[1:]
-    _, nodes, log_q = numerics.free_nodes(quadrature)
-    nodes = np.ascontiguousarray(nodes)
-    centre = 0.5 * (quadrature.points.min(axis=0) + quadrature.points.max(axis=0))
-    xc, yc = (nodes - centre).T
-    F = np.stack([xc * xc, xc * yc, yc * yc, xc, yc])
-    if len(_NODE_CACHE) > 64:
-        for k in [k for k, v in _NODE_CACHE.items() if v[0]() is None]:
-            del _NODE_CACHE[k]
-    _NODE_CACHE[key] = (weakref.ref(quadrature), nodes, log_q, centre, F)
-    return nodes, log_q, centre, F
+    return quadrature.derived("brfsn.nodes", _build_node_constants)
 
 
 def _free_nodes(quadrature: Quadrature, means: np.ndarray) -> tuple:

@@ -13,9 +13,9 @@ that grid as a :class:`Quadrature`.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy import ndimage
@@ -26,6 +26,8 @@ from planners.obstacles import Circle, Obstacle, obstacle_from_dict
 from planners.validation import check_array, check_float, check_points
 
 __all__ = ["OccupancyMap", "Quadrature"]
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,24 @@ class Quadrature:
     free: np.ndarray
     shape: tuple[int, int]
     spacing: tuple[float, float]
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def derived(self, key: str, build: Callable[[Quadrature], _T]) -> _T:
+        """A constant derived from this grid, built once by ``build(self)`` and kept with it.
+
+        The value lives exactly as long as the grid (no module-level cache holds dead grids),
+        so building and dropping occupancy maps leaves memory flat.
+
+        Parameters
+        ----------
+        key : str
+            Names the constant (one key per kind of derived value).
+        build : callable
+            ``build(quadrature) -> value``, called on the first request for ``key``.
+        """
+        if key not in self._derived:
+            self._derived[key] = build(self)
+        return self._derived[key]
 
     @property
     def cell_area(self) -> float:

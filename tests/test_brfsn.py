@@ -166,3 +166,55 @@ def test_a_workspace_without_free_cells_is_an_error():
     occ = OccupancyMap([Rectangle((-1, -1), (2, 2))], bounds=((0, 0), (1, 1)))
     with pytest.raises(ValueError, match="no free cell"):
         brfsn.log_normalizers(occ.quadrature(0.1), MEANS, COVS)
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process, MB (from /proc/self/statm)."""
+    import os
+
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _build_grid_constants() -> OccupancyMap:
+    """A map whose grid (300 x 200 nodes) has its BRF-SN constants built."""
+    occ = OccupancyMap([Circle((15.0, 10.0), 1.0)], bounds=((0.0, 0.0), (30.0, 20.0)))
+    brfsn.log_normalizers(occ.quadrature(0.1), MEANS, COVS)
+    return occ
+
+
+def test_grid_constants_live_and_die_with_their_grid():
+    import gc
+    import weakref
+
+    occ = _build_grid_constants()
+    quad = occ.quadrature(0.1)
+    # A second evaluation reuses the constants kept with the grid ...
+    first = brfsn._node_cache(quad)
+    assert all(a is b for a, b in zip(brfsn._node_cache(quad), first, strict=True))
+    nodes = weakref.ref(first[0])
+    grid = weakref.ref(quad)
+    del occ, quad, first
+    gc.collect()
+    # ... and nothing outside the grid keeps them once the map is dropped.
+    assert grid() is None
+    assert nodes() is None
+
+
+def test_building_and_dropping_maps_keeps_memory_flat():
+    import gc
+
+    _build_grid_constants()
+    gc.collect()
+    before = _rss_mb()
+    held = _build_grid_constants()  # what one live map with its grid constants costs
+    one = _rss_mb() - before
+    del held
+    gc.collect()
+    for _ in range(30):
+        _build_grid_constants()
+    gc.collect()
+    grown = _rss_mb() - before
+    # One map with its grid constants takes a few MB; 30 dead ones kept would take 30 times that.
+    assert one > 2.0
+    assert grown < 3.0 * one
