@@ -19,6 +19,13 @@ even grid of cell centres ξ_m with cell area ΔA (the paper's auxiliary samples
 Only grid nodes with Q > 0 enter (:func:`free_nodes`). The planners' potentials, the fitted
 mixtures, the density trajectories, the environment's pull field and the controller all call
 these functions, so that the same parameters give the same bits everywhere.
+
+The grid functions work through the nodes in blocks of :data:`GRID_BLOCK`, so that no
+temporary array of the grid's size is made per operation (a large workspace's grid has
+millions of nodes). Every value is computed by the same operations as on the whole grid, and
+:func:`grid_log_normalizers` adds its blocks' sums in the order of numpy's own pairwise sum
+over a row (:func:`_pairwise_row_sums`), so the results are the whole-grid results bit for
+bit.
 """
 
 from __future__ import annotations
@@ -31,6 +38,7 @@ import numpy as np
 from planners.validation import check_array
 
 __all__ = [
+    "GRID_BLOCK",
     "GRID_CHUNK",
     "check_covariances",
     "cholesky_to_covariance",
@@ -43,6 +51,7 @@ __all__ = [
     "moments_about",
     "precision_cholesky",
     "responsibilities",
+    "separable_log_normalizers",
     "squared_mahalanobis",
 ]
 
@@ -52,6 +61,10 @@ _LOG_2PI = math.log(2.0 * math.pi)
 #: memory stays at a few arrays of GRID_CHUNK x (grid nodes) floats for any number of
 #: components (a re-timed trajectory has T x K of them).
 GRID_CHUNK = 64
+
+#: Grid nodes per block of the grid functions (a block of one component's values stays in
+#: the processor's cache).
+GRID_BLOCK = 8192
 
 #: A component with log c_k below this has no free mass on the grid (c_k < 1e-304).
 _LOG_NO_MASS = -700.0
@@ -292,6 +305,58 @@ def free_nodes(quadrature: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return keep, quadrature.points[keep], np.log(quadrature.free[keep])
 
 
+def _grid_log_terms(
+    points: np.ndarray, log_q: np.ndarray | None, means: np.ndarray, L: np.ndarray
+) -> np.ndarray:
+    """``a_km = log φ_k(ξ_m) + log Q(ξ_m)``, shape (K, M), :data:`GRID_BLOCK` nodes at a time.
+
+    Each value is the one :func:`_log_gaussian_kn` of all the nodes at once gives.
+    """
+    K, M = means.shape[0], points.shape[0]
+    if M <= GRID_BLOCK:
+        a = _log_gaussian_kn(points, means, L)
+        if log_q is not None:
+            a += log_q
+        return a
+    a = np.empty((K, M))
+    for s in range(0, M, GRID_BLOCK):
+        part = _log_gaussian_kn(points[s : s + GRID_BLOCK], means, L)
+        if log_q is not None:
+            part += log_q[s : s + GRID_BLOCK]
+        a[:, s : s + GRID_BLOCK] = part
+    return a
+
+
+def _row_shift(a: np.ndarray) -> np.ndarray:
+    """Each row's maximum, (K, 1); 0 where it is not finite (as in :func:`logsumexp_rows`)."""
+    top = a.max(axis=1, keepdims=True)
+    return np.where(np.isfinite(top), top, 0.0)
+
+
+def _pairwise_row_sums(a: np.ndarray, top: np.ndarray, block: int = GRID_BLOCK) -> np.ndarray:
+    """``Σ_m exp(a_km - t_k)`` for each row, (K,), overwriting ``a`` (K, M) with the terms.
+
+    Equal, bit for bit, to ``np.exp(a - top).sum(axis=1)``. numpy sums a row pairwise: a run
+    of at most 128 numbers with 8 accumulators, a longer run of n as its first
+    ``h = n // 2 - (n // 2) % 8`` numbers plus the rest. Runs longer than ``block`` (a
+    multiple of 8, at least 128) are split here the same way, each shorter run is a subtree
+    of numpy's and is exponentiated and summed by numpy, and the partial sums are added as
+    numpy adds its subtrees.
+    """
+
+    def run(start: int, n: int) -> np.ndarray:
+        if n <= block:
+            part = a[:, start : start + n]
+            part -= top
+            np.exp(part, out=part)
+            return part.sum(axis=1)
+        half = n // 2
+        half -= half % 8
+        return run(start, half) + run(start + half, n - half)
+
+    return run(0, a.shape[1])
+
+
 def _grid_terms(
     points: np.ndarray,
     log_q: np.ndarray | None,
@@ -300,10 +365,12 @@ def _grid_terms(
     L: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``a_km = log φ_k(ξ_m) + log Q(ξ_m)`` (K, M), ``exp(a - row max)`` (K, M) and log c_k."""
-    log_g = _log_gaussian_kn(points, means, L)
-    if log_q is not None:
-        log_g += log_q
-    log_sum, e = _logsumexp_rows_exp(log_g)
+    log_g = _grid_log_terms(points, log_q, means, L)
+    top = _row_shift(log_g)
+    e = np.subtract(log_g, top)
+    np.exp(e, out=e)
+    with np.errstate(divide="ignore"):
+        log_sum = np.log(e.sum(axis=1)) + top[:, 0]
     return log_g, e, log_sum + math.log(cell_area)
 
 
@@ -344,8 +411,83 @@ def grid_log_normalizers(
     out = np.empty(K)
     for s in range(0, K, chunk):
         part = slice(s, s + chunk)
-        out[part] = _grid_terms(points, log_q, cell_area, means[part], prec_chol[part])[2]
+        a = _grid_log_terms(points, log_q, means[part], prec_chol[part])
+        top = _row_shift(a)
+        with np.errstate(divide="ignore"):
+            out[part] = np.log(_pairwise_row_sums(a, top)) + top[:, 0] + math.log(cell_area)
     return out
+
+
+def separable_log_normalizers(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    blocked: np.ndarray,
+    cell_area: float,
+    means: np.ndarray,
+    prec_chol: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Log free mass of axis-aligned components on a whole grid with a binary Q, by factors.
+
+    The grid's nodes are ``ξ_ij = (xs[j], ys[i])``, Q = 0 at the ``blocked`` nodes and 1 at
+    every other. For a diagonal Σ_k (``L_k,10 = 0``) the Gaussian factorises,
+    ``φ_k(ξ_ij) = C_k g_kj h_ki`` with ``C_k = L_k,00 L_k,11 / 2π``,
+    ``g_kj = exp(-(L_k,00 (x_j - μ_kx))^2 / 2)`` and ``h_ki = exp(-(L_k,11 (y_i - μ_ky))^2 / 2)``,
+    so the quadrature of :func:`grid_log_normalizers` over the free nodes is
+
+        c_k = C_k ΔA Σ_i h_ki (Σ_j g_kj - Σ_{j: (i, j) blocked} g_kj),
+
+    which costs O(nx + ny + n_blocked) per component instead of O(nx ny). g and h are scaled
+    by their largest values (log-space shifts), so no factor underflows near its peak.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (nx,)
+        The grid's node x, increasing.
+    ys : ndarray, shape (ny,)
+        The grid's node y, increasing.
+    blocked : ndarray, shape (n_blocked, 2) of int
+        (row i, column j) of the nodes with Q = 0.
+    cell_area : float
+        ΔA.
+    means : ndarray, shape (K, 2)
+    prec_chol : ndarray, shape (K, 2, 2)
+        Lower-triangular L_k with Σ_k^-1 = L_k L_k^T and ``L_k,10 = 0``.
+
+    Returns
+    -------
+    log_c : ndarray, shape (K,)
+        As :func:`grid_log_normalizers` over the free nodes, up to rounding; -inf for a
+        component with no free mass.
+    free_fraction : ndarray, shape (K,)
+        The share of each component's grid mass on free nodes. The subtraction loses about
+        ``-log2(free_fraction)`` bits: a caller may want the direct sum where it is small.
+
+    Raises
+    ------
+    ValueError
+        If a component's covariance is not diagonal (``L_k,10 != 0``).
+    """
+    L = np.asarray(prec_chol, dtype=np.float64)
+    skew = np.flatnonzero(L[:, 1, 0] != 0.0)
+    if skew.size:
+        raise ValueError(
+            f"component {int(skew[0])} has a non-diagonal covariance: its Gaussian does not "
+            "factorise on the grid's axes"
+        )
+    ux = 0.5 * (L[:, 0, 0, None] * (xs[None, :] - means[:, 0, None])) ** 2  # (K, nx)
+    uy = 0.5 * (L[:, 1, 1, None] * (ys[None, :] - means[:, 1, None])) ** 2  # (K, ny)
+    sx, sy = ux.min(axis=1, keepdims=True), uy.min(axis=1, keepdims=True)
+    g, h = np.exp(sx - ux), np.exp(sy - uy)
+    rows, cols = blocked[:, 0], blocked[:, 1]
+    whole_rows = g.sum(axis=1, keepdims=True)  # (K, 1)
+    lost = np.stack([np.bincount(rows, weights=gk[cols], minlength=ys.size) for gk in g])
+    row_free = np.maximum(whole_rows - lost, 0.0)  # (K, ny)
+    total = np.einsum("ki,ki->k", h, row_free)
+    whole = whole_rows[:, 0] * h.sum(axis=1)
+    log_scale = -_LOG_2PI + np.log(np.abs(L[:, 0, 0] * L[:, 1, 1])) + math.log(cell_area)
+    with np.errstate(divide="ignore"):
+        log_c = np.log(total) - sx[:, 0] - sy[:, 0] + log_scale
+    return log_c, total / whole
 
 
 def grid_masses(

@@ -14,7 +14,7 @@ import dataclasses
 import inspect
 import json
 from collections import OrderedDict
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -29,6 +29,19 @@ __all__ = ["PLAN_CACHE_SIZE", "PullField", "Regions", "clear_cache", "plan"]
 PLAN_CACHE_SIZE = 32
 
 _CACHE: OrderedDict[str, tuple[Any, Any, PullField]] = OrderedDict()
+
+#: A component with less than this share of its grid mass on free nodes is normalised by
+#: the direct sum (the factored sum subtracts the blocked nodes' mass from the whole grid's).
+_SEPARABLE_MIN_FREE = 1e-3
+
+
+class _PlanGrid(NamedTuple):
+    """The plan's quadrature grid as the pull field uses it."""
+
+    nodes: np.ndarray  # (M', 2) free nodes
+    log_q: np.ndarray | None  # (M',) log Q there; None for a binary Q
+    cell_area: float
+    axes: tuple[np.ndarray, np.ndarray, np.ndarray] | None  # xs (nx,), ys (ny,), blocked (b, 2)
 
 
 class Regions:
@@ -103,7 +116,7 @@ class PullField:
         # then costs one time's normalisers, not T).
         self._log_mix = np.empty((T, K))
         self._have_mix = np.zeros(T, dtype=bool)
-        self._grid: tuple[np.ndarray, np.ndarray | None, float] | None = None
+        self._grid: _PlanGrid | None = None
 
     def log_normalizers(self, k: int) -> np.ndarray:
         """The normalisers log c_i at time index k on the plan's quadrature grid, shape (K,)."""
@@ -113,17 +126,52 @@ class PullField:
         """The log weights minus the log normalisers at time index k, (K,), computed once."""
         row = self._log_mix[k]
         if not self._have_mix[k]:
-            if self._grid is None:
-                quad = self._occupancy.quadrature(self._resolution)
-                _, nodes, log_q = numerics.free_nodes(quad)
-                self._grid = (nodes, log_q, quad.cell_area)
-            nodes, log_q, cell_area = self._grid
-            log_c = numerics.grid_log_normalizers(
-                nodes, log_q, cell_area, self.means[k], self._prec_chol[k]
-            )
-            row[:] = self._log_weights[k] - log_c
+            row[:] = self._log_weights[k] - self._log_normalizers(k)
             self._have_mix[k] = True
         return row
+
+    def _log_normalizers(self, k: int) -> np.ndarray:
+        """The log normalisers log c_i at time index k on the plan's grid, shape (K,).
+
+        On a binary skewing function (a forest), components with axis-aligned covariances
+        (SNMM-DI between axis-aligned start and goal components keeps them so) are summed
+        by factors (:func:`planners.numerics.separable_log_normalizers`: the same quadrature,
+        O(nx + ny + blocked nodes) instead of O(nx ny)); the others, and any component with
+        less than :data:`_SEPARABLE_MIN_FREE` of its grid mass on free nodes (where the
+        factored sum's subtraction would lose digits), by the direct sum over the free nodes.
+        """
+        grid = self._quadrature_grid()
+        means, prec_chol = self.means[k], self._prec_chol[k]
+        direct = np.ones(means.shape[0], dtype=bool)
+        log_c = np.empty(means.shape[0])
+        if grid.axes is not None:
+            axis_aligned = prec_chol[:, 1, 0] == 0.0
+            if axis_aligned.any():
+                xs, ys, blocked = grid.axes
+                sep, free = numerics.separable_log_normalizers(
+                    xs, ys, blocked, grid.cell_area, means[axis_aligned], prec_chol[axis_aligned]
+                )
+                log_c[axis_aligned] = sep
+                direct[axis_aligned] = free < _SEPARABLE_MIN_FREE
+        if direct.any():
+            log_c[direct] = numerics.grid_log_normalizers(
+                grid.nodes, grid.log_q, grid.cell_area, means[direct], prec_chol[direct]
+            )
+        return log_c
+
+    def _quadrature_grid(self) -> _PlanGrid:
+        """The plan's quadrature grid: its free nodes, log Q there, and its axes if binary."""
+        if self._grid is None:
+            quad = self._occupancy.quadrature(self._resolution)
+            _, nodes, log_q = numerics.free_nodes(quad)
+            axes = None
+            if not log_q.any():  # binary Q: log Q = 0 on every free node
+                log_q = None
+                ny, nx = quad.shape
+                blocked = np.argwhere(quad.free.reshape(ny, nx) == 0.0)
+                axes = (quad.points[:nx, 0], quad.points[::nx, 1], blocked)
+            self._grid = _PlanGrid(nodes, log_q, quad.cell_area, axes)
+        return self._grid
 
     @property
     def n_times(self) -> int:
