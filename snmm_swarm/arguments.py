@@ -149,11 +149,11 @@ def policy_name(text: str) -> str:
     """A ``type=`` for a policy: ``baseline``, ``random`` or an existing policy file."""
     from agents.evaluation import POLICIES
 
-    if text in POLICIES or Path(text).is_file():
+    if text in POLICIES or Path(text).is_file() or Path(text).is_dir():
         return text
     raise argparse.ArgumentTypeError(
         f"policy file {text!r} does not exist (use {' or '.join(POLICIES)} or the path of a "
-        "trained policy .zip)"
+        "trained policy .zip or RLlib checkpoint)"
     )
 
 
@@ -169,9 +169,9 @@ def suite_policy(text: str) -> str:
         if not pretrained_resource().is_file():
             raise argparse.ArgumentTypeError(NO_PRETRAINED)
         return text
-    if text in POLICIES or Path(text).is_file():
+    if text in POLICIES or Path(text).is_file() or Path(text).is_dir():
         return text
     raise argparse.ArgumentTypeError(
         f"policy file {text!r} does not exist (use {', '.join(POLICIES)}, {PRETRAINED} or the "
-        "path of a trained policy .zip)"
+        "path of a trained policy .zip or RLlib checkpoint)"
     )
