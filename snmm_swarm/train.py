@@ -10,6 +10,11 @@ Usage::
         [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
         [--curve-json PATH] [--tensorboard DIR] [--checkpoint-every 10]
         [--resume CHECKPOINT] [--quiet]
+        [--engine sb3|rllib] [--num-env-runners 0] [--address HOST:PORT]
+
+``--engine rllib`` trains the same policy with RLlib on Ray instead, locally or on a
+cluster (:mod:`snmm_swarm.train_rllib`, which says what differs); the rest of this
+docstring is the stable-baselines3 engine's, the default.
 
 The env copies (``--n-envs`` of ``--n-agents`` agents each) are stacked by
 :class:`swarm_env.vec_env.SwarmVecEnv` into one stable-baselines3 ``VecEnv`` with one slot
@@ -62,6 +67,8 @@ from snmm_swarm.output import save_figure, write_json
 __all__ = [
     "DEFAULT_FIGURE",
     "DEFAULT_OUT",
+    "DEFAULT_RLLIB_OUT",
+    "ENGINES",
     "ENVS",
     "RANDOM_FOREST",
     "EnvSettings",
@@ -78,6 +85,10 @@ __all__ = [
 ]
 
 DEFAULT_OUT = Path("results") / "ppo_forest.zip"
+#: The default checkpoint directory of ``--engine rllib`` (:mod:`snmm_swarm.train_rllib`).
+DEFAULT_RLLIB_OUT = Path("results") / "ppo_forest_rllib"
+#: Training engines: stable-baselines3 in this process, or RLlib on Ray.
+ENGINES = ("sb3", "rllib")
 DEFAULT_FIGURE = Path("results") / "train_ppo.png"
 #: The envs ``snmm-swarm train`` can train on.
 ENVS = ("forest_v1", "forest_v0")
@@ -437,17 +448,27 @@ def command(
     checkpoint_every: int = 10,
     resume: Path | None = None,
     quiet: bool = False,
+    engine: str = "sb3",
+    num_env_runners: int = 0,
+    address: str | None = None,
 ) -> Any:
     """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
 
     Returns the trained model. After Ctrl-C the final checkpoint, curve and figure are
-    written and ``SystemExit(130)`` is raised.
+    written and ``SystemExit(130)`` is raised. ``engine="rllib"`` hands every option to
+    :func:`snmm_swarm.train_rllib.command` and returns the agent-steps trained.
 
     Raises
     ------
     ValueError
         If the learn extra is missing, a setting is refused, or ``resume`` is unusable.
     """
+    check_choice(engine, "engine", ENGINES)
+    if engine == "rllib":
+        options = {k: v for k, v in locals().items() if k != "engine"}  # the parameters
+        from snmm_swarm.train_rllib import command as rllib_command
+
+        return rllib_command(**options)
     require_learning_extra()
     env_settings = EnvSettings(
         env=env,

@@ -17,6 +17,8 @@ from snmm_swarm.output import check_output_file
 from snmm_swarm.train import (
     DEFAULT_FIGURE,
     DEFAULT_OUT,
+    DEFAULT_RLLIB_OUT,
+    ENGINES,
     ENVS,
     RANDOM_FOREST,
     curve_path,
@@ -96,7 +98,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=0.1,
         help="reward lost per control period touching an agent (forest_v0's: 0.1)",
     )
-    p.add_argument("--out", type=types.output_file, default=str(DEFAULT_OUT))
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help=f"the checkpoint: a zip (default {DEFAULT_OUT}), with --engine rllib a directory "
+        f"(default {DEFAULT_RLLIB_OUT})",
+    )
     p.add_argument(
         "--log", type=types.output_file, default=None, help="JSON lines (default NAME.log.jsonl)"
     )
@@ -113,6 +121,42 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--resume", metavar="CHECKPOINT", type=Path, default=None, help="continue a run")
     p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="sb3",
+        help="stable-baselines3 in this process, or RLlib on Ray (the distributed extra)",
+    )
+    p.add_argument(
+        "--num-env-runners",
+        type=types.int_at_least(0),
+        default=0,
+        help="--engine rllib: Ray actors sampling the env (0: sample in this process)",
+    )
+    p.add_argument(
+        "--address",
+        type=_ray_address,
+        default=None,
+        help="--engine rllib: the Ray cluster to join (default: RAY_ADDRESS, else a local Ray)",
+    )
+
+
+def _ray_address(text: str) -> str:
+    """A ``type=`` for ``--address``: a non-empty Ray address (``HOST:PORT``, ``auto``, ...)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a Ray address like HOST:6379; got {text!r}")
+    return text.strip()
+
+
+def _check_rllib(args: argparse.Namespace) -> None:
+    """The stable-baselines3 options --engine rllib does not take."""
+    for option, value in (
+        ("--normalize", args.normalize),
+        ("--tensorboard", args.tensorboard is not None),
+        ("--resume", args.resume is not None),
+    ):
+        if value:
+            raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -130,7 +174,22 @@ def check_arguments(args: argparse.Namespace) -> None:
         except ValueError as exc:
             raise ValueError(f"argument {argument}: {exc}") from None
 
+    if args.engine == "rllib":
+        _check_rllib(args)
+    elif args.num_env_runners or args.address is not None:
+        option = "--address" if args.address is not None else "--num-env-runners"
+        raise ValueError(f"argument {option}: only with --engine rllib")
+    if args.out is None:
+        args.out = DEFAULT_OUT
+        if args.engine == "rllib":
+            args.out = DEFAULT_RLLIB_OUT
     out = Path(args.out)
+    if args.engine == "sb3":
+        checked(check_output_file, out, "--out")
+    else:
+        from snmm_swarm.rllib_checkpoints import check_checkpoint_target
+
+        checked(check_checkpoint_target, out, "--out")
     checked(check_output_file, curve_path(out), "--out")
     if args.normalize:
         checked(check_output_file, normalization_path(out), "--out")
@@ -138,13 +197,21 @@ def check_arguments(args: argparse.Namespace) -> None:
         args.log = checked(check_output_file, log_path(out), "--out")
     if args.resume is not None and not Path(args.resume).is_file():
         raise ValueError(f"argument --resume: checkpoint {str(args.resume)!r} does not exist")
-    last_seed = args.seed + args.n_envs - 1  # env copy j resets with seed + j
+    copies = args.n_envs  # env copy j resets with seed + j
+    if args.engine == "rllib":  # copy j of env runner w resets with seed + w * n_envs + j
+        copies *= args.num_env_runners + 1
+    last_seed = args.seed + copies - 1
     if last_seed not in TRAINING_SEEDS:
         raise ValueError(
-            f"argument --seed: {args.seed} + {args.n_envs} env copies reaches seed {last_seed}, "
+            f"argument --seed: {args.seed} + {copies} env copies reaches seed {last_seed}, "
             f"outside the training seeds {TRAINING_SEEDS} (the held-out suite's seeds lie above)"
         )
-    require_learning_extra()
+    if args.engine == "rllib":
+        from snmm_swarm.train_rllib import require_distributed_extra
+
+        require_distributed_extra()
+    else:
+        require_learning_extra()
     if args.tensorboard is not None:
         try:
             import tensorboard  # noqa: F401
