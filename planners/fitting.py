@@ -29,7 +29,14 @@ from planners._inputs import check_weights
 from planners.numerics import check_covariances, cholesky_to_covariance, precision_cholesky
 from planners.validation import check_array, check_points, check_seed
 
-__all__ = ["MIN_CELLS_PER_STD", "check_random_state", "fit", "fit_em", "fit_lbfgs"]
+__all__ = [
+    "MIN_CELLS_PER_STD",
+    "check_random_state",
+    "check_start",
+    "fit",
+    "fit_em",
+    "fit_lbfgs",
+]
 
 #: The grid is too coarse for a component whose smallest standard deviation is below this
 #: many grid cells; :func:`fit_lbfgs` keeps every component above it.
@@ -80,7 +87,7 @@ def fit(model: Any, X: Any) -> Any:
     rng = check_random_state(model.random_state)
     quad = model._quadrature()
     best = None
-    given = _check_start(model)
+    given = check_start(model)
     if given is None and X.shape[0] < 2:
         raise ValueError(
             f"X has {X.shape[0]} sample; the Gaussian-mixture start needs at least 2 "
@@ -126,7 +133,7 @@ def fit(model: Any, X: Any) -> Any:
     return model
 
 
-def _check_start(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def check_start(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The user's start (weights, means, covariances), validated, or None."""
     init = (model.weights_init, model.means_init, model.covariances_init)
     if all(v is None for v in init):

@@ -8,6 +8,14 @@ function Q(x).
 
 Every shape is a frozen dataclass validated on construction, and ``to_dict`` /
 :func:`obstacle_from_dict` read and write it as JSON-ready dictionaries.
+
+Range. Every coordinate and length of a shape (centre, corners, vertices, radius,
+semi-axes) has magnitude at most :data:`MAX_COORDINATE` metres, and an ellipse is at most
+:data:`MAX_AXIS_RATIO` times longer than wide; larger values are refused. Within these
+bounds the distances are free of overflow for every finite query point: polygons and
+ellipses are evaluated in a frame centred on the shape and scaled by its size, and a point
+farther than ``1e17`` sizes from the shape gets its distance to the shape's centre (the two
+differ by less than the result's rounding; a distance beyond the float range is +inf).
 """
 
 from __future__ import annotations
@@ -20,7 +28,66 @@ import numpy as np
 
 from planners.validation import check_array, check_float, check_points
 
-__all__ = ["Circle", "Ellipse", "Obstacle", "Polygon", "Rectangle", "obstacle_from_dict"]
+__all__ = [
+    "MAX_AXIS_RATIO",
+    "MAX_COORDINATE",
+    "Circle",
+    "Ellipse",
+    "Obstacle",
+    "Polygon",
+    "Rectangle",
+    "obstacle_from_dict",
+]
+
+#: The largest magnitude of an obstacle's coordinates and lengths, metres (far beyond any
+#: workspace, even one in UTM coordinates, and far below the float range).
+MAX_COORDINATE = 1e9
+#: The largest ratio of an ellipse's semi-axes (a thinner ellipse is a segment on any grid:
+#: use a Polygon).
+MAX_AXIS_RATIO = 1e9
+#: Beyond this many sizes from a shape's centre a point's signed distance is its distance to
+#: the centre: the two differ by at most one size, below 1/20 of the result's last bit.
+_FAR = 1e17
+
+
+def _coordinates(value: Any, name: str, shape: tuple[int | None, ...], **kwargs: Any) -> np.ndarray:
+    """Real coordinates of magnitude at most :data:`MAX_COORDINATE` (check_array's rules)."""
+    arr = check_array(value, name, shape=shape, **kwargs)
+    if arr.size and np.abs(arr).max() > MAX_COORDINATE:
+        raise ValueError(
+            f"{name} must have coordinates within ±{MAX_COORDINATE:g} m (MAX_COORDINATE); "
+            f"got {np.abs(arr).max():g}"
+        )
+    return arr
+
+
+def _length(value: Any, name: str) -> float:
+    """A length > 0 and at most :data:`MAX_COORDINATE`."""
+    return check_float(value, name, low=0.0, low_open=True, high=MAX_COORDINATE)
+
+
+def _with_far_field(X: np.ndarray, centre: np.ndarray, size: float, near) -> np.ndarray:
+    """``near(X)`` for points within ``_FAR`` sizes of ``centre``, the distance to it beyond.
+
+    Parameters
+    ----------
+    X : ndarray, shape (n, 2)
+    centre : ndarray, shape (2,)
+    size : float
+        The shape's largest extent from ``centre``.
+    near : callable
+        The exact signed distance, ``(m, 2) -> (m,)``.
+    """
+    d = X - centre
+    with np.errstate(over="ignore"):  # a distance beyond the float range is +inf
+        r = np.hypot(d[:, 0], d[:, 1])
+    far = r > _FAR * size
+    if not far.any():
+        return near(X)
+    out = r
+    if not far.all():
+        out[~far] = near(X[~far])
+    return out
 
 
 class Obstacle:
@@ -73,10 +140,9 @@ class Circle(Obstacle):
     kind: ClassVar[str] = "circle"
 
     def __post_init__(self) -> None:
-        center = check_array(self.center, "Circle.center", shape=(2,))
+        center = _coordinates(self.center, "Circle.center", (2,))
         object.__setattr__(self, "center", tuple(center.tolist()))
-        radius = check_float(self.radius, "Circle.radius", low=0.0, low_open=True)
-        object.__setattr__(self, "radius", radius)
+        object.__setattr__(self, "radius", _length(self.radius, "Circle.radius"))
 
     def _signed_distance(self, X: np.ndarray) -> np.ndarray:
         return np.hypot(X[:, 0] - self.center[0], X[:, 1] - self.center[1]) - self.radius
@@ -106,8 +172,8 @@ class Rectangle(Obstacle):
     kind: ClassVar[str] = "rectangle"
 
     def __post_init__(self) -> None:
-        lo = tuple(check_array(self.lower, "Rectangle.lower", shape=(2,)).tolist())
-        hi = tuple(check_array(self.upper, "Rectangle.upper", shape=(2,)).tolist())
+        lo = tuple(_coordinates(self.lower, "Rectangle.lower", (2,)).tolist())
+        hi = tuple(_coordinates(self.upper, "Rectangle.upper", (2,)).tolist())
         if not (lo[0] < hi[0] and lo[1] < hi[1]):
             raise ValueError(
                 f"Rectangle.lower must be below Rectangle.upper in both coordinates; "
@@ -146,16 +212,27 @@ class Polygon(Obstacle):
 
     vertices: tuple[tuple[float, float], ...]
     kind: ClassVar[str] = "polygon"
+    _centre: np.ndarray = field(init=False, repr=False, compare=False)
+    _size: float = field(init=False, repr=False, compare=False)
+    _unit: np.ndarray = field(init=False, repr=False, compare=False)
     _normals: np.ndarray = field(init=False, repr=False, compare=False)
     _offsets: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        V = check_array(self.vertices, "Polygon.vertices", shape=(None, 2), min_rows=3)
-        E = np.roll(V, -1, axis=0) - V
+        V = _coordinates(self.vertices, "Polygon.vertices", (None, 2), min_rows=3)
+        # Shape checks and distances in the frame centred on the vertices' mean and scaled
+        # by their largest distance from it: every quantity is O(1) whatever the polygon's
+        # size, so nothing overflows or underflows.
+        centre = V.mean(axis=0)
+        size = float(np.max(np.hypot(*(V - centre).T)))
+        if not size > 0.0:
+            raise ValueError(f"Polygon.vertices must not all coincide; got {V.tolist()}")
+        U = (V - centre) / size
+        E = np.roll(U, -1, axis=0) - U
         cross = E[:, 0] * np.roll(E, -1, axis=0)[:, 1] - E[:, 1] * np.roll(E, -1, axis=0)[:, 0]
         scale = float(np.max(np.abs(E))) ** 2
         if np.all(cross < -1e-12 * scale):
-            V, E = V[::-1].copy(), None
+            V, U = V[::-1].copy(), U[::-1].copy()
         elif not np.all(cross > 1e-12 * scale):
             # cross[i] is the turn at vertex i + 1; the offender turns against the majority.
             majority = 1.0 if cross.sum() >= 0 else -1.0
@@ -164,7 +241,7 @@ class Polygon(Obstacle):
                 "Polygon.vertices must describe a strictly convex polygon in order; "
                 f"the turn at vertex {vertex} breaks convexity: {V.tolist()}"
             )
-        E = np.roll(V, -1, axis=0) - V
+        E = np.roll(U, -1, axis=0) - U
         # The turns all share a sign but the boundary may still wind twice (a pentagram).
         total_turn = np.sum(
             np.arctan2(
@@ -177,20 +254,28 @@ class Polygon(Obstacle):
         normals = np.stack([E[:, 1], -E[:, 0]], axis=1)
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         object.__setattr__(self, "vertices", tuple((float(x), float(y)) for x, y in V))
+        object.__setattr__(self, "_centre", centre)
+        object.__setattr__(self, "_size", size)
+        object.__setattr__(self, "_unit", U)
         object.__setattr__(self, "_normals", normals)
-        object.__setattr__(self, "_offsets", np.sum(normals * V, axis=1))
+        object.__setattr__(self, "_offsets", np.sum(normals * U, axis=1))
 
     def _signed_distance(self, X: np.ndarray) -> np.ndarray:
-        V = np.asarray(self.vertices)
+        return _with_far_field(X, self._centre, self._size, self._near_distance)
+
+    def _near_distance(self, X: np.ndarray) -> np.ndarray:
+        """The exact signed distance, in the polygon's unit frame and scaled back."""
+        Y = (X - self._centre) / self._size
+        U = self._unit
         # Inside a convex polygon the distance to the boundary is the largest edge-plane
         # distance (all negative); outside it is the distance to the nearest edge segment.
-        plane = X @ self._normals.T - self._offsets  # (n, m)
+        plane = Y @ self._normals.T - self._offsets  # (n, m)
         inside = plane.max(axis=1)
-        E = np.roll(V, -1, axis=0) - V  # (m, 2)
-        rel = X[:, None, :] - V[None, :, :]  # (n, m, 2)
+        E = np.roll(U, -1, axis=0) - U  # (m, 2)
+        rel = Y[:, None, :] - U[None, :, :]  # (n, m, 2)
         t = np.clip(np.sum(rel * E, axis=2) / np.sum(E * E, axis=1), 0.0, 1.0)
         seg = np.linalg.norm(rel - t[..., None] * E, axis=2).min(axis=1)
-        return np.where(inside <= 0.0, inside, seg)
+        return self._size * np.where(inside <= 0.0, inside, seg)
 
     def bounding_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Axis-aligned box ((x_min, y_min), (x_max, y_max)) enclosing the polygon."""
@@ -217,12 +302,14 @@ class Ellipse(Obstacle):
 
     Notes
     -----
-    The exact distance to an ellipse has no closed form. The closest boundary point of
-    y (in the ellipse's frame, axes sorted so that a >= b) is
-    ``(a^2 y0 / (t + a^2), b^2 y1 / (t + b^2))`` where t > -b^2 solves
-    ``(a y0 / (t + a^2))^2 + (b y1 / (t + b^2))^2 = 1``; the left side decreases
-    monotonically in t, so bisection finds the root to machine precision (Eberly,
-    "Distance from a point to an ellipse", 2013).
+    The exact distance to an ellipse has no closed form. In the ellipse's frame, with
+    semi-axes e0 >= e1 and the query y in the first quadrant, the closest boundary point is
+    ``(r0 y0 / (s + r0), y1 / (s + 1))``, r0 = (e0 / e1)^2, where s solves
+    ``(r0 z0 / (s + r0))^2 + (z1 / (s + 1))^2 = 1`` with z = (y0 / e0, y1 / e1); the left
+    side decreases monotonically in s on (z1 - 1, ∞), so bisection finds the root. Points
+    on an axis are closed-form. This is Eberly's robust algorithm ("Distance from a Point
+    to an Ellipse, an Ellipsoid, or a Hyperellipsoid", Geometric Tools, 2013), written in
+    the scaled variables z and s so that no intermediate overflows or underflows.
     """
 
     center: tuple[float, float]
@@ -231,13 +318,15 @@ class Ellipse(Obstacle):
     kind: ClassVar[str] = "ellipse"
 
     def __post_init__(self) -> None:
-        center = check_array(self.center, "Ellipse.center", shape=(2,))
+        center = _coordinates(self.center, "Ellipse.center", (2,))
         object.__setattr__(self, "center", tuple(center.tolist()))
         axes = check_array(self.semi_axes, "Ellipse.semi_axes", shape=(2,))
-        a, b = (
-            check_float(v, f"Ellipse.semi_axes[{i}]", low=0.0, low_open=True)
-            for i, v in enumerate(axes)
-        )
+        a, b = (_length(v, f"Ellipse.semi_axes[{i}]") for i, v in enumerate(axes))
+        if max(a, b) > MAX_AXIS_RATIO * min(a, b):
+            raise ValueError(
+                f"Ellipse.semi_axes must differ by a factor of at most {MAX_AXIS_RATIO:g} "
+                f"(MAX_AXIS_RATIO; use a Polygon for a thinner shape); got {[a, b]}"
+            )
         object.__setattr__(self, "semi_axes", (a, b))
         object.__setattr__(self, "angle", check_float(self.angle, "Ellipse.angle"))
 
@@ -251,27 +340,49 @@ class Ellipse(Obstacle):
         return local, max(a, b), min(a, b)
 
     def _signed_distance(self, X: np.ndarray) -> np.ndarray:
-        local, a, b = self._local(X)
+        size = max(self.semi_axes)
+        return _with_far_field(X, np.asarray(self.center), size, self._near_distance)
+
+    def _near_distance(self, X: np.ndarray) -> np.ndarray:
+        local, e0, e1 = self._local(X)
         y0, y1 = np.abs(local[:, 0]), np.abs(local[:, 1])
-        # On the minor axis (y1 = 0) the closest point is degenerate; nudging y1 by a
-        # relative 1e-12 keeps the root bracketed and changes the distance by ~1e-12.
-        y1 = np.maximum(y1, 1e-12 * a)
-        lo = np.full_like(y0, -b * b)
-        hi = a * np.hypot(y0, y1) + 1e-300
-        for _ in range(200):
-            mid = 0.5 * (lo + hi)
-            f = (a * y0 / (mid + a * a)) ** 2 + (b * y1 / (mid + b * b)) ** 2 - 1.0
-            above = f > 0.0
-            lo = np.where(above, mid, lo)
-            hi = np.where(above, hi, mid)
-            if np.all(hi - lo <= 4e-16 * (np.abs(hi) + b * b)):
-                break
-        t = 0.5 * (lo + hi)
-        px = a * a * y0 / (t + a * a)
-        py = b * b * y1 / (t + b * b)
-        dist = np.hypot(y0 - px, y1 - py)
-        inside = (y0 / a) ** 2 + (y1 / b) ** 2 < 1.0
-        return np.where(inside, -dist, dist)
+        z0, z1 = y0 / e0, y1 / e1
+        g = z0 * z0 + z1 * z1 - 1.0
+        q = e1 / e0
+        dist = np.empty_like(y0)
+        # On the minor axis (y0 = 0): the closest point is the minor vertex.
+        minor = (y0 == 0.0) & (y1 > 0.0)
+        dist[minor] = np.abs(y1[minor] - e1)
+        # On the major axis (y1 = 0): the major vertex, or a point above it between the foci.
+        major = y1 == 0.0
+        lens = major & (z0 < 1.0 - q * q)
+        xde0 = z0[lens] / (1.0 - q * q)
+        dist[lens] = np.hypot(e0 * xde0 - y0[lens], e1 * np.sqrt(1.0 - xde0 * xde0))
+        vertex = major & ~lens
+        dist[vertex] = np.abs(y0[vertex] - e0)
+        # Elsewhere: the root of the secular equation, by bisection.
+        general = (y0 > 0.0) & (y1 > 0.0)
+        dist[general & (g == 0.0)] = 0.0
+        root = general & (g != 0.0)
+        if root.any():
+            r0 = 1.0 / (q * q)
+            za, zb, ga = z0[root], z1[root], g[root]
+            n0 = r0 * za
+            s0 = zb - 1.0
+            s1 = np.where(ga < 0.0, 0.0, np.hypot(n0, zb) - 1.0)
+            for _ in range(1100):
+                s = 0.5 * (s0 + s1)
+                with np.errstate(over="ignore"):
+                    f = (n0 / (s + r0)) ** 2 + (zb / (s + 1.0)) ** 2 - 1.0
+                s0 = np.where(f > 0.0, s, s0)
+                s1 = np.where(f < 0.0, s, s1)
+                # s enters as s + 1 and s + r0 (r0 >= 1): an absolute 1 ulp of 1 is exact.
+                if np.all((s1 - s0 <= 2.3e-16 * (1.0 + np.abs(s))) | (f == 0.0)):
+                    break
+            s = 0.5 * (s0 + s1)
+            ya, yb = y0[root], y1[root]
+            dist[root] = np.hypot(r0 * ya / (s + r0) - ya, yb / (s + 1.0) - yb)
+        return np.where(g < 0.0, -dist, dist)
 
     def bounding_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Axis-aligned box ((x_min, y_min), (x_max, y_max)) enclosing the ellipse."""

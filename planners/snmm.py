@@ -26,7 +26,14 @@ from planners.brfsn import MAX_REJECTION_DRAWS
 from planners.fitting import MIN_CELLS_PER_STD, check_random_state
 from planners.numerics import check_covariances, precision_cholesky
 from planners.occupancy import OccupancyMap
-from planners.validation import check_array, check_choice, check_float, check_int, check_points
+from planners.validation import (
+    check_array,
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_points,
+)
 
 __all__ = [
     "MAX_REJECTION_DRAWS",
@@ -250,6 +257,9 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         check_int(self.inner_iter, "inner_iter", low=1)
         check_float(self.learning_rate_mean, "learning_rate_mean", low=0, low_open=True)
         check_float(self.learning_rate_precision, "learning_rate_precision", low=0, low_open=True)
+        check_random_state(self.random_state)
+        check_bool(self.verbose, "verbose")
+        fitting.check_start(self)
 
     def _quadrature(self):
         resolution = check_float(self.resolution, "resolution", low=0, low_open=True)
@@ -476,29 +486,32 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
 
     def to_json(self) -> str:
         """The model as a JSON string (floats written exactly)."""
-        return json.dumps(self.to_dict())
+        return json.dumps(self.to_dict(), allow_nan=False)
 
     @classmethod
-    def from_json(cls, text: str) -> SkewNormalMixture:
-        """Read a model from the string written by :meth:`to_json`."""
-        try:
-            data = json.loads(text)
-        except (json.JSONDecodeError, TypeError) as exc:
-            raise ValueError(f"not a valid SkewNormalMixture JSON document: {exc}") from exc
-        return cls.from_dict(data)
+    def from_json(cls, text: str | bytes) -> SkewNormalMixture:
+        """Read a model from the string written by :meth:`to_json`.
+
+        Raises
+        ------
+        ValueError
+            If the text is not strict JSON (:func:`planners.serialization.parse_json`) or
+            not a valid SkewNormalMixture document.
+        """
+        return cls.from_dict(serialization.parse_json(text, "SkewNormalMixture JSON"))
 
     def save(self, path: str | Path) -> None:
-        """Write the model to a JSON file."""
-        Path(path).write_text(self.to_json())
+        """Write the model to a JSON file (atomically; floats exactly)."""
+        serialization.save_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> SkewNormalMixture:
-        """Read a model from a JSON file written by :meth:`save`."""
-        try:
-            text = Path(path).read_text()
-        except UnicodeDecodeError as exc:
-            raise ValueError(f"{path} is not a text JSON file: {exc}") from exc
-        try:
-            return cls.from_json(text)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from exc
+        """Read a model from a JSON file written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            Naming the file (and the field at fault): it cannot be read, is not strict
+            UTF-8 JSON (:func:`planners.serialization.read_json`), or is not a valid model.
+        """
+        return serialization.load_json(path, "mixture", cls.from_dict)

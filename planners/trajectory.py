@@ -23,8 +23,8 @@ potentials hardly penalise; :func:`planners.transport.mixture_distance` gives th
 
 from __future__ import annotations
 
-import json
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -81,6 +81,26 @@ def _check_mixtures(w: np.ndarray, C: np.ndarray, prefix: str) -> None:
             f"{prefix}covariances{_index(idx)} is not symmetric positive definite: "
             f"{C[tuple(idx)].tolist()}"
         )
+
+
+def _diagnostic(key: Any, value: Any) -> np.ndarray:
+    """A per-iterate diagnostic: real numbers (NaN and infinities allowed), integers kept."""
+    if not isinstance(key, str) or not key:
+        raise ValueError(f"diagnostics keys must be non-empty strings; got {key!r:.100}")
+    name = f"diagnostics[{key!r}]"
+    out = check_array(value, name, finite=False)
+    raw = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    integral = raw.dtype.kind in "iu" or (
+        raw.dtype == object
+        and raw.size > 0
+        and all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in raw.flat)
+    )
+    if integral:
+        if np.abs(out).max(initial=0.0) >= 2.0**63:
+            raise ValueError(f"{name} holds an integer beyond the int64 range")
+        out = raw.astype(np.int64)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,6 +219,15 @@ class DensityTrajectory:
         object.__setattr__(self, "tolerance", check_float(self.tolerance, "tolerance", low=0))
         object.__setattr__(self, "skewed", check_bool(self.skewed, "skewed"))
         object.__setattr__(self, "converged", check_bool(self.converged, "converged"))
+        seconds = check_float(self.planning_seconds, "planning_seconds", low=0)
+        object.__setattr__(self, "planning_seconds", seconds)
+        if not isinstance(self.termination, str):
+            raise ValueError(f"termination must be a string; got {self.termination!r:.100}")
+        if not isinstance(self.diagnostics, dict):
+            kind = type(self.diagnostics).__name__
+            raise ValueError(f"diagnostics must be a dict of str to arrays; got a {kind}")
+        diagnostics = {k: _diagnostic(k, v) for k, v in self.diagnostics.items()}
+        object.__setattr__(self, "diagnostics", diagnostics)
 
     # -- summary ---------------------------------------------------------------------------
 
@@ -473,8 +502,8 @@ class DensityTrajectory:
         return serialization.trajectory_from_dict(cls, data)
 
     def save(self, path: str | Path) -> None:
-        """Write the trajectory to a JSON file."""
-        Path(path).write_text(json.dumps(self.to_dict()))
+        """Write the trajectory to a JSON file (atomically; floats exactly)."""
+        serialization.save_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> DensityTrajectory:
@@ -483,10 +512,8 @@ class DensityTrajectory:
         Raises
         ------
         ValueError
-            If the file is not valid JSON or not a density trajectory.
+            Naming the file (and the field at fault): it cannot be read, is not strict
+            UTF-8 JSON (:func:`planners.serialization.read_json`), or is not a valid
+            density trajectory.
         """
-        try:
-            data = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path} is not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        return serialization.load_json(path, "density trajectory", cls.from_dict)

@@ -35,6 +35,27 @@ def is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
 
 
+def _digits(value: Any) -> int:
+    """The number of decimal digits of an integer, without converting it to a string."""
+    v = abs(int(value))
+    return max(1, math.floor(v.bit_length() * math.log10(2)) + 1)
+
+
+def _brief(value: Any, limit: int = 100) -> str:
+    """``repr(value)`` on one line, at most ``limit`` characters; arrays by dtype and shape."""
+    if isinstance(value, np.ndarray) and value.size > 4:
+        return f"an array of dtype {value.dtype} and shape {value.shape}"
+    if isinstance(value, np.generic) and value.dtype.kind in "biuf":
+        value = value.item()
+    if isinstance(value, int) and not isinstance(value, bool) and _digits(value) > 30:
+        return f"an integer of {_digits(value)} digits"
+    try:
+        text = " ".join(repr(value).split())
+    except (RecursionError, ValueError):  # repr of very deep nesting; huge int reprs
+        text = f"a {type(value).__name__}"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _bounds_text(low: float | None, high: float | None, low_open: bool, high_open: bool) -> str:
     parts = []
     if low is not None:
@@ -78,14 +99,18 @@ def check_float(
     if bounds:
         what += f" {bounds}"
     if not is_number(value):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
-    v = float(value)
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an int beyond the float range, e.g. 10**400
+        got = f"an integer of {_digits(value)} digits"
+        raise ValueError(f"{name} must be {what}; got {got}") from None
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
     if low is not None and (v < low or (low_open and v == low)):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
     if high is not None and (v > high or (high_open and v == high)):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
     return v
 
 
@@ -102,17 +127,17 @@ def check_int(value: Any, name: str, *, low: int | None = None, high: int | None
     bounds = _bounds_text(low, high, False, False)
     what = "an integer" + (f" {bounds}" if bounds else "")
     if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
     v = int(value)
     if (low is not None and v < low) or (high is not None and v > high):
-        raise ValueError(f"{name} must be {what}; got {value!r}")
+        raise ValueError(f"{name} must be {what}; got {_brief(value)}")
     return v
 
 
 def check_bool(value: Any, name: str) -> bool:
     """A bool (Python's or numpy's); ``0``, ``1``, ``"false"`` and None are refused."""
     if not isinstance(value, bool | np.bool_):
-        raise ValueError(f"{name} must be True or False; got {value!r}")
+        raise ValueError(f"{name} must be True or False; got {_brief(value)}")
     return bool(value)
 
 
@@ -122,9 +147,9 @@ def check_choice(value: Any, name: str, choices: Iterable[Any]) -> Any:
     try:
         hash(value)
     except TypeError:
-        raise ValueError(f"{name} must be one of {options}; got {value!r}") from None
+        raise ValueError(f"{name} must be one of {options}; got {_brief(value)}") from None
     if isinstance(value, bool | np.bool_) or value not in options:
-        raise ValueError(f"{name} must be one of {options}; got {value!r}")
+        raise ValueError(f"{name} must be one of {options}; got {_brief(value)}")
     return value
 
 
@@ -177,7 +202,7 @@ def check_array(
             arr = np.asarray(value, dtype=object)
         except (TypeError, ValueError, OverflowError, RecursionError) as exc:
             raise ValueError(
-                f"{name} must be an array of real numbers; got {value!r:.200}"
+                f"{name} must be an array of real numbers; got {_brief(value)}"
             ) from exc
     kind = arr.dtype.kind
     if kind == "O":
@@ -186,7 +211,7 @@ def check_array(
             if not is_number(item):
                 raise ValueError(
                     f"{name} must hold real numbers; element {i} is a "
-                    f"{type(item).__name__}: {item!r:.100}"
+                    f"{type(item).__name__}: {_brief(item)}"
                 )
         try:
             arr = arr.astype(np.float64)
@@ -202,7 +227,7 @@ def check_array(
             "m": "timedeltas",
             "V": "records",
         }.get(kind, arr.dtype.name)
-        raise ValueError(f"{name} must hold real numbers; got {what}: {value!r:.200}")
+        raise ValueError(f"{name} must hold real numbers; got {what}: {_brief(value)}")
     out = np.array(arr, dtype=np.float64)
     if shape is not None:
         ok = out.ndim == len(shape) and all(

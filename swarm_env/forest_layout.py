@@ -10,7 +10,6 @@ layouts and the random ones are in :mod:`swarm_env.forests`.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ import numpy as np
 
 from planners.obstacles import Circle
 from planners.occupancy import OccupancyMap
+from planners.serialization import load_json, save_json
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_float
 from swarm_env.passages import (
@@ -316,18 +316,12 @@ class Forest:
         )
 
     def save(self, path: str | Path) -> None:
-        """Write the layout to ``path`` as JSON."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        """Write the layout to ``path`` as JSON (atomically)."""
+        save_json(path, self.to_dict(), indent=1)
 
     @classmethod
     def load(cls, path: str | Path) -> Forest:
-        """Read a layout written by :meth:`save`.
-
-        Raises
-        ------
-        ValueError
-            If the file is not valid JSON or not a possible forest.
-        """
+        """Read a layout written by :meth:`save` (see :func:`load`)."""
         return load(path)
 
 
@@ -337,15 +331,7 @@ def load(path: str | Path) -> Forest:
     Raises
     ------
     ValueError
-        If the file cannot be read, is not valid JSON, or is not a possible forest.
+        Naming the file (and the field at fault): it cannot be read, is not strict UTF-8
+        JSON (:func:`planners.serialization.read_json`), or is not a possible forest.
     """
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"cannot read forest file {str(path)!r}: {exc}") from exc
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"forest file {str(path)!r} is not valid JSON: {exc}") from exc
-    return Forest.from_dict(data)
+    return load_json(path, "forest", Forest.from_dict)

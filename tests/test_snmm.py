@@ -570,8 +570,8 @@ def test_numpy_scalar_hyperparameters_survive_the_json_round_trip(occ):
         (lambda d: d.update(covariances="x"), "covariances"),
         (lambda d: d["params"].update(colour="red"), "unknown params"),
         (lambda d: d.update(occupancy={"bounds": 3}), "bounds"),
-        (lambda d: d.update(n_iter=None), "n_iter must be an integer >= 0; got None"),
-        (lambda d: d.update(n_iter="12"), "n_iter must be an integer"),
+        (lambda d: d.update(n_iter=None), "'n_iter' must be an integer >= 0; got None"),
+        (lambda d: d.update(n_iter="12"), "'n_iter' must be an integer"),
         (lambda d: d.update(converged="no"), "'converged' must be True or False; got 'no'"),
         (
             lambda d: d["occupancy"].update(obstacles=[{"kind": ["circle"]}]),
@@ -591,7 +591,7 @@ def test_malformed_json_is_a_clear_error(truth, tmp_path, mutate, match):
 def test_not_json_is_a_clear_error(tmp_path):
     path = tmp_path / "bad.json"
     path.write_text("{not json")
-    with pytest.raises(ValueError, match="not a valid SkewNormalMixture JSON"):
+    with pytest.raises(ValueError, match=r"mixture file '.*bad\.json' is not valid JSON"):
         SkewNormalMixture.load(path)
     with pytest.raises(ValueError, match="JSON object"):
         SkewNormalMixture.from_json("[1, 2]")
