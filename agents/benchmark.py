@@ -260,8 +260,10 @@ def run_suite(
     progress: bool = True,
     suite: BenchmarkSuite = SUITE,
     max_steps: int | None = None,
+    ray: bool = False,
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
-    """Run every episode of ``suite`` with one policy, in parallel worker processes.
+    """Run every episode of ``suite`` with one policy, in worker processes or as Ray tasks.
 
     Parameters
     ----------
@@ -277,6 +279,13 @@ def run_suite(
         Default :data:`SUITE`; a smaller one for tests.
     max_steps : int, optional
         The episode limit (the env's default when None; the suite's results use the default).
+    ray : bool
+        Run every episode as a Ray task of one CPU instead (``workers`` is then unused): on
+        the cluster at ``address``, else at ``RAY_ADDRESS``, else on a local Ray started for
+        the run (:func:`agents.ray_session.ray_session`). The bar advances as tasks finish
+        (``ray.wait``). Needs the ``distributed`` extra.
+    address : str, optional
+        The Ray cluster to join (only with ``ray``).
 
     Returns
     -------
@@ -284,7 +293,7 @@ def run_suite(
         One row per (layout, seed) of ``suite.episodes()``, in that order: the keys of
         :data:`agents.evaluation.ROW_KEYS` without ``planning_seconds``, plus ``suite``,
         ``env``, ``layout`` (its index) and ``max_tree_penetration``. Equal for any
-        ``workers``.
+        ``workers``, and with ``ray``.
 
     Raises
     ------
@@ -300,11 +309,16 @@ def run_suite(
         max_steps = check_int(max_steps, "max_steps", low=1)
     if not isinstance(suite, BenchmarkSuite):
         raise ValueError(f"suite must be a BenchmarkSuite; got {suite!r}")
+    ray = check_bool(ray, "ray")
+    if address is not None and not ray:
+        raise ValueError(f"address is only used with ray=True; got address={address!r}")
     episodes = suite.episodes()
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     bar = tqdm(total=len(episodes), disable=not progress, desc=suite.name, unit="episode")
     args = (policy, n_agents, max_steps)
-    if workers == 1:
+    if ray:
+        rows = _on_ray(suite, episodes, args, address, bar, quiet=not progress)
+    elif workers == 1:
         for i, s in episodes:
             rows[i, s] = _episode(suite, i, s, *args)
             bar.update(1)
@@ -317,6 +331,30 @@ def run_suite(
                 bar.update(1)
     bar.close()
     return [rows[key] for key in episodes]
+
+
+def _on_ray(
+    suite: BenchmarkSuite,
+    episodes: list[tuple[int, int]],
+    args: tuple[Any, ...],
+    address: str | None,
+    bar: Any,
+    *,
+    quiet: bool,
+) -> dict[tuple[int, int], dict[str, Any]]:
+    """Every episode as a Ray task (:func:`_episode` on one CPU); rows by (layout, seed)."""
+    from agents.ray_session import ray_session
+
+    rows: dict[tuple[int, int], dict[str, Any]] = {}
+    with ray_session(address, quiet=quiet) as ray:
+        task = ray.remote(num_cpus=1, max_retries=0)(_episode)
+        pending = {task.remote(suite, i, s, *args): (i, s) for i, s in episodes}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                rows[pending.pop(ref)] = ray.get(ref)
+                bar.update(1)
+    return rows
 
 
 def _reduce(values: np.ndarray, how: str) -> float:

@@ -25,6 +25,7 @@ __all__ = [
     "output_dir",
     "output_file",
     "policy_name",
+    "ray_address",
     "seed",
     "suite_policy",
 ]
@@ -175,3 +176,10 @@ def suite_policy(text: str) -> str:
         f"policy file {text!r} does not exist (use {', '.join(POLICIES)}, {PRETRAINED} or the "
         "path of a trained policy .zip or RLlib checkpoint)"
     )
+
+
+def ray_address(text: str) -> str:
+    """A ``type=`` for ``--address``: a Ray cluster's address (``HOST:PORT``, ``auto``)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"must be a Ray address like HOST:6379; got {text!r}")
+    return text.strip()

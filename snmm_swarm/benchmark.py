@@ -4,6 +4,7 @@ Usage::
 
     snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--n-agents N]
         [--suite forest-suite-v1|forest-validation-v1] [--json PATH] [--workers N] [--quiet]
+        [--ray [--address HOST:PORT]]
 
 Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
 and 22 random forests from held-out layout seeds, episode seeds 10**9 and 10**9 + 1,
@@ -12,9 +13,14 @@ processes with a progress bar over episodes. The table gives, for each metric, i
 over the episodes (success rate: the fraction of episodes; the others: the median over
 episodes), the interquartile range of the per-layout values and their minimum and maximum
 (:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
-``random``, ``pretrained`` (the policy shipped in the package) or the path of a
-stable-baselines3 zip. With ``--json PATH`` the suite, the settings, the summary and every
-row are written (atomically).
+``random``, ``pretrained`` (the policy shipped in the package), the path of a
+stable-baselines3 zip or of an RLlib checkpoint directory (``snmm-swarm train --engine
+rllib``). With ``--json PATH`` the suite, the settings, the summary and every row are
+written (atomically).
+
+``--ray`` runs the episodes as Ray tasks instead of ``--workers`` processes, one CPU each,
+on the cluster at ``--address`` (else ``RAY_ADDRESS``, else a local Ray): the rows are the
+same, episode for episode (``agents.benchmark.run_suite``). Needs the distributed extra.
 
 ``--suite forest-validation-v1`` (:data:`agents.benchmark.VALIDATION_SUITE`) runs 12
 training-range layouts instead: tune rewards and settings there, and judge once on the
@@ -96,18 +102,35 @@ def command(
     workers: int = 2,
     quiet: bool = False,
     suite: str = SUITE.name,
+    ray: bool = False,
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON."""
+    """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON.
+
+    With ``ray`` the episodes run as Ray tasks (``address``: the cluster to join), with the
+    same rows as in worker processes.
+    """
+    if address is not None and not ray:
+        raise ValueError("argument --address: only with --ray")
     t0 = time.perf_counter()
     chosen = SUITES[suite]
     if policy not in ("baseline", "random"):
         check_policy(policy, n_agents)  # a file that does not fit fails before the pool starts
-    rows = run_suite(policy, n_agents=n_agents, workers=workers, progress=not quiet, suite=chosen)
+    rows = run_suite(
+        policy,
+        n_agents=n_agents,
+        workers=workers,
+        progress=not quiet,
+        suite=chosen,
+        ray=ray,
+        address=address,
+    )
     summary = summarise(rows)
     print(f"{chosen.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
     print(format_summary(summary))
     if not quiet:
-        print(f"({time.perf_counter() - t0:.1f} s with {workers} worker(s))")
+        where = "as Ray tasks" if ray else f"with {workers} worker(s)"
+        print(f"({time.perf_counter() - t0:.1f} s {where})")
     document = report(policy, n_agents, rows, summary, chosen)
     if json_path is not None:
         write_json(json_path, document, indent=1)

@@ -6,7 +6,7 @@ subcommand                    what it runs
 ``plan``                      :func:`snmm_swarm.plan.command`: one planner through a forest
 ``evaluate``                  :func:`snmm_swarm.evaluate.command` over :mod:`agents.evaluation`
 ``benchmark``                 :func:`snmm_swarm.benchmark.command` over :mod:`agents.benchmark`
-``train``                     :func:`snmm_swarm.train.command`: PPO with stable-baselines3
+``train``                     :func:`snmm_swarm.train.command`: PPO, stable-baselines3 or RLlib
 ``experiment-a``              :func:`snmm_swarm.experiment_a.command`: the paper's Experiment A
 ``table-i``                   :func:`snmm_swarm.table_i.command`: the paper's Table I end to end
 ``ablation``                  :func:`snmm_swarm.ablation.command`: the controller's terms
@@ -139,7 +139,7 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
         "--policy",
         type=types.suite_policy,
         default="baseline",
-        help="baseline, random, pretrained, or a trained policy .zip",
+        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
     )
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument(
@@ -150,6 +150,15 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
     )
     _json(p, "write the results")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    p.add_argument(
+        "--ray", action="store_true", help="run the episodes as Ray tasks (the distributed extra)"
+    )
+    p.add_argument(
+        "--address",
+        type=types.ray_address,
+        default=None,
+        help="with --ray: the Ray cluster to join (default: RAY_ADDRESS, else a local Ray)",
+    )
     _quiet(p, "no progress bar")
 
 

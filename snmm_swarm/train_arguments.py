@@ -135,17 +135,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--address",
-        type=_ray_address,
+        type=types.ray_address,
         default=None,
         help="--engine rllib: the Ray cluster to join (default: RAY_ADDRESS, else a local Ray)",
     )
-
-
-def _ray_address(text: str) -> str:
-    """A ``type=`` for ``--address``: a non-empty Ray address (``HOST:PORT``, ``auto``, ...)."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"must be a Ray address like HOST:6379; got {text!r}")
-    return text.strip()
 
 
 def _check_rllib(args: argparse.Namespace) -> None:

@@ -206,29 +206,10 @@ def _shared(agent_id: Any, episode: Any = None, **kwargs: Any) -> str:
     return MODULE_ID
 
 
-def _start_ray(address: str | None, quiet: bool) -> bool:
-    """Join ``address`` (or RAY_ADDRESS), else start a local Ray; True if this call started it."""
-    import logging
-
-    import ray
-
-    if quiet:  # RLlib's own loggers print warnings on the driver
-        logging.getLogger("ray.rllib").setLevel(logging.ERROR)
-    if ray.is_initialized():
-        return False
-    ray.init(
-        address=address,
-        include_dashboard=False,
-        log_to_driver=not quiet,
-        logging_level=logging.ERROR if quiet else logging.WARNING,
-    )
-    return True
-
-
 def _check_cpus(num_env_runners: int) -> None:
-    import ray
+    from agents.ray_session import cluster_cpus
 
-    cpus = float(ray.cluster_resources().get("CPU", 0.0))
+    cpus = cluster_cpus()
     if num_env_runners > cpus:
         raise ValueError(
             f"argument --num-env-runners: {num_env_runners} env runners need as many CPUs; "
@@ -255,6 +236,47 @@ def _log_row(result: dict[str, Any], n_agents: int, last: tuple[float, int], wal
         "fps": round((steps - last[1]) / max(now - last[0], 1e-9), 1),
         "wall_time": round(wall, 3),
     }
+
+
+def _iterate(
+    algo: Any,
+    *,
+    timesteps: int,
+    n_agents: int,
+    log: Any,
+    curve: list[tuple[int, float, float]],
+    checkpoint: Any,
+    checkpoint_every: int,
+    stop: Any,
+    progress: bool,
+) -> tuple[int, bool]:
+    """``algo.train()`` until ``timesteps`` agent-steps or a stop; (agent-steps, stopped)."""
+    from tqdm import tqdm
+
+    t0, steps, iterations = time.perf_counter(), 0, 0
+    last = (t0, 0)
+    bar = tqdm(total=timesteps, unit="agent-step", unit_scale=True, disable=not progress)
+    try:
+        while steps < timesteps:
+            result = algo.train()
+            iterations += 1
+            wall = time.perf_counter() - t0
+            row = _log_row(result, n_agents, last, wall)
+            last = (time.perf_counter(), row["agent_steps"])
+            bar.update(row["agent_steps"] - steps)
+            steps = row["agent_steps"]
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+            if row["mean_return"] is not None:
+                curve.append((steps, row["mean_return"], wall))
+                bar.set_postfix(ret=f"{row['mean_return']:.2f}")
+            if stop.requested:
+                return steps, True
+            if checkpoint_every > 0 and iterations % checkpoint_every == 0:
+                checkpoint(steps)
+    finally:
+        bar.close()
+    return steps, False
 
 
 def train_rllib(
@@ -287,9 +309,7 @@ def train_rllib(
     ValueError
         If there are fewer CPUs in the cluster than env runners.
     """
-    import ray
-    from tqdm import tqdm
-
+    from agents.ray_session import ray_session
     from agents.rllib_policy import MARKER_FORMAT, MODULE_ID
     from snmm_swarm.rllib_checkpoints import save_rllib_checkpoint
     from snmm_swarm.training_monitor import stop_on_sigint
@@ -298,58 +318,43 @@ def train_rllib(
     check_int(num_env_runners, "num_env_runners", low=0)
     out = Path(out)
     log = log_path(out) if log is None else Path(log)
-    started = _start_ray(address, quiet=not announce)
-    algo = None
-    try:
+    marker = {
+        "format": MARKER_FORMAT,
+        "algorithm": "ppo",
+        "module_id": MODULE_ID,
+        "normalize_actions": True,
+        "clip_actions": False,
+        "env_settings": dataclasses.asdict(env),
+        "ppo_settings": dataclasses.asdict(ppo),
+        "seed": seed,
+        "num_env_runners": num_env_runners,
+    }
+    curve: list[tuple[int, float, float]] = []
+    with ray_session(address, quiet=not announce):
         _check_cpus(num_env_runners)
         algo = build_config(env, ppo, seed=seed, num_env_runners=num_env_runners).build_algo()
-        curve: list[tuple[int, float, float]] = []
-        marker = {
-            "format": MARKER_FORMAT,
-            "algorithm": "ppo",
-            "module_id": MODULE_ID,
-            "normalize_actions": True,
-            "clip_actions": False,
-            "env_settings": dataclasses.asdict(env),
-            "ppo_settings": dataclasses.asdict(ppo),
-            "seed": seed,
-            "num_env_runners": num_env_runners,
-        }
+        try:
 
-        def checkpoint(steps: int) -> None:
-            save_rllib_checkpoint(algo, out, {**marker, "agent_steps": steps})
-            write_curve(curve, curve_path(out))
+            def checkpoint(steps: int) -> None:
+                save_rllib_checkpoint(algo, out, {**marker, "agent_steps": steps})
+                write_curve(curve, curve_path(out))
 
-        t0, steps, iterations, interrupted = time.perf_counter(), 0, 0, False
-        last = (t0, 0)
-        log.parent.mkdir(parents=True, exist_ok=True)
-        bar = tqdm(total=timesteps, unit="agent-step", unit_scale=True, disable=not progress)
-        with log.open("w") as log_file, stop_on_sigint(announce) as stop:
-            while steps < timesteps:
-                result = algo.train()
-                iterations += 1
-                wall = time.perf_counter() - t0
-                row = _log_row(result, env.n_agents, last, wall)
-                last = (time.perf_counter(), row["agent_steps"])
-                bar.update(row["agent_steps"] - steps)
-                steps = row["agent_steps"]
-                log_file.write(json.dumps(row) + "\n")
-                log_file.flush()
-                if row["mean_return"] is not None:
-                    curve.append((steps, row["mean_return"], wall))
-                    bar.set_postfix(ret=f"{row['mean_return']:.2f}")
-                if stop.requested:
-                    interrupted = True
-                    break
-                if checkpoint_every > 0 and iterations % checkpoint_every == 0:
-                    checkpoint(steps)
-            checkpoint(steps)
-        bar.close()
-    finally:
-        if algo is not None:
+            log.parent.mkdir(parents=True, exist_ok=True)
+            with log.open("w") as log_file, stop_on_sigint(announce) as stop:
+                steps, interrupted = _iterate(
+                    algo,
+                    timesteps=timesteps,
+                    n_agents=env.n_agents,
+                    log=log_file,
+                    curve=curve,
+                    checkpoint=checkpoint,
+                    checkpoint_every=checkpoint_every,
+                    stop=stop,
+                    progress=progress,
+                )
+                checkpoint(steps)
+        finally:
             algo.stop()
-        if started:
-            ray.shutdown()
     return steps, curve, interrupted
 
 

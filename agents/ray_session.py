@@ -1,0 +1,78 @@
+"""A Ray session for the work the package sends to Ray: join a cluster or start a local Ray.
+
+:func:`ray_session` is the one place that decides where Ray work runs, for RLlib training
+(``snmm-swarm train --engine rllib``) and the benchmark's episodes as Ray tasks
+(``snmm-swarm benchmark --ray``): ``address`` (``HOST:PORT`` of a head started with
+``ray start --head``, or ``"auto"``), else the ``RAY_ADDRESS`` variable (Ray reads it
+itself), else a local Ray started for the block and stopped after it. A Ray already
+initialised in this process is used as it is and left running. Needs the ``distributed``
+extra.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Iterator
+from typing import Any
+
+__all__ = ["cluster_cpus", "ray_session"]
+
+
+@contextlib.contextmanager
+def ray_session(
+    address: str | None = None, *, quiet: bool = False, num_cpus: int | None = None
+) -> Iterator[Any]:
+    """Within the block Ray is initialised; yields the ``ray`` module.
+
+    Parameters
+    ----------
+    address : str, optional
+        The cluster to join; None: ``RAY_ADDRESS`` if set, else a local Ray.
+    quiet : bool
+        Keep the workers' output and Ray's warnings off the terminal.
+    num_cpus : int, optional
+        CPUs of a local Ray (default: the machine's); not used when joining a cluster.
+
+    Raises
+    ------
+    ValueError
+        If Ray is not installed, or the cluster cannot be reached (one line).
+    """
+    try:
+        import ray
+    except ImportError as exc:
+        raise ValueError(
+            f"this needs Ray ({exc}): install the distributed extra: "
+            "pip install 'snmm-swarm[distributed]'"
+        ) from None
+    if quiet:
+        logging.getLogger("ray").setLevel(logging.ERROR)
+    started = not ray.is_initialized()
+    if started:
+        kwargs: dict[str, Any] = {}
+        if num_cpus is not None and address is None:
+            kwargs["num_cpus"] = num_cpus
+        try:
+            ray.init(
+                address=address,
+                include_dashboard=False,
+                log_to_driver=not quiet,
+                logging_level=logging.ERROR if quiet else logging.WARNING,
+                **kwargs,
+            )
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            reason = " ".join(str(exc).split())[:300]
+            raise ValueError(f"cannot start or join Ray (address {address!r}): {reason}") from None
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def cluster_cpus() -> float:
+    """The CPUs of the Ray cluster this process is connected to."""
+    import ray
+
+    return float(ray.cluster_resources().get("CPU", 0.0))
