@@ -13,16 +13,17 @@ that grid as a :class:`Quadrature`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
 from scipy import ndimage
 from scipy.interpolate import RegularGridInterpolator
+from scipy.spatial import cKDTree
 from scipy.special import expit
 
-from planners.obstacles import MAX_COORDINATE, Circle, Obstacle, obstacle_from_dict
+from planners.obstacles import Circle, Obstacle, obstacle_from_dict
 from planners.validation import check_array, check_float, check_points
 
 __all__ = ["OccupancyMap", "Quadrature"]
@@ -91,16 +92,8 @@ Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 
 def _bounds(value: Any, name: str = "OccupancyMap.bounds") -> Bounds:
-    """``((x_min, y_min), (x_max, y_max))`` as floats, with x_min < x_max and y_min < y_max.
-
-    Coordinates have magnitude at most :data:`planners.obstacles.MAX_COORDINATE`.
-    """
+    """``((x_min, y_min), (x_max, y_max))`` as floats, with x_min < x_max and y_min < y_max."""
     arr = check_array(value, name, shape=(2, 2))
-    if np.abs(arr).max() > MAX_COORDINATE:
-        raise ValueError(
-            f"{name} must have coordinates within ±{MAX_COORDINATE:g} m (MAX_COORDINATE); "
-            f"got {value!r:.100}"
-        )
     if not (arr[0, 0] < arr[1, 0] and arr[0, 1] < arr[1, 1]):
         raise ValueError(f"{name} must have x_min < x_max and y_min < y_max; got {value!r}")
     return (float(arr[0, 0]), float(arr[0, 1])), (float(arr[1, 0]), float(arr[1, 1]))
@@ -135,14 +128,7 @@ class OccupancyMap:
     _cache: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        given = self.obstacles
-        if isinstance(given, Obstacle | str | bytes | Mapping) or not isinstance(given, Iterable):
-            hint = " (wrap a single obstacle in a list)" if isinstance(given, Obstacle) else ""
-            raise ValueError(
-                f"OccupancyMap.obstacles must be a list or tuple of obstacles{hint}; "
-                f"got {given!r:.100}"
-            )
-        obstacles = tuple(given)
+        obstacles = tuple(self.obstacles)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ValueError(
@@ -240,11 +226,61 @@ class OccupancyMap:
         inside = self._in_bounds(X)
         if self._grid is not None:
             q = np.clip(self._grid(X[:, ::-1]), 0.0, 1.0)
+        elif self.softness == 0.0 and self._circle_index() is not None:
+            q = (~self._in_circles(X)).astype(np.float64)
         elif self.softness == 0.0:
             q = (self._signed_distance(X) > 0.0).astype(np.float64)
         else:
             q = expit(self._signed_distance(X) / self.softness)
         return np.where(inside, q, 0.0)
+
+    def _circle_index(self) -> tuple[cKDTree, float, int] | None:
+        """A k-d tree of the centres when every obstacle is a circle; cached.
+
+        Returns the tree, the reach ``R_max + 1e-9 (1 + R_max)`` within which a centre can
+        hold a point, and k, the most centres within the reach of any point (at most the
+        most centres within twice the reach of one centre). None without obstacles, for
+        other shapes, or when k exceeds 64 (heaps of overlapping circles: every point is
+        then measured against every circle).
+        """
+        key = ("circle_index",)
+        if key not in self._cache:
+            found = None
+            if self.obstacles and all(isinstance(ob, Circle) for ob in self.obstacles):
+                centers = np.array([ob.center for ob in self.obstacles], dtype=np.float64)
+                r_max = max(ob.radius for ob in self.obstacles)
+                reach = r_max + 1e-9 * (1.0 + r_max)
+                index = cKDTree(centers)
+                k = int(index.query_ball_point(centers, 2.0 * reach, return_length=True).max())
+                if k <= 64:
+                    found = (index, reach, k)
+            self._cache[key] = found
+        return self._cache[key]
+
+    def _in_circles(self, X: np.ndarray) -> np.ndarray:
+        """Whether each point (n, 2) lies in some circle, d(x) <= 0, by the circles near it.
+
+        The same test, value for value, as ``self._signed_distance(X) <= 0`` (each circle's
+        ``|x - c| - R`` is computed as :class:`~planners.obstacles.Circle` computes it), but
+        only for the circles the k-d tree finds within reach: O(n log m), not O(n m).
+        """
+        index, reach, k = self._circle_index()
+        n, m = X.shape[0], len(self.obstacles)
+        _, near = index.query(X, k=k, distance_upper_bound=reach)
+        near = near.reshape(n, -1)
+        cx, cy, r = (
+            np.array([ob.center[0] for ob in self.obstacles]),
+            np.array([ob.center[1] for ob in self.obstacles]),
+            np.array([ob.radius for ob in self.obstacles]),
+        )
+        inside = np.zeros(n, dtype=bool)
+        for col in range(near.shape[1]):  # nearest first: later columns hold fewer circles
+            rows = np.flatnonzero(near[:, col] < m)
+            if rows.size == 0:
+                break
+            j = near[rows, col]
+            inside[rows] |= np.hypot(X[rows, 0] - cx[j], X[rows, 1] - cy[j]) - r[j] <= 0.0
+        return inside
 
     def is_free(self, X: Any) -> np.ndarray:
         """Whether Q(x) > 1/2 (for a binary map: x lies outside every obstacle), (n,) bool."""
@@ -334,16 +370,11 @@ class OccupancyMap:
             )
         if "bounds" not in data:
             raise ValueError("an occupancy map needs 'bounds'")
-        obstacles = data.get("obstacles", [])
-        if not isinstance(obstacles, list | tuple):
-            raise ValueError(f"occupancy map 'obstacles' must be a list; got {obstacles!r:.100}")
         if "free_grid" in data:
-            if obstacles or data.get("softness", 0.0) != 0.0:
-                raise ValueError(
-                    "an occupancy map with a 'free_grid' has no 'obstacles' and softness 0; "
-                    f"got {len(obstacles)} obstacle(s) and softness {data.get('softness')!r}"
-                )
             return cls.from_grid(data["free_grid"], data["bounds"])
+        obstacles = data.get("obstacles", [])
+        if not isinstance(obstacles, Sequence):
+            raise ValueError(f"'obstacles' must be a list; got {obstacles!r}")
         return cls(
             obstacles=tuple(obstacle_from_dict(o) for o in obstacles),
             bounds=data["bounds"],
