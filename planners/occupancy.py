@@ -13,7 +13,7 @@ that grid as a :class:`Quadrature`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -23,7 +23,7 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 from scipy.special import expit
 
-from planners.obstacles import Circle, Obstacle, obstacle_from_dict
+from planners.obstacles import MAX_COORDINATE, Circle, Obstacle, obstacle_from_dict
 from planners.validation import check_array, check_float, check_points
 
 __all__ = ["OccupancyMap", "Quadrature"]
@@ -92,8 +92,16 @@ Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 
 def _bounds(value: Any, name: str = "OccupancyMap.bounds") -> Bounds:
-    """``((x_min, y_min), (x_max, y_max))`` as floats, with x_min < x_max and y_min < y_max."""
+    """``((x_min, y_min), (x_max, y_max))`` as floats, with x_min < x_max and y_min < y_max.
+
+    Coordinates have magnitude at most :data:`planners.obstacles.MAX_COORDINATE`.
+    """
     arr = check_array(value, name, shape=(2, 2))
+    if np.abs(arr).max() > MAX_COORDINATE:
+        raise ValueError(
+            f"{name} must have coordinates within ±{MAX_COORDINATE:g} m (MAX_COORDINATE); "
+            f"got {value!r:.100}"
+        )
     if not (arr[0, 0] < arr[1, 0] and arr[0, 1] < arr[1, 1]):
         raise ValueError(f"{name} must have x_min < x_max and y_min < y_max; got {value!r}")
     return (float(arr[0, 0]), float(arr[0, 1])), (float(arr[1, 0]), float(arr[1, 1]))
@@ -128,7 +136,14 @@ class OccupancyMap:
     _cache: dict = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        obstacles = tuple(self.obstacles)
+        given = self.obstacles
+        if isinstance(given, Obstacle | str | bytes | Mapping) or not isinstance(given, Iterable):
+            hint = " (wrap a single obstacle in a list)" if isinstance(given, Obstacle) else ""
+            raise ValueError(
+                f"OccupancyMap.obstacles must be a list or tuple of obstacles{hint}; "
+                f"got {given!r:.100}"
+            )
+        obstacles = tuple(given)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, Obstacle):
                 raise ValueError(
@@ -370,11 +385,16 @@ class OccupancyMap:
             )
         if "bounds" not in data:
             raise ValueError("an occupancy map needs 'bounds'")
-        if "free_grid" in data:
-            return cls.from_grid(data["free_grid"], data["bounds"])
         obstacles = data.get("obstacles", [])
-        if not isinstance(obstacles, Sequence):
-            raise ValueError(f"'obstacles' must be a list; got {obstacles!r}")
+        if not isinstance(obstacles, list | tuple):
+            raise ValueError(f"occupancy map 'obstacles' must be a list; got {obstacles!r:.100}")
+        if "free_grid" in data:
+            if obstacles or data.get("softness", 0.0) != 0.0:
+                raise ValueError(
+                    "an occupancy map with a 'free_grid' has no 'obstacles' and softness 0; "
+                    f"got {len(obstacles)} obstacle(s) and softness {data.get('softness')!r}"
+                )
+            return cls.from_grid(data["free_grid"], data["bounds"])
         return cls(
             obstacles=tuple(obstacle_from_dict(o) for o in obstacles),
             bounds=data["bounds"],
