@@ -9,7 +9,7 @@ action of shape (2,) out, for exactly the live agents given; each is built for o
 The module :mod:`agents.protocol` states what each reads from the env beyond observations.
 """
 
-from agents.attraction import attraction_gradient, kde_on_grid, planned_density_on_grid
+from agents.attraction import attraction_gradient, kde_on_grid, kde_window
 from agents.avoidance import avoidance_gradient, avoidance_potential, nearest_surface
 from agents.benchmark import SUITE, BenchmarkSuite, run_suite, summarise
 from agents.config import PotentialFieldConfig
@@ -25,6 +25,7 @@ from agents.evaluation import (
 )
 from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
+from agents.planned_density import planned_density_on_grid
 from agents.potential_field_policy import PotentialFieldPolicy
 from agents.protocol import Policy
 from agents.random_policy import RandomPolicy
@@ -45,6 +46,7 @@ __all__ = [
     "avoidance_potential",
     "feedforward",
     "kde_on_grid",
+    "kde_window",
     "limit_step",
     "load_policy",
     "make_env",

@@ -102,51 +102,81 @@ def nearest_surface(
         then ∂ρ_n/∂x_m = -grad[n].
     """
     X = check_points(positions, "positions")
-    n = X.shape[0]
     r = check_float(agent_radius, "agent_radius", low=0.0)
-    if start is None:
-        rho = np.full(n, np.inf)
-        grad = np.zeros((n, 2))
-        neighbour = np.full(n, -1, dtype=np.int64)
-    else:
-        rho, grad, neighbour = (np.array(a) for a in start)
+    n = X.shape[0]
+    if start is not None:
+        start = tuple(np.array(a) for a in start)
+        rho, grad, neighbour = start
         if rho.shape != (n,) or grad.shape != (n, 2) or neighbour.shape != (n,):
             raise ValueError("start must be an earlier result for the same positions")
+        return _nearest_agents(X, r, start) if agents else start
+    circles, others = _split_obstacles(obstacles)
+    if circles and trees is None:
+        trees = tree_index(circles, bounds)
+    walls = None if bounds is None else np.asarray(bounds, dtype=np.float64)
+    fixed = _nearest_fixed(X, r, trees if circles else None, others, walls)
+    return _nearest_agents(X, r, fixed) if agents else fixed
 
-    def take(candidate: np.ndarray, direction: np.ndarray, who: np.ndarray | None) -> None:
-        better = candidate < rho
-        rho[better] = candidate[better]
-        grad[better] = direction[better]
-        neighbour[better] = -1 if who is None else who[better]
 
-    circles, others = _split_obstacles(obstacles if start is None else ())
-    if circles:
-        index = tree_index(circles, bounds) if trees is None else trees
-        gap, away = index.nearest(X)
-        take(gap - r, away, None)
+Surface = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+#: Outward normals of the four walls: x = x_min, x = x_max, y = y_min, y = y_max.
+_WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
+def _closer(best: Surface, gap: np.ndarray, direction: np.ndarray, who: Any) -> Surface:
+    """The nearer of two surfaces per agent; a tie keeps ``best``."""
+    rho, grad, neighbour = best
+    better = gap < rho
+    return (
+        np.where(better, gap, rho),
+        np.where(better[:, None], direction, grad),
+        np.where(better, who, neighbour),
+    )
+
+
+def _nearest_fixed(
+    X: np.ndarray,
+    r: float,
+    trees: TreeIndex | None,
+    others: list[Obstacle],
+    walls: np.ndarray | None,
+) -> Surface:
+    """:func:`nearest_surface` with ``agents=False`` for checked points (trees, shapes, walls)."""
+    n = X.shape[0]
+    best = (np.full(n, np.inf), np.zeros((n, 2)), np.full(n, -1, dtype=np.int64))
+    if trees is not None:
+        gap, away = trees.nearest(X)
+        best = _closer(best, gap - r, away, -1)
     h = 1e-5
     for ob in others:
         sd = ob.signed_distance(X)
         ex, ey = np.array([h, 0.0]), np.array([0.0, h])
         gx = (ob.signed_distance(X + ex) - ob.signed_distance(X - ex)) / (2 * h)
         gy = (ob.signed_distance(X + ey) - ob.signed_distance(X - ey)) / (2 * h)
-        take(sd - r, np.stack([gx, gy], axis=1), None)
-    if bounds is not None and start is None:
-        (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
-        walls = np.stack([X[:, 0] - x0, x1 - X[:, 0], X[:, 1] - y0, y1 - X[:, 1]], axis=1)
-        normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
-        k = np.argmin(walls, axis=1)
-        take(walls[np.arange(n), k] - r, normals[k], None)
-    if agents and n > 1:
-        dist, idx = cKDTree(X).query(X, k=2)
-        # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
-        other = idx[:, 0] != np.arange(n)
-        m = np.where(other, idx[:, 0], idx[:, 1])
-        d = np.where(other, dist[:, 0], dist[:, 1])
-        diff = X - X[m]
-        unit = diff / np.maximum(d, 1e-12)[:, None]
-        take(d - 2 * r, unit, m)
-    return rho, grad, neighbour
+        best = _closer(best, sd - r, np.stack([gx, gy], axis=1), -1)
+    if walls is not None:
+        (x0, y0), (x1, y1) = walls
+        gaps = np.stack([X[:, 0] - x0, x1 - X[:, 0], X[:, 1] - y0, y1 - X[:, 1]], axis=1)
+        k = np.argmin(gaps, axis=1)
+        best = _closer(
+            best, np.take_along_axis(gaps, k[:, None], 1)[:, 0] - r, _WALL_NORMALS[k], -1
+        )
+    return best
+
+
+def _nearest_agents(X: np.ndarray, r: float, fixed: Surface) -> Surface:
+    """``fixed`` with the nearest other agent (a k-d tree) where that one is nearer."""
+    n = X.shape[0]
+    if n < 2:
+        return fixed
+    dist, idx = cKDTree(X).query(X, k=2)
+    # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
+    other = idx[:, 0] != np.arange(n)
+    m = np.where(other, idx[:, 0], idx[:, 1])
+    d = np.where(other, dist[:, 0], dist[:, 1])
+    unit = (X - X[m]) / np.maximum(d, 1e-12)[:, None]
+    return _closer(fixed, d - 2 * r, unit, m)
 
 
 def _phi(rho: np.ndarray, rho_0: float, rho_min: float) -> tuple[np.ndarray, np.ndarray]:

@@ -25,10 +25,17 @@ from typing import Any
 
 import numpy as np
 
-from agents.attraction import attraction_gradient, planned_density_on_grid
-from agents.avoidance import avoidance_gradient, nearest_surface, tree_index
+from agents.attraction import _attraction, _kde_window
+from agents.avoidance import (
+    _nearest_agents,
+    _nearest_fixed,
+    _split_obstacles,
+    avoidance_gradient,
+    tree_index,
+)
 from agents.config import PotentialFieldConfig
-from agents.flow import feedforward, mean_flow
+from agents.flow import _components, _mean_flow, _responsibilities
+from agents.planned_density import planned_density_on_grid
 from agents.safety import limit_step, safety_filter, saturate
 from planners import PlannedMixture
 from planners.occupancy import OccupancyMap
@@ -58,7 +65,10 @@ class PotentialFieldController:
         omitted.
 
     The spatial index of the trees (``trees``, a :class:`swarm_env.sensing.TreeIndex`) is
-    built once here; each step's nearest tree surfaces come from it.
+    built once here; each step's nearest tree surfaces come from it. Each step costs
+    O(N log N) in the agents (a k-d tree of them) plus the grid cells near them
+    (:func:`agents.attraction.kde_window`) and near the planned components' means
+    (their normalisers), whatever the size of the workspace.
     """
 
     def __init__(
@@ -82,6 +92,9 @@ class PotentialFieldController:
         self.control_period = check_float(control_period, "control_period", low=0.0, low_open=True)
         self.grid = self.occupancy.quadrature(self.config.resolution)
         self.trees = tree_index(self.obstacles, self.bounds)
+        circles, self._others = _split_obstacles(self.obstacles)
+        self._has_circles = bool(circles)
+        self._walls = np.asarray(self.bounds, dtype=np.float64)
 
     def velocities(self, positions: Any, reference: Any) -> np.ndarray:
         """The descent velocity of every agent, before saturation, shape (N, 2), m/s.
@@ -97,26 +110,24 @@ class PotentialFieldController:
 
     def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
         """Nearest tree-or-wall surfaces, and nearest surfaces including other agents."""
-        args = (X, self.obstacles, self.bounds, self.agent_radius)
-        fixed = nearest_surface(*args, agents=False, trees=self.trees)
-        full = nearest_surface(*args, start=fixed)
-        return fixed, full
+        trees = self.trees if self._has_circles else None
+        fixed = _nearest_fixed(X, self.agent_radius, trees, self._others, self._walls)
+        return fixed, _nearest_agents(X, self.agent_radius, fixed)
 
     def _velocities(self, X: np.ndarray, reference: Any, surfaces: tuple) -> np.ndarray:
         c = self.config
         v = np.zeros_like(X)
+        if X.shape[0] == 0:
+            return v
         if isinstance(reference, PlannedMixture):
             weights, means, covariances = reference.weights, reference.means, reference.covariances
         else:
             weights, means = reference.weights_, reference.means_
             covariances = reference.covariances_
         if c.attraction_gain > 0:
-            planned = (
-                reference.density_on_grid(self.grid)
-                if isinstance(reference, PlannedMixture)
-                else planned_density_on_grid(reference, self.grid)
-            )
-            grad, _ = attraction_gradient(X, planned, self.grid, c.bandwidth)
+            window = _kde_window(X, self.grid, c.bandwidth)
+            planned = planned_density_on_grid(reference, self.grid, window)
+            grad, _ = _attraction(X, planned, self.grid, c.bandwidth, window)
             v -= c.attraction_gain * X.shape[0] * grad
         if c.avoidance_gain > 0:
             repulsion = -c.avoidance_gain * avoidance_gradient(
@@ -129,11 +140,15 @@ class PotentialFieldController:
                 surface=surfaces[1],
             )
             v += limit_step(repulsion, surfaces[1][0], c.rho_0, self.control_period)
-        if c.flow_gain > 0:
-            v += c.flow_gain * mean_flow(X, weights, means, covariances, c.flow_radius)
         mean_velocities = getattr(reference, "mean_velocities", None)
-        if c.feedforward_gain > 0 and mean_velocities is not None:
-            v += c.feedforward_gain * feedforward(X, weights, means, covariances, mean_velocities)
+        feedforward = c.feedforward_gain > 0 and mean_velocities is not None
+        if c.flow_gain > 0 or feedforward:
+            mu, L = _components(means, covariances)
+            gamma = _responsibilities(X, weights, mu, L)
+            if c.flow_gain > 0:
+                v += c.flow_gain * _mean_flow(X, gamma, mu, L, c.flow_radius)
+            if feedforward:
+                v += c.feedforward_gain * (gamma @ mean_velocities)
         return v
 
     def commands(self, positions: Any, reference: Any) -> np.ndarray:

@@ -35,9 +35,21 @@ __all__ = ["feedforward", "mean_flow", "responsibilities"]
 def responsibilities(positions: Any, weights: Any, means: Any, covariances: Any) -> np.ndarray:
     """γ_ni ∝ w_i φ(x_n | μ_i, Σ_i): which planned Gaussian component each agent follows, (N, K)."""
     X = check_points(positions, "positions")
+    mu, L = _components(means, covariances)
+    return _responsibilities(X, weights, mu, L)
+
+
+def _components(means: Any, covariances: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Means (K, 2) and precision factors L (K, 2, 2), Σ^-1 = L L^T, factored once.
+
+    A covariance that is not SPD fails in the factorisation, at no extra cost.
+    """
     mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
     cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    return _responsibilities(X, weights, mu, _precision_cholesky(cov))
+    try:
+        return mu, numerics.precision_cholesky(cov)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"covariances must be positive definite; got {cov.tolist()}") from exc
 
 
 def _responsibilities(X: np.ndarray, weights: Any, mu: np.ndarray, L: np.ndarray) -> np.ndarray:
@@ -45,14 +57,6 @@ def _responsibilities(X: np.ndarray, weights: Any, mu: np.ndarray, L: np.ndarray
     w = np.asarray(weights, dtype=np.float64).reshape(-1)
     joint = numerics.log_gaussian(X, mu, L) + np.log(np.maximum(w, 1e-300))[None, :]
     return numerics.responsibilities(joint)[1]
-
-
-def _precision_cholesky(cov: np.ndarray) -> np.ndarray:
-    """L with Σ^-1 = L L^T; a covariance that is not SPD fails there, at no extra cost."""
-    try:
-        return numerics.precision_cholesky(cov)
-    except np.linalg.LinAlgError as exc:
-        raise ValueError(f"covariances must be positive definite; got {cov.tolist()}") from exc
 
 
 def mean_flow(
@@ -79,10 +83,14 @@ def mean_flow(
         A displacement in metres; multiplied by ``flow_gain`` (1/s) it is a velocity.
     """
     X = check_points(positions, "positions")
-    mu = np.asarray(means, dtype=np.float64).reshape(-1, 2)
-    cov = np.asarray(covariances, dtype=np.float64).reshape(-1, 2, 2)
-    L = _precision_cholesky(cov)  # once, for the responsibilities and the distances
-    gamma = _responsibilities(X, weights, mu, L)
+    mu, L = _components(means, covariances)  # once, for the responsibilities and distances
+    return _mean_flow(X, _responsibilities(X, weights, mu, L), mu, L, radius)
+
+
+def _mean_flow(
+    X: np.ndarray, gamma: np.ndarray, mu: np.ndarray, L: np.ndarray, radius: float
+) -> np.ndarray:
+    """:func:`mean_flow` from checked points, responsibilities (N, K), means and factors."""
     diff = X[:, None, :] - mu[None, :, :]
     d = np.sqrt(numerics.squared_mahalanobis(X, mu, L))
     scale = np.maximum(0.0, 1.0 - radius / np.maximum(d, 1e-12))

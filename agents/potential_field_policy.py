@@ -1,7 +1,9 @@
 """The paper's controller as a ``swarm_env.forest_v0`` policy: the env adapter.
 
 :class:`PotentialFieldPolicy` reads what the controller needs from the env (every agent's
-position, the plan now, the forest and the agents' physics) and answers the live agents.
+position, the plan now, the forest and the agents' physics) and answers the live agents:
+as arrays (:meth:`PotentialFieldPolicy.act_arrays`, for ``env.step_arrays``) or as the
+ParallelEnv dict (calling the policy), which is the array answer plus the conversion.
 """
 
 from __future__ import annotations
@@ -62,14 +64,44 @@ class PotentialFieldPolicy:
             return self._goal
         return PlannedMixture.from_trajectory(trajectory, self.env.t)
 
-    def actions(self) -> np.ndarray:
-        """Commands for all agents in ``env.possible_agents`` order, shape (n_agents, 2)."""
+    def act_arrays(self, observations: Any = None) -> np.ndarray:
+        """Commands for every agent, row i for ``agent_i``: what ``env.step_arrays`` takes.
+
+        The array path of the policy, with no dict on the way: with ``env.reset_arrays`` and
+        ``env.step_arrays`` a whole episode runs on arrays.
+
+        Parameters
+        ----------
+        observations : ndarray, shape (n_agents, obs_dim), optional
+            What ``env.reset_arrays`` or ``env.step_arrays`` returned. Only its number of
+            rows is checked: the controller reads every agent's position from the env.
+
+        Returns
+        -------
+        ndarray of float32, shape (n_agents, 2)
+            Commands in the action box [-1, 1]^2 (norm at most 1), rows in
+            ``env.possible_agents`` order.
+
+        Raises
+        ------
+        ValueError
+            If ``observations`` does not have one row per agent.
+        """
+        n = len(self._index)
+        if observations is not None and np.shape(observations)[:1] != (n,):
+            raise ValueError(
+                f"observations must have one row per agent ({n}); got shape "
+                f"{np.shape(observations)}"
+            )
         return self.controller.commands(self.env.positions, self.reference())
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
-        """Actions for the agents in ``observations`` (the live agents), each shape (2,)."""
+        """Actions for the agents in ``observations`` (the live agents), each shape (2,).
+
+        :meth:`act_arrays`, then one row per agent named.
+        """
         unknown = [a for a in live_agents(observations) if a not in self._index]
         if unknown:
             raise ValueError(f"observations name unknown agents {unknown[:5]}")
-        A = self.actions()
+        A = self.act_arrays()
         return {a: A[self._index[a]] for a in observations}

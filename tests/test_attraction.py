@@ -75,7 +75,7 @@ def test_bad_positions_and_planned(grid):
 
 
 def test_planned_density_on_grid_matches_score_samples():
-    from agents.attraction import planned_density_on_grid
+    from agents.planned_density import planned_density_on_grid
     from swarm_env.forests import forest_i
 
     forest = forest_i()
