@@ -12,6 +12,7 @@ subcommand                    what it runs
 ``ablation``                  :func:`snmm_swarm.ablation.command`: the controller's terms
 ``paper-controller-sweep``    :func:`snmm_swarm.paper_controller_sweep.command`: h, g_Att, speed
 ``repulsion-sweep``           :func:`snmm_swarm.repulsion_sweep.command`: GMM-APF's weights
+``vlsr``                      :func:`snmm_swarm.vlsr.command`: 10,000 agents across a forest
 ``demo``                      :func:`snmm_swarm.demo.command`: what ``make demo`` runs
 ============================  ==================================================================
 
@@ -52,6 +53,7 @@ SUBCOMMANDS = {
     "ablation": "snmm_swarm.ablation",
     "paper-controller-sweep": "snmm_swarm.paper_controller_sweep",
     "repulsion-sweep": "snmm_swarm.repulsion_sweep",
+    "vlsr": "snmm_swarm.vlsr",
     "demo": "snmm_swarm.demo",
 }
 
@@ -263,6 +265,23 @@ def _add_repulsion_sweep(p: argparse.ArgumentParser) -> None:
     _quiet(p, "no progress bar")
 
 
+def _add_vlsr(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--n-agents", type=types.int_at_least(2), default=10_000)
+    p.add_argument("--seed", type=types.seed, default=0, help="the episode's seed")
+    p.add_argument("--forest-seed", type=types.seed, default=0, help="the layout's seed")
+    p.add_argument(
+        "--max-steps",
+        type=types.int_at_least(1),
+        default=None,
+        help="step budget (default 600 sqrt(n / 300))",
+    )
+    p.add_argument("--frames", type=types.int_at_least(1), default=40, help="GIF frames at most")
+    p.add_argument("--figure", type=types.figure_file, default="results/vlsr.png")
+    p.add_argument("--gif", type=types.gif_file, default="results/vlsr.gif")
+    p.add_argument("--json", dest="json_path", type=types.output_file, default="results/vlsr.json")
+    _quiet(p)
+
+
 def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--results", type=types.output_dir, default="results", help="where everything goes"
@@ -309,6 +328,7 @@ _SETUP: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable | No
     "ablation": (_add_ablation, None),
     "paper-controller-sweep": (_add_paper_controller_sweep, None),
     "repulsion-sweep": (_add_repulsion_sweep, None),
+    "vlsr": (_add_vlsr, None),
     "demo": (_add_demo, _check_demo),
 }
 
