@@ -107,10 +107,8 @@ class TreeIndex:
         dist, near = index.query(cells, k=k)
         dist, near = dist.reshape(-1, k), near.reshape(-1, k)
         upper = (dist - self.radii[near]).max(axis=1)
-        balls = index.query_ball_point(cells, upper + slack + self.radii.max(), return_sorted=True)
-        counts = np.fromiter((len(b) for b in balls), dtype=np.intp, count=len(balls))
-        tree = np.fromiter((j for b in balls for j in b), dtype=np.intp, count=int(counts.sum()))
-        cell = np.repeat(np.arange(cells.shape[0]), counts)
+        cell, tree = _balls(index, cells, upper + slack + self.radii.max(), k)
+        counts = np.bincount(cell, minlength=cells.shape[0])
         gaps = np.hypot(*(cells[cell] - self.centers[tree]).T) - self.radii[tree]
         # The k-th smallest distance of each cell, from its ball (which holds the k nearest).
         by_gap = np.lexsort((gaps, cell))
@@ -263,6 +261,49 @@ class TreeIndex:
             f"TreeIndex(n_trees={self.n_trees}, k={self.k}, grid={self.nx}x{self.ny}, "
             f"candidates={self.n_candidates})"
         )
+
+
+def _balls(
+    index: cKDTree, points: np.ndarray, radii: np.ndarray, k0: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every indexed point within ``radii[i]`` of ``points[i]``, as flat pairs.
+
+    ``cKDTree.query_ball_point`` with a radius per point, but vectorised: the nearest
+    ``kk`` points of every query are fetched at once, and the queries whose ``kk``-th
+    neighbour still lies inside their ball ask again with twice as many.
+
+    Parameters
+    ----------
+    index : scipy.spatial.cKDTree
+        Over m points.
+    points : ndarray, shape (n, 2)
+    radii : ndarray, shape (n,)
+    k0 : int
+        Neighbours fetched first (each ball holds at least this many).
+
+    Returns
+    -------
+    query : ndarray, shape (p,) of int
+        Ascending; for each query its points in ascending index order.
+    found : ndarray, shape (p,) of int
+    """
+    m = index.n
+    queries, founds = [], []
+    todo = np.arange(points.shape[0])
+    kk = min(m, k0 + 8)
+    while todo.size:
+        dist, near = index.query(points[todo], k=kk)
+        dist, near = dist.reshape(todo.size, kk), near.reshape(todo.size, kk)
+        more = dist[:, -1] <= radii[todo]
+        done = ~more if kk < m else np.ones(todo.size, dtype=bool)
+        row, col = np.nonzero(dist[done] <= radii[todo[done], None])
+        queries.append(todo[done][row])
+        founds.append(near[done][row, col])
+        todo = todo[~done]
+        kk = min(m, 2 * kk)
+    query, found = np.concatenate(queries), np.concatenate(founds)
+    order = np.lexsort((found, query))
+    return query[order], found[order]
 
 
 def nearest_neighbours(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
