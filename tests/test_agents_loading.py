@@ -1,8 +1,13 @@
+import sys
+import types
+import zipfile
+
 import gymnasium
 import numpy as np
 import pytest
 
 from agents import RandomPolicy, SB3Policy, load_policy
+from agents.loading import sb3_kind
 from snmm_swarm.cli import main
 from swarm_env import forest_v0
 
@@ -27,6 +32,19 @@ def _save_ppo(path, obs_space, act_space):
     model = PPO("MlpPolicy", _Dummy(obs_space, act_space), n_steps=8, batch_size=8, seed=0)
     model.save(path)
     return path
+
+
+def _save(cls_name, path, obs_space, act_space, policy="MlpPolicy", **kwargs):
+    import stable_baselines3
+
+    cls = getattr(stable_baselines3, cls_name)
+    if cls_name in ("PPO", "A2C"):
+        kwargs.setdefault("n_steps", 8)
+    else:
+        kwargs.setdefault("buffer_size", 64)
+    model = cls(policy, _Dummy(obs_space, act_space), seed=0, device="cpu", **kwargs)
+    model.save(path)
+    return model
 
 
 @pytest.fixture(scope="module")
@@ -95,6 +113,81 @@ def test_missing_or_foreign_files_are_refused(env, tmp_path):
         load_policy(foreign, env)
     with pytest.raises(ValueError, match="algorithm"):
         load_policy(foreign, env, algorithm="dqn-ish")
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    with pytest.raises(ValueError, match="not an RLlib checkpoint"):
+        load_policy(folder, env)
+
+
+# -- the kind of policy a zip holds (issue 12) ---------------------------------------------
+
+
+def _spaces(env):
+    agent = env.possible_agents[0]
+    return env.observation_space(agent), env.action_space(agent)
+
+
+@pytest.mark.parametrize("kind", ["A2C", "SAC", "TD3", "DDPG"])
+def test_a_zip_loads_as_the_algorithm_it_holds(env, tmp_path, kind):
+    import stable_baselines3
+
+    path = tmp_path / f"{kind}.zip"
+    model = _save(kind, path, *_spaces(env))
+    assert sb3_kind(path) == kind.lower()
+    policy = load_policy(path, env)
+    assert type(policy.model) is getattr(stable_baselines3, kind)  # not PPO
+    obs, _ = env.reset(seed=2)
+    actions = policy(obs)
+    batch = np.stack([obs[a] for a in env.agents]).astype(np.float32)
+    expected, _ = model.predict(batch, deterministic=True)  # the saved model's own prediction
+    assert np.allclose(np.stack([actions[a] for a in env.agents]), expected, atol=1e-6)
+    assert load_policy(path, env, algorithm=kind.lower()).model.__class__.__name__ == kind
+
+
+def test_ppo_zip_is_still_ppo_and_a_wrong_algorithm_is_named(env, tmp_path):
+    ppo = _save_ppo(tmp_path / "ppo.zip", *_spaces(env))
+    a2c = tmp_path / "a2c.zip"
+    _save("A2C", a2c, *_spaces(env))
+    assert sb3_kind(ppo) == "ppo"
+    assert type(load_policy(ppo, env, algorithm="ppo").model).__name__ == "PPO"
+    with pytest.raises(ValueError, match=r"holds a stable-baselines3 A2C model, not PPO"):
+        load_policy(a2c, env, algorithm="ppo")
+    with pytest.raises(ValueError, match=r"holds a stable-baselines3 PPO model, not SAC"):
+        load_policy(ppo, env, algorithm="sac")
+
+
+def test_a_dqn_zip_is_named_and_refused_for_its_discrete_actions(env, tmp_path):
+    obs_space, _ = _spaces(env)
+    path = tmp_path / "dqn.zip"
+    _save("DQN", path, obs_space, gymnasium.spaces.Discrete(4), learning_starts=0)
+    assert sb3_kind(path) == "dqn"
+    with pytest.raises(ValueError, match=r"its action space is Discrete"):
+        load_policy(path, env)
+
+
+def test_another_librarys_policy_class_is_refused_naming_it(env, tmp_path, monkeypatch):
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    # A policy class from a package other than stable-baselines3 (as sb3-contrib's are).
+    module = types.ModuleType("other_rl_library")
+
+    class RecurrentPolicy(ActorCriticPolicy):
+        pass
+
+    RecurrentPolicy.__module__ = module.__name__
+    RecurrentPolicy.__qualname__ = "RecurrentPolicy"
+    module.RecurrentPolicy = RecurrentPolicy
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    path = tmp_path / "other.zip"
+    _save("PPO", path, *_spaces(env), policy=RecurrentPolicy, batch_size=8)
+    with pytest.raises(ValueError, match=r"other_rl_library\.RecurrentPolicy policy"):
+        load_policy(path, env)
+    # ... and when that package is not installed, the error names it too.
+    monkeypatch.delitem(sys.modules, module.__name__)
+    with pytest.raises(ValueError, match=r"cannot load.*other_rl_library"):
+        load_policy(path, env)
+    with zipfile.ZipFile(path) as z:
+        assert "other_rl_library" in z.read("data").decode()
 
 
 def test_bad_file_through_the_harness_is_a_message(tmp_path, capsys):
