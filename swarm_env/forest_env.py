@@ -37,6 +37,7 @@ from swarm_env.scenario import (
     SUCCESS_BONUS,
     TREE_CONTACT_PENALTY,
     Observer,
+    check_start_capacity,
     reward,
     start_positions,
 )
@@ -276,6 +277,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
                 f"agent_radius={config.agent_radius} is larger than the radius "
                 f"{self.forest.agent_radius} the forest {self.forest.name!r} was checked for"
             )
+        # Before anything of the swarm's size is made (names, buffers, spaces).
+        check_start_capacity(self.forest, config.n_agents, config.agent_radius)
         self.render_mode = config.render_mode
         self.n_agents = config.n_agents
         self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]

@@ -8,23 +8,28 @@ of the observation and the reward terms are in :class:`~swarm_env.forest_env.For
 
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 from scipy.spatial import cKDTree
 
 from swarm_env.config import V0_REWARD_WEIGHTS, EnvConfig, RewardWeights
-from swarm_env.forests import Forest
+from swarm_env.forests import REGION_SIGMAS, Forest
 from swarm_env.sensing import TreeIndex, nearest_neighbours
 
 __all__ = [
     "AGENT_CONTACT_PENALTY",
     "CONTACT_TOLERANCE",
+    "DISC_PACKING",
     "GOAL_REGION_SIGMAS",
     "START_CLEARANCE",
     "SUCCESS_BONUS",
     "TREE_CONTACT_PENALTY",
     "Observer",
+    "check_start_capacity",
     "reward",
+    "start_capacity",
     "start_positions",
 ]
 
@@ -41,6 +46,55 @@ GOAL_REGION_SIGMAS = 3.0
 #: Distance (m) kept between a starting agent and any tree, wall or other agent.
 START_CLEARANCE = 0.01
 _START_ROUNDS = 200
+#: The densest packing of equal discs in the plane (hexagonal): pi / (2 sqrt 3) of it covered.
+DISC_PACKING = math.pi / (2.0 * math.sqrt(3.0))
+
+
+def start_capacity(forest: Forest, agent_radius: float) -> int:
+    """The most agents the forest's start region can hold: an upper bound, checked early.
+
+    The start region is the union of the start components' :data:`REGION_SIGMAS`-sigma
+    ellipses (the regions trees keep out of), of area at most
+    ``A = Σ_i π s^2 sqrt(det Σ_i)``. Starting agents keep :data:`START_CLEARANCE` apart, so
+    each holds a disc of radius ``r + START_CLEARANCE / 2`` to itself, and discs cover at
+    most :data:`DISC_PACKING` of the plane: the region holds at most
+    ``floor(DISC_PACKING A / (π (r + START_CLEARANCE / 2)^2))``. Fewer may fit in practice,
+    since :func:`start_positions` draws from the start distribution (whose tails reach past
+    the region) rather than packing it.
+
+    Parameters
+    ----------
+    forest : Forest
+    agent_radius : float
+        Metres.
+
+    Returns
+    -------
+    int
+    """
+    covariances = np.asarray(forest.start.covariances_, dtype=np.float64)
+    area = float(np.sum(math.pi * REGION_SIGMAS**2 * np.sqrt(np.linalg.det(covariances))))
+    disc = math.pi * (agent_radius + 0.5 * START_CLEARANCE) ** 2
+    return math.floor(DISC_PACKING * area / disc)
+
+
+def check_start_capacity(forest: Forest, n_agents: int, agent_radius: float) -> None:
+    """Refuse, before anything is allocated, more agents than the start region can hold.
+
+    Raises
+    ------
+    ValueError
+        If ``n_agents`` exceeds :func:`start_capacity`, naming the capacity.
+    """
+    capacity = start_capacity(forest, agent_radius)
+    if n_agents > capacity:
+        raise ValueError(
+            f"could not place {n_agents} agents of radius {agent_radius} m in the start "
+            f"region of {forest.name!r}: its {REGION_SIGMAS:g}-sigma ellipses hold at most "
+            f"{capacity} agents {START_CLEARANCE} m apart at the densest packing (fewer fit "
+            "when drawn from the start distribution); use fewer agents or a forest with a "
+            "wider start, e.g. random_forest(..., scale=k) holds k**2 times as many"
+        )
 
 
 def start_positions(
