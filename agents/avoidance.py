@@ -165,16 +165,21 @@ def _nearest_fixed(
     return best
 
 
-def _nearest_agents(X: np.ndarray, r: float, fixed: Surface) -> Surface:
-    """``fixed`` with the nearest other agent (a k-d tree) where that one is nearer."""
+def _nearest_agents(X: np.ndarray, r: float, fixed: Surface, reach: float = np.inf) -> Surface:
+    """``fixed`` with the nearest other agent (a k-d tree) where that one is nearer.
+
+    Agents farther than ``reach`` (surface to surface) are not looked for: the k-d tree
+    stops there, and such an agent keeps its ``fixed`` surface.
+    """
     n = X.shape[0]
     if n < 2:
         return fixed
-    dist, idx = cKDTree(X).query(X, k=2)
+    dist, idx = cKDTree(X).query(X, k=2, distance_upper_bound=reach + 2 * r)
     # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
     other = idx[:, 0] != np.arange(n)
-    m = np.where(other, idx[:, 0], idx[:, 1])
     d = np.where(other, dist[:, 0], dist[:, 1])
+    m = np.where(other, idx[:, 0], idx[:, 1])
+    m = np.where(m < n, m, 0)  # none within reach: d is inf, any row will do
     unit = (X - X[m]) / np.maximum(d, 1e-12)[:, None]
     return _closer(fixed, d - 2 * r, unit, m)
 

@@ -109,10 +109,22 @@ class PotentialFieldController:
         return self._velocities(X, reference, self._surfaces(X))
 
     def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
-        """Nearest tree-or-wall surfaces, and nearest surfaces including other agents."""
+        """Nearest tree-or-wall surfaces, and nearest surfaces including other agents.
+
+        Other agents are looked for within ρ_0 only: beyond it the repulsion (φ' = 0) and
+        its step limit (cap 0) do not depend on which surface is nearest, so the commands
+        are those of the exact search.
+        """
         trees = self.trees if self._has_circles else None
         fixed = _nearest_fixed(X, self.agent_radius, trees, self._others, self._walls)
-        return fixed, _nearest_agents(X, self.agent_radius, fixed)
+        return fixed, _nearest_agents(X, self.agent_radius, fixed, self.config.rho_0)
+
+    def _attraction_gradient(self, X: np.ndarray, reference: Any) -> np.ndarray:
+        """∂U_Att/∂x_n (N, 2) on the cells near the agents (:func:`agents.kde_window`)."""
+        h = self.config.bandwidth
+        window = _kde_window(X, self.grid, h)
+        planned = planned_density_on_grid(reference, self.grid, window)
+        return _attraction(X, planned, self.grid, h, window)[0]
 
     def _velocities(self, X: np.ndarray, reference: Any, surfaces: tuple) -> np.ndarray:
         c = self.config
@@ -125,10 +137,7 @@ class PotentialFieldController:
             weights, means = reference.weights_, reference.means_
             covariances = reference.covariances_
         if c.attraction_gain > 0:
-            window = _kde_window(X, self.grid, c.bandwidth)
-            planned = planned_density_on_grid(reference, self.grid, window)
-            grad, _ = _attraction(X, planned, self.grid, c.bandwidth, window)
-            v -= c.attraction_gain * X.shape[0] * grad
+            v -= c.attraction_gain * X.shape[0] * self._attraction_gradient(X, reference)
         if c.avoidance_gain > 0:
             repulsion = -c.avoidance_gain * avoidance_gradient(
                 X,

@@ -1,6 +1,7 @@
 """The baseline controller's cost: per step against the env's own step, and its scaling.
 
-Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table] [--skip-trees]``
+Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table] [--skip-trees]
+[--skip-scale] [--scale-agents 300 3000 10000]``
 
 1. 300 agents on Forest-II following SNMM-DI, driven by :class:`agents.PotentialFieldPolicy`:
    the policy's time per step against ``env.step``'s in the same run (target <= 2x).
@@ -13,7 +14,15 @@ Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table] [--s
    surfaces against the same controller whose index is swapped for a scan of every tree from
    every agent (what the controller did before the index); blocks of the two alternate in
    one run, so load hits both alike. Both give the same commands (checked here).
-4. The wall time of the whole Table I, ``snmm-swarm table-i`` in a subprocess
+4. Scale (issue 10): the controller on the scaled forests of ``snmm-swarm vlsr``
+   (``snmm_swarm.vlsr.scaled_forest``: Forest-II's densities of trees and agents) at 300,
+   3,000 and 10,000 agents, at the env's start positions with the SNMM-DI plan of the
+   reset, through the array path (``PotentialFieldPolicy.act_arrays``), against the same
+   controller with the attraction on the whole workspace grid (the KDE, its filters and the
+   planned density with its normalisers over every cell: the step before issue 10), blocks
+   alternating in one run. Reported per agent-step (target: 10,000 agents within 1.3x of
+   300) with the gradient agreement of the two.
+5. The wall time of the whole Table I, ``snmm-swarm table-i`` in a subprocess
    (target < 600 s on this 2-core machine); ``--skip-table`` leaves it out.
 """
 
@@ -27,8 +36,9 @@ import time
 
 import numpy as np
 
-from agents import PotentialFieldPolicy
+from agents import PotentialFieldController, PotentialFieldPolicy, attraction_gradient
 from planners import PlannedMixture
+from snmm_swarm.vlsr import scaled_forest
 from swarm_env import forest_v0, random_forest
 from swarm_env.forests import FOREST_II_MIN_GAP, FOREST_II_RADIUS, FOREST_II_SEED, forest_ii
 
@@ -135,6 +145,50 @@ def many_trees(n_agents: int, repeats: int, blocks: int = 7) -> dict[str, float]
     return out
 
 
+class WholeGrid(PotentialFieldController):
+    """The reference: the attraction computed over every cell of the workspace grid."""
+
+    def _attraction_gradient(self, X: np.ndarray, reference: PlannedMixture) -> np.ndarray:
+        planned = reference.density_on_grid(self.grid)
+        return attraction_gradient(X, planned, self.grid, self.config.bandwidth)[0]
+
+
+def scale(n_agents: int, repeats: int, blocks: int = 5) -> dict[str, float]:
+    """Median seconds per controller step on the scaled forest, windowed and whole-grid."""
+    env = forest_v0.parallel_env(
+        n_agents=n_agents, forest=scaled_forest(n_agents), reference="snmm-di"
+    )
+    observations, _ = env.reset_arrays(seed=0)
+    policy = PotentialFieldPolicy(env)
+    cfg = env.config
+    whole = WholeGrid(
+        env.forest.trees,
+        env.forest.bounds,
+        cfg.agent_radius,
+        cfg.max_speed,
+        cfg.control_period,
+        occupancy=env.forest.occupancy,
+    )
+    X, reference = env.positions, policy.reference()
+    fast = policy.controller._attraction_gradient(X, reference)
+    slow = whole._attraction_gradient(X, reference)
+    agreement = float(np.max(np.abs(fast - slow)) / np.max(np.abs(slow)))
+    times: dict[str, list[float]] = {"window": [], "whole": []}
+    for _ in range(blocks):
+        t = time.perf_counter()
+        for _ in range(repeats):
+            policy.act_arrays(observations)
+        times["window"].append((time.perf_counter() - t) / repeats)
+        t = time.perf_counter()
+        for _ in range(repeats):
+            whole.commands(X, reference)
+        times["whole"].append((time.perf_counter() - t) / repeats)
+    out = {k: float(np.median(v)) for k, v in times.items()}
+    out["agreement"] = agreement
+    out["cells"] = float(np.prod(policy.controller.grid.shape))
+    return out
+
+
 def table_i() -> float:
     """Wall seconds of the whole Table I run (its figures go to results/experiment_b)."""
     t = time.perf_counter()
@@ -152,6 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--skip-table", action="store_true")
     parser.add_argument("--skip-trees", action="store_true")
+    parser.add_argument("--skip-scale", action="store_true")
+    parser.add_argument("--scale-agents", type=int, nargs="+", default=[300, 3000, 10000])
     args = parser.parse_args(argv)
 
     policy, env_step = in_env(args.steps)
@@ -176,6 +232,21 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(("  nearest surfaces alone, scan", t["scan_surfaces"] * 1e3, "ms"))
             ratio = t["scan_surfaces"] / t["index_surfaces"]
             rows.append(("  ratio scan / index, nearest surfaces", ratio, "x"))
+    if not args.skip_scale:
+        per_agent = {}
+        for n in args.scale_agents:
+            t = scale(n, repeats=max(2, 3000 // n))
+            per_agent[n] = t["window"] / n
+            head = f"controller, scaled forest, {n} agents ({t['cells']:.0f} cells)"
+            rows.append((f"{head}, near the agents", t["window"] * 1e3, "ms"))
+            rows.append((f"{head}, whole grid", t["whole"] * 1e3, "ms"))
+            rows.append(("  per agent-step, near the agents", per_agent[n] * 1e6, "us"))
+            rows.append(("  ratio whole / near", t["whole"] / t["window"], "x"))
+            rows.append(("  max gradient difference / max gradient", t["agreement"], ""))
+        small, large = min(per_agent), max(per_agent)
+        if large != small:
+            ratio = per_agent[large] / per_agent[small]
+            rows.append((f"  per agent-step {large} / {small} (target <= 1.3)", ratio, "x"))
     if not args.skip_table:
         wall = table_i()
         rows.append(("Table I, snmm-swarm table-i (6 runs)", wall, "s"))
@@ -183,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     width = max(len(r[0]) for r in rows)
     print(f"{'measure':<{width}}  {'value':>9}")
     for name, value, unit in rows:
-        print(f"{name:<{width}}  {value:>9.2f} {unit}")
+        text = f"{value:>9.2e}" if 0 < abs(value) < 0.01 else f"{value:>9.2f}"
+        print(f"{name:<{width}}  {text} {unit}")
     return 0
 
 
