@@ -54,6 +54,8 @@ def test_readme_commands_parse(tmp_path, monkeypatch):
             if policy.suffix == ".zip":
                 policy.parent.mkdir(parents=True, exist_ok=True)
                 policy.touch()
+            elif len(policy.parts) > 1:  # an RLlib checkpoint directory
+                policy.mkdir(parents=True, exist_ok=True)
         args = parser.parse_args(argv)  # a bad line exits here with status 2
         assert args.command in SUBCOMMANDS
     listed = re.findall(r"^\| `snmm-swarm ([a-z-]+)` \|", README.read_text(), flags=re.M)
