@@ -27,6 +27,7 @@ WORK = {
     "ablation": [("snmm_swarm.ablation", "run")],
     "paper-controller-sweep": [("snmm_swarm.paper_controller_sweep", "run")],
     "repulsion-sweep": [("snmm_swarm.repulsion_sweep", "run")],
+    "vlsr": [("snmm_swarm.vlsr", "run")],
     "demo": [("snmm_swarm.experiment_a", "run"), ("snmm_swarm.table_i", "run")],
 }
 
@@ -104,6 +105,12 @@ BAD = [
     ("repulsion-sweep", ["--eta", "2"], "--eta", "2"),
     ("repulsion-sweep", ["--forest", "nowhere"], "--forest", "nowhere"),
     ("repulsion-sweep", ["--figure", "DIR"], "--figure", "DIR"),
+    ("vlsr", ["--n-agents", "1"], "--n-agents", "1"),
+    ("vlsr", ["--frames", "0"], "--frames", "0"),
+    ("vlsr", ["--forest-seed", "-1"], "--forest-seed", "-1"),
+    ("vlsr", ["--gif", "DIR/run.png"], "--gif", "run.png"),
+    ("vlsr", ["--figure", "FILE/f.png"], "--figure", "FILE"),
+    ("vlsr", ["--json", "DIR"], "--json", "DIR"),
     ("demo", ["--results", "FILE"], "--results", "FILE"),
     ("demo", ["--results", "FILE/results"], "--results", "FILE"),
     ("demo", ["--results", "DIR", "--quick"], "--results", "experiment_a.json"),
