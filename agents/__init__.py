@@ -1,7 +1,8 @@
 """Controllers that act in swarm_env.
 
-The paper's potential-field controller, a random floor, and trained stable-baselines3
-policies loaded from a file. All three follow one protocol (:class:`agents.protocol.Policy`):
+The paper's potential-field controller, a random floor, and trained policies loaded from a
+file (a stable-baselines3 zip or an RLlib checkpoint). All three follow one protocol
+(:class:`agents.protocol.Policy`):
 ``actions = policy(observations)``, a dict of agent to observation in, a dict of agent to
 action of shape (2,) out, for exactly the live agents given; each is built for one env
 (``PotentialFieldPolicy(env)``, ``RandomPolicy(env, seed)``, ``load_policy(path, env)``;
@@ -29,6 +30,7 @@ from agents.planned_density import planned_density_on_grid
 from agents.potential_field_policy import PotentialFieldPolicy
 from agents.protocol import Policy
 from agents.random_policy import RandomPolicy
+from agents.rllib_policy import RLlibPolicy
 from agents.safety import limit_step, safety_filter, saturate
 
 __all__ = [
@@ -39,6 +41,7 @@ __all__ = [
     "PotentialFieldConfig",
     "PotentialFieldController",
     "PotentialFieldPolicy",
+    "RLlibPolicy",
     "RandomPolicy",
     "SB3Policy",
     "attraction_gradient",

@@ -12,13 +12,14 @@ one env:
 
 - ``PotentialFieldPolicy(env, config=None)``: the paper's controller;
 - ``RandomPolicy(env, seed=None)``: uniform commands in ``env.action_space(agent)``;
-- ``load_policy(path, env, algorithm="ppo")`` returns an ``SB3Policy``: a trained shared
-  stable-baselines3 model, checked against ``env``'s per-agent spaces when loaded
-  (``SB3Policy(model)`` wraps a model already in hand).
+- ``load_policy(path, env)`` returns an ``SB3Policy`` (a trained shared stable-baselines3
+  model of the algorithm its zip holds; ``SB3Policy(model)`` wraps a model already in hand)
+  or, for an RLlib checkpoint directory, an ``RLlibPolicy``; either is checked against
+  ``env``'s per-agent spaces when loaded.
 
 What a policy reads beyond the observations:
 
-- ``SB3Policy`` nothing: it sees only the observations, as it was trained.
+- ``SB3Policy`` and ``RLlibPolicy`` nothing: they see only the observations, as trained.
 - ``RandomPolicy`` only ``env.action_space(agent)``, the bounds of its commands.
 - ``PotentialFieldPolicy`` the env's global state, because the KDE attraction needs every
   agent's position (including those not in ``observations``) and the planned density now:
