@@ -239,11 +239,13 @@ def responsibilities(
 
 
 def _data_moments(
-    X: np.ndarray, resp: np.ndarray, means: np.ndarray
+    X: np.ndarray, resp: np.ndarray, means: np.ndarray, reg_covar: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """N_i = Σ_n γ_ni, μ̂_i and Σ̂_i(μ_i) = Σ_n γ_ni (x_n - μ_i)(x_n - μ_i)^T / N_i.
+    """N_i = Σ_n γ_ni, μ̂_i and Σ̂_i(μ_i) = Σ_n γ_ni (x_n - μ_i)(x_n - μ_i)^T / N_i + r I.
 
-    Shapes (K,), (K, 2), (K, 2, 2); components with N_i = 0 get μ̂_i = 0 and Σ̂_i = 0.
+    Shapes (K,), (K, 2), (K, 2, 2); components with N_i = 0 get μ̂_i = 0 and Σ̂_i = r I.
+    ``reg_covar`` r is added to the scatter's diagonal as scikit-learn's GaussianMixture
+    adds it to its M-step covariances.
     """
     Nk = resp.sum(axis=0)
     safe = np.maximum(Nk, 1e-300)
@@ -251,6 +253,8 @@ def _data_moments(
     diff = X[None, :, :] - means[:, None, :]  # (K, n, 2)
     weighted = diff * resp.T[:, :, None]
     sigma_hat = np.matmul(np.swapaxes(weighted, 1, 2), diff) / safe[:, None, None]
+    if reg_covar:
+        sigma_hat = sigma_hat + reg_covar * np.eye(X.shape[1])
     return Nk, mu_hat, sigma_hat
 
 
@@ -260,6 +264,8 @@ def m_step_gradients(
     quadrature: Quadrature,
     means: np.ndarray,
     prec_chol: np.ndarray,
+    *,
+    reg_covar: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gradients of the M-step objective J̃(Γ, Θ) with respect to μ_i and L_i.
 
@@ -269,7 +275,10 @@ def m_step_gradients(
         dJ̃/dμ_i = N_i Σ_i^-1 (E_fi[X] - μ̂_i)                       (partial_tilde_J_mu)
         dJ̃/dL_i = -N_i (E_fi[(X - μ_i)(X - μ_i)^T] - Σ̂_i(μ_i)) L_i    (partial_tilde_J_L)
 
-    restricted to the lower triangle of L_i (its free entries).
+    restricted to the lower triangle of L_i (its free entries). With ``reg_covar`` r > 0
+    the scatter is Σ̂_i(μ_i) + r I, as scikit-learn's GaussianMixture regularises its
+    M-step: the stationary point then matches E_fi[(X - μ_i)(X - μ_i)^T] = Σ̂_i(μ_i) + r I,
+    which keeps a component on few (or identical) points from collapsing.
 
     Parameters
     ----------
@@ -280,6 +289,8 @@ def m_step_gradients(
     means : ndarray, shape (K, 2)
     prec_chol : ndarray, shape (K, 2, 2)
         Lower-triangular L_i.
+    reg_covar : float, >= 0
+        r, added to the diagonal of the weighted scatter.
 
     Returns
     -------
@@ -288,7 +299,9 @@ def m_step_gradients(
     grad_prec_chol : ndarray, shape (K, 2, 2), lower triangular
     """
     log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
-    _, grad_means, grad_L = _theta_gradients(X, resp, means, prec_chol, t_mean, t_scatter)
+    _, grad_means, grad_L = _theta_gradients(
+        X, resp, means, prec_chol, t_mean, t_scatter, reg_covar
+    )
     return log_c, grad_means, grad_L
 
 
@@ -299,13 +312,15 @@ def _theta_gradients(
     prec_chol: np.ndarray,
     t_mean: np.ndarray,
     t_scatter: np.ndarray,
+    reg_covar: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """N_i (K,), dJ̃/dμ_i (K, 2) and the lower triangle of dJ̃/dL_i (K, 2, 2).
 
     The paper's eqs. partial_tilde_J_mu and partial_tilde_J_L, given the truncated mean
-    E_fi[X] and scatter E_fi[(X - μ_i)(X - μ_i)^T] from :func:`truncated_moments`.
+    E_fi[X] and scatter E_fi[(X - μ_i)(X - μ_i)^T] from :func:`truncated_moments`
+    (``reg_covar``: see :func:`m_step_gradients`).
     """
-    Nk, mu_hat, sigma_hat = _data_moments(X, resp, means)
+    Nk, mu_hat, sigma_hat = _data_moments(X, resp, means, reg_covar)
     precision = prec_chol @ np.swapaxes(prec_chol, 1, 2)
     grad_means = Nk[:, None] * np.einsum("kij,kj->ki", precision, t_mean - mu_hat)
     grad_L = -Nk[:, None, None] * ((t_scatter - sigma_hat) @ prec_chol)

@@ -30,6 +30,7 @@ from planners.numerics import check_covariances, cholesky_to_covariance, precisi
 from planners.validation import check_array, check_points, check_seed
 
 __all__ = [
+    "MAX_STD_PER_DIAGONAL",
     "MIN_CELLS_PER_STD",
     "check_random_state",
     "check_start",
@@ -41,6 +42,11 @@ __all__ = [
 #: The grid is too coarse for a component whose smallest standard deviation is below this
 #: many grid cells; :func:`fit_lbfgs` keeps every component above it.
 MIN_CELLS_PER_STD = 2.0
+
+#: A fitted component whose largest standard deviation exceeds the workspace's diagonal
+#: draws a ConvergenceWarning; :func:`fit_em` (which has no bounds) refuses one beyond this
+#: many diagonals, the scale at which :func:`fit_lbfgs`'s bounds stop a component.
+MAX_STD_PER_DIAGONAL = 10.0
 
 
 def check_random_state(value: Any, name: str = "random_state") -> np.random.Generator:
@@ -73,17 +79,23 @@ def fit(model: Any, X: Any) -> Any:
     ------
     ValueError
         On bad hyperparameters or data (see :func:`_check_training_data`), or when a
-        component's free mass vanishes during fitting.
+        component's free mass vanishes during fitting; for ``solver="em"`` also when
+        Algorithm 1 diverges or runs off (see :func:`fit_em`). Every message says what to
+        change.
 
     Warns
     -----
     ConvergenceWarning
-        When the best start did not converge within ``max_iter``.
+        When the best start did not converge within ``max_iter``; when the samples lie
+        at one point or on one line (no 2-D covariance can be estimated from them); when a
+        fitted component's largest standard deviation exceeds the workspace's diagonal
+        (the data are near-uniform for this many components).
     CoarseGridWarning
         When the grid is too coarse for a fitted component.
     """
     model._check_hyperparameters()
     X, log_q = _check_training_data(X, model.occupancy, model.n_components)
+    _warn_degenerate_data(X, stacklevel=4)
     rng = check_random_state(model.random_state)
     quad = model._quadrature()
     best = None
@@ -113,6 +125,7 @@ def fit(model: Any, X: Any) -> Any:
             best = result
     nll, w, m, C, converged, n_iter = best
     model._set_parameters(w, m, C, stacklevel=5)
+    _warn_wide_components(model, C, stacklevel=4)
     model.converged_ = converged
     model.n_iter_ = n_iter
     model.lower_bound_ = -nll / X.shape[0]
@@ -276,60 +289,182 @@ def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
 
     The inner loops of the components (the algorithm's ``for i = 1 to N_C``) are run
     side by side: given Γ, component i's gradients depend only on (μ_i, L_i), so this is
-    the same computation. Parameters and result as for :func:`fit_lbfgs`; the model also
-    gives ``inner_iter`` and the learning rates.
+    the same computation. The M-step matches the weighted scatter plus ``reg_covar`` on
+    its diagonal (:func:`planners.brfsn.m_step_gradients`), as scikit-learn's
+    GaussianMixture regularises its covariances. Parameters and result as for
+    :func:`fit_lbfgs`; the model also gives ``inner_iter``, the learning rates and
+    ``reg_covar``.
+
+    Raises
+    ------
+    ValueError
+        Saying what to change, when an iterate diverges (non-finite parameters, a singular
+        or indefinite covariance), a component's free mass vanishes (it collapsed between
+        the grid's nodes or ran into the obstacles), or the fit runs off: a component's
+        standard deviation beyond :data:`MAX_STD_PER_DIAGONAL` workspace diagonals.
     """
     n = X.shape[0]
     lr_mu, lr_L = model.learning_rate_mean, model.learning_rate_precision
+    reg = float(model.reg_covar)
     w, mu, C = weights.copy(), means.copy(), covariances.copy()
     prev = np.inf
     converged = False
     bar = tqdm(total=model.max_iter, disable=not model.verbose, desc="SNMM EM")
     n_iter = 0
-    for n_iter in range(1, model.max_iter + 1):
-        L = precision_cholesky(C)
-        log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
-        _check_em_step(model, log_c, mu, C, n_iter)
-        log_prob, resp = brfsn.responsibilities(X, model.occupancy, w, mu, None, log_c, prec_chol=L)
-        nll = -float(np.sum(log_prob))
-        if abs(prev - nll) / n < model.tol:
-            converged = True
-            break
-        prev = nll
-        w = resp.mean(axis=0)  # eq. cal_omega_k
-        for _ in range(model.inner_iter):
+    try:
+        for n_iter in range(1, model.max_iter + 1):
             L = precision_cholesky(C)
-            _, g_mu, g_L = brfsn.m_step_gradients(X, resp, quad, mu, L)
-            mu = mu - lr_mu * g_mu / n  # eq. update_mu
-            L = L - lr_L * g_L / n
-            C = cholesky_to_covariance(L)  # eq. update_Sigma
-            if not np.all(np.linalg.eigvalsh(C)[:, 0] > 0):
-                raise ValueError(
-                    "Algorithm 1 produced a covariance that is not positive definite; "
-                    f"lower learning_rate_precision (now {lr_L:g})"
-                )
-        bar.update(1)
-    bar.close()
-    L = precision_cholesky(C)
+            log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
+            _check_em_step(model, log_c, mu, C, n_iter, n)
+            log_prob, resp = brfsn.responsibilities(
+                X, model.occupancy, w, mu, None, log_c, prec_chol=L
+            )
+            nll = -float(np.sum(log_prob))
+            if abs(prev - nll) / n < model.tol:
+                converged = True
+                break
+            prev = nll
+            w = resp.mean(axis=0)  # eq. cal_omega_k
+            for _ in range(model.inner_iter):
+                L = precision_cholesky(C)
+                _, g_mu, g_L = brfsn.m_step_gradients(X, resp, quad, mu, L, reg_covar=reg)
+                mu = mu - lr_mu * g_mu / n  # eq. update_mu
+                L = L - lr_L * g_L / n
+                C = cholesky_to_covariance(L)  # eq. update_Sigma
+                if not np.all(np.linalg.eigvalsh(C)[:, 0] > 0):
+                    raise ValueError(
+                        f"Algorithm 1 at iteration {n_iter} produced a covariance that is not "
+                        f"positive definite: {_failure_advice(model, n)}"
+                    )
+            bar.update(1)
+        L = precision_cholesky(C)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(
+            f"Algorithm 1 at iteration {n_iter}: a covariance became singular ({exc}): "
+            f"{_failure_advice(model, n)}"
+        ) from None
+    finally:
+        bar.close()
     log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
-    model._check_free_mass(log_c, mu, C)
+    _check_em_step(model, log_c, mu, C, n_iter, n)
+    _check_em_spread(model, C, n)
     log_prob = brfsn.log_density(X, model.occupancy, w, mu, None, log_c, prec_chol=L)
     return -float(np.sum(log_prob)), w, mu, C, converged, n_iter
 
 
-def _check_em_step(model: Any, log_c: np.ndarray, mu: np.ndarray, C: np.ndarray, n_iter: int):
-    """A ValueError naming the learning rates if an EM iterate diverged or lost a component."""
+def _workspace_diagonal(model: Any) -> float:
+    (x0, y0), (x1, y1) = model.occupancy.bounds
+    return math.hypot(x1 - x0, y1 - y0)
+
+
+def _largest_std(C: np.ndarray) -> np.ndarray:
+    """The largest standard deviation of each covariance, shape (K,)."""
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(C)[:, -1], 0.0))
+
+
+def _common_advice(model: Any, n: int) -> str:
+    return (
+        f"give more samples (now {n}) or fewer components (now "
+        f"n_components={model.n_components}), or use solver='lbfgs', whose bounds keep "
+        "every component on the grid and in the workspace"
+    )
+
+
+def _diverged_advice(model: Any, n: int) -> str:
+    """What to change when Algorithm 1's fixed gradient steps overshoot."""
+    return (
+        f"Lower learning_rate_mean (now {model.learning_rate_mean:g}) and "
+        f"learning_rate_precision (now {model.learning_rate_precision:g}) (fixed steps "
+        f"overshoot on narrow components), {_common_advice(model, n)}."
+    )
+
+
+def _failure_advice(model: Any, n: int) -> str:
+    """Why an iterate's covariance broke down, and what to change."""
+    return (
+        "its fixed gradient steps overshot, or a component flattened beyond the workspace "
+        "(on near-uniform data the likelihood keeps rising as it does). "
+        f"{_diverged_advice(model, n)}"
+    )
+
+
+def _grid_floor(model: Any) -> float:
+    """The least standard deviation the quadrature grid resolves, metres."""
+    return MIN_CELLS_PER_STD * model._quadrature().resolution
+
+
+def _collapsed_advice(model: Any, n: int) -> str:
+    """What to change when a component is narrower than the grid resolves."""
+    return (
+        f"Raise reg_covar (now {model.reg_covar:g}; {(1.25 * _grid_floor(model)) ** 2:.3g} "
+        f"keeps the start and the M-step more than {MIN_CELLS_PER_STD:g} grid cells wide), "
+        f"{_common_advice(model, n)}."
+    )
+
+
+def _check_em_step(
+    model: Any, log_c: np.ndarray, mu: np.ndarray, C: np.ndarray, n_iter: int, n: int
+) -> None:
+    """A ValueError saying what to change if an EM iterate diverged or lost a component."""
     if not np.all(np.isfinite(mu)) or not np.all(np.isfinite(log_c)):
         raise ValueError(
-            f"Algorithm 1 diverged at iteration {n_iter} (non-finite parameters): lower "
-            f"learning_rate_mean (now {model.learning_rate_mean:g}) and "
-            f"learning_rate_precision (now {model.learning_rate_precision:g})"
+            f"Algorithm 1 diverged at iteration {n_iter} (non-finite parameters): "
+            f"{_diverged_advice(model, n)}"
         )
     try:
         model._check_free_mass(log_c, mu, C)
     except ValueError as exc:
+        std = np.sqrt(np.maximum(np.linalg.eigvalsh(C)[:, 0], 0.0))
+        if np.any(std < _grid_floor(model)):
+            advice = _collapsed_advice(model, n)
+        else:
+            advice = f"If the fit diverged: {_diverged_advice(model, n)}"
+        raise ValueError(f"Algorithm 1 at iteration {n_iter}: {exc} {advice}") from exc
+
+
+def _check_em_spread(model: Any, C: np.ndarray, n: int) -> None:
+    """A ValueError if Algorithm 1 ran off: a component far wider than the workspace."""
+    diagonal = _workspace_diagonal(model)
+    std = _largest_std(C)
+    for k in np.flatnonzero(std > MAX_STD_PER_DIAGONAL * diagonal):
         raise ValueError(
-            f"Algorithm 1 at iteration {n_iter}: {exc} If the fit diverged, lower "
-            f"learning_rate_mean (now {model.learning_rate_mean:g}) and "
-            f"learning_rate_precision (now {model.learning_rate_precision:g})."
-        ) from exc
+            f"Algorithm 1 ran off: component {k} has standard deviation {std[k]:.3g} m, "
+            f"more than {MAX_STD_PER_DIAGONAL:g} times the workspace's diagonal "
+            f"({diagonal:.3g} m). On near-uniform data the likelihood keeps rising as a "
+            "component flattens into a tilted plane, and Algorithm 1 has no bound to stop "
+            f"it: {_common_advice(model, n)}."
+        )
+
+
+def _warn_wide_components(model: Any, C: np.ndarray, stacklevel: int) -> None:
+    """A ConvergenceWarning for each component wider than the workspace."""
+    diagonal = _workspace_diagonal(model)
+    std = _largest_std(C)
+    for k in np.flatnonzero(std > diagonal):
+        warnings.warn(
+            f"SkewNormalMixture component {k} has standard deviation {std[k]:.3g} m, wider "
+            f"than the workspace (diagonal {diagonal:.3g} m): the data are close to uniform "
+            "for this many components, so the likelihood rises as the component flattens "
+            "and its covariance is set by where the solver stopped, not by the data. Use "
+            "fewer components or more samples.",
+            ConvergenceWarning,
+            stacklevel=stacklevel,
+        )
+
+
+def _warn_degenerate_data(X: np.ndarray, stacklevel: int) -> None:
+    """A ConvergenceWarning when the samples lie at one point or on one line."""
+    if X.shape[0] < 2:
+        return
+    centred = X - X.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    spread = float(np.max(np.abs(centred))) if centred.size else 0.0
+    if sv.size < 2 or sv[1] <= 1e-9 * max(sv[0], spread, 1e-300) * math.sqrt(X.shape[0]):
+        where = "at one point" if sv[0] <= 1e-12 * max(spread, 1e-300) else "on one line"
+        warnings.warn(
+            f"the {X.shape[0]} samples lie {where}: a 2-D covariance cannot be estimated "
+            "from them, so the fitted spread across them is set by reg_covar and the "
+            "solver's bounds, not by the data. Give samples spread in 2-D.",
+            ConvergenceWarning,
+            stacklevel=stacklevel,
+        )

@@ -86,7 +86,10 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         the precisions (log diagonal); it needs far fewer grid passes. Its box bounds keep
         every component's smallest standard deviation at least ``MIN_CELLS_PER_STD``
         grid cells (where the quadrature is accurate), its mean inside the workspace and
-        its precision invertible; ``"em"`` has no such bounds.
+        its precision invertible; ``"em"`` has no such bounds, and refuses (a ValueError
+        saying what to change) a fit that diverges or runs off to a standard deviation
+        beyond ``MAX_STD_PER_DIAGONAL`` (10) workspace diagonals. Either solver warns
+        (ConvergenceWarning) when a component ends wider than the workspace's diagonal.
     max_iter : int, default 200
         Outer iterations: E-steps (``"em"``, the paper's L_1) or L-BFGS iterations.
     tol : float, default 1e-6
@@ -98,7 +101,11 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         Number of starts (each from scikit-learn's GaussianMixture with its own seed); the
         best fit is kept.
     reg_covar : float, default 1e-6
-        Added to the diagonal of the covariances of the initial Gaussian mixture.
+        Added to the diagonal of the covariances of the initial Gaussian mixture, and for
+        ``"em"`` to the diagonal of the weighted scatter Σ̂_i that each M-step matches, as
+        scikit-learn's GaussianMixture adds it to its M-step's covariances (the fixed point
+        then has E_fi[(X - μ_i)(X - μ_i)^T] = Σ̂_i + reg_covar I). Raise it (to about
+        ``(2 * resolution) ** 2``) for few or repeated samples.
     inner_iter : int, default 10
         Gradient steps per M-step for ``"em"`` (the paper's L_2).
     learning_rate_mean : float, default 0.2

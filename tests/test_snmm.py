@@ -278,6 +278,7 @@ def test_one_step_of_algorithm_1_is_the_papers_update(occ, data):
         covariances_init=C0,
         learning_rate_mean=0.3,
         learning_rate_precision=0.05,
+        reg_covar=0.0,  # the paper's update has no regularisation
     )
     with pytest.warns(ConvergenceWarning):
         model.fit(data)
@@ -497,7 +498,10 @@ def test_a_component_narrower_than_the_grid_is_blamed_on_the_grid_not_the_obstac
 def test_algorithm_1_from_a_collapsed_start_says_to_refine_the_grid(occ):
     # Two identical samples: the GMM start has σ = sqrt(reg_covar) = 1e-3, far below a cell.
     model = SkewNormalMixture(1, occupancy=occ, solver="em")
-    with pytest.raises(ValueError, match=r"Algorithm 1 at iteration 1: .*finer resolution"):
+    with (
+        pytest.warns(ConvergenceWarning, match="the 2 samples lie at one point"),
+        pytest.raises(ValueError, match=r"Algorithm 1 at iteration 1: .*finer resolution"),
+    ):
         model.fit([[5.0, 5.0], [5.0, 5.0]])
 
 
@@ -511,11 +515,91 @@ def test_sampling_a_component_nearly_buried_in_the_obstacle_is_an_error_not_a_ha
         model.sample(10, random_state=0)
 
 
+# Small uniform samples near a tree, in a 10 m workspace: Algorithm 1 used to end in a bare
+# numpy LinAlgError from its M-step (the first four) or report convergence with variances of
+# 1e10 to 1e15 m^2 and no warning (the last three).
+_TREE = OccupancyMap([Circle((5.0, 5.0), 1.0)], bounds=((0.0, 0.0), (10.0, 10.0)))
+_SMALL_SAMPLES = [(5, 5), (5, 13), (8, 0), (12, 5), (5, 12), (12, 0), (5, 10)]
+
+
+def _uniform_sample(n, seed):
+    X = np.random.default_rng(seed).uniform(0.5, 9.5, (n, 2))
+    return X[_TREE.free_probability(X) > 0]
+
+
+@pytest.mark.parametrize(("n", "seed"), _SMALL_SAMPLES)
+def test_algorithm_1_on_small_samples_ends_in_a_usable_model_or_says_what_to_change(n, seed):
+    model = SkewNormalMixture(1, occupancy=_TREE, solver="em", random_state=0)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model.fit(_uniform_sample(n, seed))
+    except ValueError as exc:
+        assert type(exc) is ValueError  # not numpy's LinAlgError (a ValueError subclass)
+        assert "solver='lbfgs'" in str(exc) and "more samples" in str(exc)
+        return
+    diagonal = np.hypot(10.0, 10.0)
+    assert np.sqrt(np.linalg.eigvalsh(model.covariances_).max()) <= 10 * diagonal
+    model.sample(100, random_state=0)  # usable
+
+
+def test_algorithm_1_refuses_a_component_that_ran_off_the_workspace():
+    model = SkewNormalMixture(1, occupancy=_TREE, solver="em", random_state=0)
+    with pytest.raises(ValueError, match=r"Algorithm 1 ran off: component 0 has standard devi"):
+        model.fit(_uniform_sample(5, 10))
+
+
+def test_a_component_wider_than_the_workspace_is_a_warning():
+    model = SkewNormalMixture(1, occupancy=_TREE, random_state=0)
+    with pytest.warns(ConvergenceWarning, match=r"component 0 .* wider than the workspace"):
+        model.fit(_uniform_sample(5, 10))
+    assert np.sqrt(np.linalg.eigvalsh(model.covariances_).max()) > np.hypot(10.0, 10.0)
+
+
+def test_algorithm_1_regularises_the_covariance_as_sklearn_does():
+    # Far from the walls and the tree the BRF-SN component is the Gaussian itself, so
+    # Algorithm 1's fixed point is sklearn's M-step: sample covariance + reg_covar I.
+    occ = OccupancyMap([Circle((18.0, 18.0), 0.5)], bounds=((0.0, 0.0), (20.0, 20.0)))
+    rng = np.random.default_rng(1)
+    X = rng.multivariate_normal([9.0, 10.0], [[1.0, 0.3], [0.3, 0.6]], size=200)
+    for reg in (0.0, 0.5):
+        em = SkewNormalMixture(
+            1,
+            occupancy=occ,
+            resolution=0.2,
+            solver="em",
+            reg_covar=reg,
+            tol=1e-12,
+            max_iter=400,
+            random_state=0,
+        )
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            em.fit(X)
+        gmm = GaussianMixture(1, reg_covar=reg, random_state=0).fit(X)
+        np.testing.assert_allclose(em.covariances_[0], gmm.covariances_[0], atol=2e-3)
+        np.testing.assert_allclose(em.means_[0], gmm.means_[0], atol=2e-3)
+
+
+def test_identical_samples_warn_and_reg_covar_sets_their_spread_as_in_sklearn(occ):
+    X = np.tile([[6.0, 9.0]], (20, 1))
+    with pytest.warns(ConvergenceWarning, match="the 20 samples lie at one point"):
+        with pytest.raises(ValueError, match=r"Raise reg_covar \(now 1e-06; 0.0625 keeps"):
+            SkewNormalMixture(1, occupancy=occ, solver="em").fit(X)
+    with pytest.warns(ConvergenceWarning, match="lie at one point"):
+        em = SkewNormalMixture(1, occupancy=occ, solver="em", reg_covar=0.0625).fit(X)
+    gmm = GaussianMixture(1, reg_covar=0.0625).fit(X)
+    np.testing.assert_allclose(em.covariances_, gmm.covariances_, atol=1e-9)
+    line = np.column_stack([np.linspace(5.0, 8.0, 20), np.full(20, 9.0)])
+    with pytest.warns(ConvergenceWarning, match="the 20 samples lie on one line"):
+        SkewNormalMixture(1, occupancy=occ).fit(line)
+
+
 def test_diverging_algorithm_1_says_to_lower_the_learning_rates(occ, data):
     model = SkewNormalMixture(
         1, occupancy=occ, solver="em", learning_rate_precision=50.0, random_state=0
     )
-    with pytest.raises(ValueError, match="lower"), warnings.catch_warnings():
+    with pytest.raises(ValueError, match="(?i)lower learning_rate"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model.fit(data)
 
@@ -577,6 +661,22 @@ def test_numpy_scalar_hyperparameters_survive_the_json_round_trip(occ):
             lambda d: d["occupancy"].update(obstacles=[{"kind": ["circle"]}]),
             "unknown obstacle kind",
         ),
+        # Strict types: the constructors' checks, no coercion.
+        (lambda d: d["occupancy"]["obstacles"][0].update(lower=["9.5", 5]), "Rectangle.lower"),
+        (lambda d: d["occupancy"].update(softness=True), "softness .* got True"),
+        (lambda d: d.update(converged=1), "'converged' must be True or False; got 1"),
+        (lambda d: d.update(version="1"), "'version' must be an integer"),
+        (lambda d: d["params"].update(verbose="false"), "verbose must be True or False"),
+        (lambda d: d["params"].update(random_state="7"), "random_state must be"),
+        (lambda d: d["params"].update(max_iter=2.0), "max_iter must be an integer"),
+        (
+            lambda d: d["params"].update(
+                weights_init=[0.5, 0.5], means_init=[None, None], covariances_init=COVS
+            ),
+            "means_init must hold real numbers; element 0 is a NoneType",
+        ),
+        (lambda d: d["params"].update(means_init=[[9.0, 12.0]]), "give all of weights_init"),
+        (lambda d: d["weights"].__setitem__(0, True), "weights must hold real numbers"),
     ],
 )
 def test_malformed_json_is_a_clear_error(truth, tmp_path, mutate, match):
@@ -584,8 +684,9 @@ def test_malformed_json_is_a_clear_error(truth, tmp_path, mutate, match):
     mutate(data)
     path = tmp_path / "bad.json"
     path.write_text(json.dumps(data))
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(ValueError, match=match) as info:
         SkewNormalMixture.load(path)
+    assert str(info.value).startswith(f"mixture file {str(path)!r}: ")
 
 
 def test_not_json_is_a_clear_error(tmp_path):

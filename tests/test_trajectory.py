@@ -1,5 +1,7 @@
 """DensityTrajectory: re-timing bounds the speed, densities, obstacle mass, JSON round trip."""
 
+import json
+
 import numpy as np
 import pytest
 from ot.gaussian import bures_wasserstein_distance
@@ -203,6 +205,21 @@ def _set(path, value):
         (_set(("resolution",), -1.0), "resolution must be a finite number > 0; got -1.0"),
         (_set(("resolution",), None), "resolution must be a finite number > 0; got None"),
         (_set(("tolerance",), float("nan")), "tolerance must be a finite number >= 0; got nan"),
+        # Strict types: JSON true/false only, no coercion of strings, numbers or nulls.
+        (_set(("skewed",), "false"), "skewed must be True or False; got 'false'"),
+        (_set(("converged",), "no"), "converged must be True or False; got 'no'"),
+        (_set(("converged",), 1), "converged must be True or False; got 1"),
+        (_set(("planning_seconds",), -1.0), "planning_seconds must be a finite number >= 0"),
+        (_set(("planning_seconds",), float("nan")), "planning_seconds .* got nan"),
+        (_set(("planning_seconds",), "3"), "planning_seconds .* got '3'"),
+        (_set(("planning_seconds",), True), "planning_seconds .* got True"),
+        (_set(("termination",), 5), "termination must be a string; got 5"),
+        (_set(("diagnostics",), [1, 2]), "'diagnostics' must be an object"),
+        (_set(("diagnostics",), {"s": ["a"]}), r"diagnostics\['s'\] must hold real numbers"),
+        (_set(("diagnostics",), {"s": [True]}), r"diagnostics\['s'\] must hold real numbers"),
+        (_set(("goal_means", 0), [None, 1.0]), "goal_means must hold real numbers"),
+        (_set(("occupancy", "obstacles", 0, "radius"), "0.8"), "Circle.radius .* got '0.8'"),
+        (_set(("occupancy", "bounds", 1, 0), True), "OccupancyMap.bounds .* bool"),
     ],
 )
 def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
@@ -210,6 +227,30 @@ def test_bad_trajectory_parameters_are_rejected_on_load(plan, mutate, message):
     mutate(data)
     with pytest.raises(ValueError, match=message):
         DensityTrajectory.from_dict(data)
+
+
+def test_loading_a_bad_trajectory_file_names_the_file_and_the_field(plan, tmp_path):
+    data = plan.to_dict()
+    data["converged"] = "no"
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=r"trajectory file '.*plan\.json': converged must be"):
+        DensityTrajectory.load(path)
+
+
+def test_non_finite_and_integer_diagnostics_round_trip_exactly(plan, tmp_path):
+    # Strict JSON has no NaN or Infinity: they are written as strings and read back.
+    U = np.array([1.5, -np.inf, np.nan, np.inf] + [0.0] * (plan.n_steps - 3))
+    seg = np.arange(plan.n_steps + 1, dtype=np.int64)
+    traj = _like(plan, diagnostics={"U": U, "planner_segment": seg})
+    path = tmp_path / "plan.json"
+    traj.save(path)
+    assert "NaN" not in path.read_text().replace('"NaN"', "")  # only as a string
+    json.loads(path.read_text(), parse_constant=lambda c: pytest.fail(f"bare {c}"))
+    back = DensityTrajectory.load(path)
+    np.testing.assert_array_equal(back.diagnostics["U"], U)
+    assert back.diagnostics["planner_segment"].dtype == np.int64
+    np.testing.assert_array_equal(back.diagnostics["planner_segment"], seg)
 
 
 def test_non_finite_distances_are_rejected(plan):
