@@ -1,10 +1,14 @@
 """Random tree layouts: trees of one radius placed by rejection sampling from a seed.
 
 :func:`place_trees` is the sampler behind :func:`swarm_env.forests.random_forest` (and so
-behind Forest-II).
+behind Forest-II). Accepted centres sit in a grid of buckets one spacing wide, so each
+candidate is measured against the few centres near it: placing m trees costs O(m), not
+O(m^2).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -65,14 +69,15 @@ def place_trees(
             f"trees of radius {radius} with gap {min_gap} do not fit in x {x_range}, y ({y0}, {y1})"
         )
     budget = _MAX_ATTEMPTS_PER_TREE * max(n_trees, 1)
-    centers = np.empty((0, 2))
+    spacing = 2 * radius + min_gap
+    placed = _Placed(spacing)
     attempts = 0
-    while centers.shape[0] < n_trees:
+    while len(placed) < n_trees:
         if attempts >= budget:
             raise ValueError(
                 f"could not place {n_trees} trees of radius {radius} with gaps of at least "
                 f"{min_gap} m in x {x_range} after {attempts} attempts (placed "
-                f"{centers.shape[0]}); use fewer or smaller trees or a smaller gap"
+                f"{len(placed)}); use fewer or smaller trees or a smaller gap"
             )
         batch = rng.uniform(lo, hi, size=(_CANDIDATE_BATCH, 2))
         attempts += _CANDIDATE_BATCH
@@ -80,10 +85,40 @@ def place_trees(
         for region in keep_out:
             clear &= region.signed_distance(batch) >= radius
         # Candidates are accepted in the order drawn, so the layout depends only on the seed.
-        for c in batch[clear]:
-            if centers.shape[0] == n_trees:
+        for x, y in batch[clear].tolist():
+            if len(placed) == n_trees:
                 break
-            d2 = np.sum((centers - c) ** 2, axis=1)
-            if np.all(d2 >= (2 * radius + min_gap) ** 2):
-                centers = np.vstack([centers, c])
-    return [Circle((float(x), float(y)), radius) for x, y in centers]
+            placed.add_if_clear(x, y)
+    return [Circle((x, y), radius) for x, y in placed.centers]
+
+
+class _Placed:
+    """Accepted tree centres in a grid of buckets, for the gap test against near ones only.
+
+    A candidate is clear when ``dx^2 + dy^2 >= spacing^2`` for every accepted centre (the
+    test, and its rounding, of measuring every centre). Buckets are a little wider than
+    ``spacing``, so every centre closer than ``spacing`` lies in the 3 x 3 buckets around
+    the candidate's.
+    """
+
+    def __init__(self, spacing: float) -> None:
+        self.limit = spacing**2
+        self.width = spacing * (1.0 + 1e-6)
+        self.centers: list[tuple[float, float]] = []
+        self._buckets: dict[tuple[int, int], list[tuple[float, float]]] = {}
+
+    def __len__(self) -> int:
+        return len(self.centers)
+
+    def add_if_clear(self, x: float, y: float) -> bool:
+        """Accept (x, y) if it keeps the spacing from every accepted centre."""
+        i, j = math.floor(x / self.width), math.floor(y / self.width)
+        for di in (-1, 0, 1):
+            for dj in (-1, 0, 1):
+                for cx, cy in self._buckets.get((i + di, j + dj), ()):
+                    dx, dy = cx - x, cy - y
+                    if not dx * dx + dy * dy >= self.limit:
+                        return False
+        self.centers.append((x, y))
+        self._buckets.setdefault((i, j), []).append((x, y))
+        return True
