@@ -84,3 +84,30 @@ def test_planned_density_on_grid_matches_score_samples():
     exact = np.exp(forest.start.score_samples(grid.points)).reshape(grid.shape)
     np.testing.assert_allclose(fast, exact, rtol=1e-10, atol=1e-300)
     assert np.all(fast[~forest.occupancy.is_free(grid.points).reshape(grid.shape)] == 0)
+
+
+def _crowds(grid):
+    """Swarms of every size and spread, some against the walls and corners."""
+    rng = np.random.default_rng(21)
+    (x1, y1) = grid.points[-1] + 0.5 * np.array(grid.spacing)
+    for n, centre, spread in ((1, (5.0, 4.0), 0.1), (40, (1.0, 1.0), 0.8), (200, (8.0, 3.0), 3.0)):
+        X = rng.normal(centre, spread, size=(n, 2))
+        yield np.clip(X, [0.0, 0.0], [x1, y1])  # on the walls too
+
+
+def test_kde_window_gives_the_whole_grids_numbers_bit_for_bit(grid):
+    from agents.attraction import kde_window
+
+    planned = planned_gaussian(grid)
+    for X in _crowds(grid):
+        window = kde_window(X, grid, H)
+        np.testing.assert_array_equal(
+            kde_on_grid(X, grid, H, window), kde_on_grid(X, grid, H)[window]
+        )
+        fast, _ = attraction_gradient(X, planned[window], grid, H, window)
+        np.testing.assert_array_equal(fast, attraction_gradient(X, planned, grid, H)[0])
+        # the agents' cells grown by the kernel's reach (4 h = 20 cells), not the grid
+        if X.shape[0] == 1:
+            assert max(planned[window].shape) <= 2 * 20 + 4
+    with pytest.raises(ValueError, match="window"):
+        kde_on_grid(np.array([[9.0, 7.0]]), grid, H, (slice(0, 10), slice(0, 10)))

@@ -79,3 +79,44 @@ def test_random_forests_with_snmm_di(seed):
     terminated, deepest = _run(env)
     assert terminated
     assert deepest < 0.01
+
+
+def test_the_array_path_is_the_dict_path_without_the_dicts():
+    """act_arrays with reset_arrays/step_arrays runs the very episode the dicts run."""
+    from agents import PotentialFieldPolicy
+
+    dicts = _env(n_agents=40, forest="forest-ii", reference="snmm-di", max_steps=12)
+    arrays = _env(n_agents=40, forest="forest-ii", reference="snmm-di", max_steps=12)
+    obs, _ = dicts.reset(seed=3)
+    obs_arrays, _ = arrays.reset_arrays(seed=3)
+    by_dict, by_array = PotentialFieldPolicy(dicts), PotentialFieldPolicy(arrays)
+    while dicts.agents:
+        actions = by_dict(obs)
+        A = by_array.act_arrays(obs_arrays)
+        assert A.dtype == np.float32 and A.shape == (40, 2)
+        np.testing.assert_array_equal(np.stack([actions[a] for a in dicts.possible_agents]), A)
+        obs, *_ = dicts.step(actions)
+        obs_arrays, *_ = arrays.step_arrays(A)
+        np.testing.assert_array_equal(dicts.positions, arrays.positions)
+    assert dicts.t == arrays.t == 12
+    with pytest.raises(ValueError, match="one row per agent"):
+        by_array.act_arrays(obs_arrays[:5])
+
+
+def test_neighbours_beyond_rho_0_do_not_change_the_commands(monkeypatch):
+    """The controller's k-d tree stops at rho_0; an unbounded search gives the same commands."""
+    from agents import PotentialFieldPolicy
+    from agents import controller as module
+
+    env = _env(n_agents=10, forest="forest-ii", reference="snmm-di")
+    env.reset(seed=0)
+    policy = PotentialFieldPolicy(env)
+    rng = np.random.default_rng(4)
+    crowds = [rng.normal([15.0, 10.0], s, size=(300, 2)) for s in (0.3, 1.0, 4.0)]
+    crowds = [np.clip(X, 0.06, [29.94, 19.94]) for X in crowds]
+    reference = policy.reference()
+    bounded = [policy.controller.commands(X, reference) for X in crowds]
+    exact = module._nearest_agents
+    monkeypatch.setattr(module, "_nearest_agents", lambda X, r, fixed, reach: exact(X, r, fixed))
+    for X, commands in zip(crowds, bounded, strict=True):
+        np.testing.assert_array_equal(policy.controller.commands(X, reference), commands)
