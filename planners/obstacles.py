@@ -63,7 +63,12 @@ def _coordinates(value: Any, name: str, shape: tuple[int | None, ...], **kwargs:
 
 def _length(value: Any, name: str) -> float:
     """A length > 0 and at most :data:`MAX_COORDINATE`."""
-    return check_float(value, name, low=0.0, low_open=True, high=MAX_COORDINATE)
+    length = check_float(value, name, low=0.0, low_open=True)
+    if length > MAX_COORDINATE:
+        raise ValueError(
+            f"{name} must be at most {MAX_COORDINATE:g} m (MAX_COORDINATE); got {length:g}"
+        )
+    return length
 
 
 def _with_far_field(X: np.ndarray, centre: np.ndarray, size: float, near) -> np.ndarray:

@@ -192,6 +192,27 @@ def test_bad_forest_dict_rejected(edit, match):
         Forest.from_dict(data)
 
 
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (lambda d: d["trees"][0].update(radius="1"), r"Circle.radius .* got '1'"),
+        (lambda d: d["trees"][0].update(center=[True, 5.0]), "Circle.center .* bool"),
+        (lambda d: d.update(agent_radius=True), "Forest.agent_radius .* got True"),
+        (lambda d: d.update(name=5), "Forest.name must be a string"),
+        (lambda d: d["bounds"][1].__setitem__(0, "30"), "OccupancyMap.bounds .* str"),
+        (lambda d: d["start"]["weights"].__setitem__(0, None), "weights must hold real numbers"),
+    ],
+)
+def test_a_bad_forest_file_names_the_file_and_the_field(tmp_path, edit, match):
+    data = forest_i().to_dict()
+    edit(data)
+    path = tmp_path / "forest.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(ValueError, match=match) as info:
+        load(path)
+    assert str(info.value).startswith(f"forest file {str(path)!r}: ")
+
+
 def test_bad_agent_radius_is_named_with_its_value():
     with pytest.raises(
         ValueError, match=r"Forest.agent_radius must be a finite number > 0; got 'x'"

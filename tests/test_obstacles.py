@@ -166,3 +166,107 @@ def test_non_convex_polygon_names_the_reflex_vertex(vertices):
         Polygon(vertices)
     reflex = next(i for i, v in enumerate(vertices) if tuple(v) == (1, 0.2))
     assert f"the turn at vertex {reflex} " in str(info.value)
+
+
+def _ellipse_distance_by_search(ob, X):
+    """Signed distance to an ellipse in 40-digit arithmetic (mpmath), independently.
+
+    The closest point E(t) = (a cos t, b sin t) (in the ellipse's frame) makes
+    d/dt |E(t) - p|^2 vanish: roots found by mpmath from the four vertices and the best of
+    a dense sample of t, the nearest kept.
+    """
+    import mpmath
+
+    mpmath.mp.dps = 40
+    a, b = (mpmath.mpf(v) for v in ob.semi_axes)
+    c, s = mpmath.cos(ob.angle), mpmath.sin(ob.angle)
+    ts = np.linspace(0.0, 2 * np.pi, 4001)
+    out = []
+    for x, y in np.asarray(X, dtype=float):
+        dx, dy = mpmath.mpf(x) - ob.center[0], mpmath.mpf(y) - ob.center[1]
+        p, q = c * dx + s * dy, -s * dx + c * dy
+
+        def sq(t, p=p, q=q):
+            return (a * mpmath.cos(t) - p) ** 2 + (b * mpmath.sin(t) - q) ** 2
+
+        def slope(t, p=p, q=q):
+            return -(a * mpmath.cos(t) - p) * a * mpmath.sin(t) + (
+                b * mpmath.sin(t) - q
+            ) * b * mpmath.cos(t)
+
+        dense = np.hypot(float(a) * np.cos(ts) - float(p), float(b) * np.sin(ts) - float(q))
+        starts = [0.0, np.pi / 2, np.pi, 3 * np.pi / 2, ts[np.argmin(dense)]]
+        best = min(sq(t) for t in starts)
+        for t0 in starts:
+            try:
+                best = min(best, sq(mpmath.findroot(slope, mpmath.mpf(t0))))
+            except (ValueError, ZeroDivisionError):  # no convergence from this start
+                pass
+        inside = (p / a) ** 2 + (q / b) ** 2 < 1
+        out.append(float(-mpmath.sqrt(best) if inside else mpmath.sqrt(best)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "ob",
+    [
+        Ellipse((0.0, 0.0), (1.0, 1e-9)),  # a needle: the old minor-axis nudge flipped signs
+        Ellipse((3.0, -1.0), (1e-6, 2.0), 0.7),
+        Ellipse((0.0, 0.0), (1e6, 1.0)),
+        Ellipse((1.0, 1.0), (1.0, 1.0)),  # a circle
+    ],
+)
+def test_extreme_ellipses_match_a_search_over_the_boundary(ob):
+    a, b = ob.semi_axes
+    big, small = max(a, b), min(a, b)
+    rng = np.random.default_rng(1)
+    X = np.asarray(ob.center) + np.concatenate(
+        [
+            rng.normal(size=(20, 2)) * big,
+            rng.normal(size=(20, 2)) * small,  # near the centre, inside a thin one
+            [[0.0, 0.0], [0.5 * a, 0.0], [0.0, 0.5 * b], [0.0, 2 * b], [2 * a, 0.0]],
+        ]
+    )
+    expected = _ellipse_distance_by_search(ob, X)
+    got = ob.signed_distance(X)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, expected, rtol=1e-7, atol=1e-9 * small)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: Circle((1e10, 0.0), 1.0),
+        lambda: Circle((0.0, 0.0), 1e300),
+        lambda: Rectangle((-1e308, 0.0), (1.0, 1.0)),
+        lambda: Polygon([(0, 0), (1e300, 0), (0, 1e300)]),
+        lambda: Ellipse((0.0, 0.0), (1e12, 1.0)),
+        lambda: Ellipse((0.0, 0.0), (1.0, 1e-10)),  # thinner than MAX_AXIS_RATIO
+    ],
+)
+def test_coordinates_beyond_the_documented_range_are_refused(make):
+    with pytest.raises(ValueError, match=r"MAX_COORDINATE|MAX_AXIS_RATIO"):
+        make()
+
+
+@pytest.mark.parametrize(
+    "ob",
+    [
+        Polygon([(0, 0), (1e9, 0), (0, 1e9)]),
+        Polygon([(0, 0), (1e-200, 0), (0, 1e-200)]),
+        Ellipse((1e9, -1e9), (1e9, 2.0), 0.3),
+        Ellipse((0.0, 0.0), (1e-200, 1e-201)),
+    ],
+)
+def test_far_and_huge_query_points_give_no_nan_or_overflow(ob):
+    # RuntimeWarnings from planners are errors (pyproject.toml), so an overflow fails here.
+    X = np.array([[1e30, -1e30], [1e300, 1e300], [1.7e308, -1.7e308], [-1e-300, 5e-301]])
+    d = ob.signed_distance(X)
+    assert not np.isnan(d).any()
+    centre = np.mean(np.asarray(ob.bounding_box()), axis=0)
+    with np.errstate(over="ignore"):
+        far = np.hypot(*(X - centre).T)
+    # Beyond 1e17 sizes the distance is the distance to the centre, to rounding.
+    for i in range(3):
+        assert d[i] == pytest.approx(far[i], rel=1e-15)
+    assert d[3] == pytest.approx(ob.signed_distance(X[3:])[0])

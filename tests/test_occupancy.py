@@ -77,6 +77,29 @@ def test_occupancy_json_round_trip():
         (lambda: OccupancyMap([], ((0, 0), (1, 1))).quadrature(True), "resolution"),
         (lambda: OccupancyMap([], ((0, 0), (1, 1))).free_probability([[0, np.nan]]), "X holds"),
         (lambda: OccupancyMap([], ((0, 0), (1, 1))).in_bounds([[0, 0, 0]]), r"\(n, 2\)"),
+        # A single obstacle for the list, a dict, None: named, not "not iterable".
+        (
+            lambda: OccupancyMap(Circle((0.5, 0.5), 0.1), ((0, 0), (1, 1))),
+            r"OccupancyMap.obstacles must be a list .*\(wrap a single obstacle in a list\)",
+        ),
+        (lambda: OccupancyMap(None, ((0, 0), (1, 1))), "OccupancyMap.obstacles must be a list"),
+        (lambda: OccupancyMap({}, ((0, 0), (1, 1))), "OccupancyMap.obstacles must be a list"),
+        (lambda: OccupancyMap([], ((0, 0), (1e300, 1))), "OccupancyMap.bounds .*MAX_COORDINATE"),
+        (
+            lambda: OccupancyMap.from_dict(
+                {
+                    "bounds": [[0, 0], [1, 1]],
+                    "obstacles": [],
+                    "free_grid": [[1, 1], [1, 1]],
+                    "softness": 0.5,
+                }
+            ),
+            "free_grid",
+        ),
+        (
+            lambda: OccupancyMap.from_dict({"bounds": [[0, 0], [1, 1]], "obstacles": "abc"}),
+            "'obstacles' must be a list",
+        ),
     ],
 )
 def test_bad_input_names_the_field(make, match):

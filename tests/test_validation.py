@@ -129,3 +129,26 @@ def test_check_float_contract(value):
         assert str(exc).startswith("field must be")
     else:
         assert is_number(value) and np.isfinite(out) and out == float(value)
+
+
+def test_numbers_beyond_the_float_range_are_a_value_error_not_an_overflow():
+    with pytest.raises(ValueError, match="x must be a finite number; got an integer of 401 digits"):
+        check_float(10**400, "x")
+    with pytest.raises(ValueError, match="x must hold real numbers"):
+        check_array([1.0, 10**400], "x")
+    assert check_int(10**400, "n") == 10**400  # an int is an int, however large
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        np.arange(30.0).astype("timedelta64[s]").reshape(15, 2),
+        np.array([["a", "b"]] * 20),
+        np.arange(40.0).reshape(20, 2) + 1j,
+        [[1.0, 2.0]] * 200 + [["x", 1.0]],
+    ],
+)
+def test_errors_are_one_short_line(value):
+    with pytest.raises(ValueError) as info:
+        check_array(value, "X")
+    assert "\n" not in str(info.value) and len(str(info.value)) < 200
