@@ -17,6 +17,12 @@ one env:
   or, for an RLlib checkpoint directory, an ``RLlibPolicy``; either is checked against
   ``env``'s per-agent spaces when loaded.
 
+A policy may also have an array path, ``policy.act_arrays(observations) -> actions``, for
+``env.reset_arrays`` / ``env.step_arrays``: the observations of every agent as one
+(n_agents, obs_dim) array in, one (n_agents, 2) float32 array of actions out, row i for
+``agent_i``, with no dict of n_agents entries on the way. ``PotentialFieldPolicy`` has one
+(its dict answer is that array plus the conversion).
+
 What a policy reads beyond the observations:
 
 - ``SB3Policy`` and ``RLlibPolicy`` nothing: they see only the observations, as trained.
