@@ -20,7 +20,7 @@ sums every agent's kernel at every point. Here each kernel is cut at :data:`KDE_
 bandwidths (scipy's default, where a Gaussian has fallen to e^-8 of its peak), so an agent
 touches only the cells within 4 h of it. No Python loop over agents.
 
-Only the cells near the agents matter to their gradient: :func:`kde_window` is the smallest
+Only the cells near the agents matter to their gradient: :func:`kde_window` is a
 rectangle of cells on which the filters give, at every agent, the very numbers they give on
 the whole grid (bit for bit), so a large workspace with the swarm in one part of it costs
 the part; the planned density p is needed on that window only
