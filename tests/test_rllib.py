@@ -182,7 +182,9 @@ def test_one_rllib_iteration_trains_saves_and_loads_into_the_batched_policy(loca
     out = tmp_path / "runs" / "ck"
     assert _train(out, tmp_path, 40) == 0  # one iteration: 10 steps x 4 agents x 1 runner
     assert is_rllib_checkpoint(out)
-    log = [json.loads(line) for line in (tmp_path / "runs" / "ck.log.jsonl").read_text().split()]
+    log = [
+        json.loads(line) for line in (tmp_path / "runs" / "ck.log.jsonl").read_text().splitlines()
+    ]
     assert len(log) == 1 and log[0]["agent_steps"] >= 40 and log[0]["episodes"] >= 4
     marker = json.loads((out / MARKER).read_text())
     assert marker["module_id"] == "shared" and marker["agent_steps"] == log[0]["agent_steps"]
