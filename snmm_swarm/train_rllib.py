@@ -257,7 +257,7 @@ def _iterate(
     last = (t0, 0)
     bar = tqdm(total=timesteps, unit="agent-step", unit_scale=True, disable=not progress)
     try:
-        while steps < timesteps:
+        while steps < timesteps and not stop.requested:
             result = algo.train()
             iterations += 1
             wall = time.perf_counter() - t0
@@ -276,7 +276,7 @@ def _iterate(
                 checkpoint(steps)
     finally:
         bar.close()
-    return steps, False
+    return steps, bool(stop.requested)
 
 
 def train_rllib(
@@ -330,17 +330,18 @@ def train_rllib(
         "num_env_runners": num_env_runners,
     }
     curve: list[tuple[int, float, float]] = []
-    with ray_session(address, quiet=not announce):
+    # SIGINT is caught from before the build on: a Ctrl-C then stops after the iteration.
+    with ray_session(address, quiet=not announce), stop_on_sigint(announce) as stop:
         _check_cpus(num_env_runners)
         algo = build_config(env, ppo, seed=seed, num_env_runners=num_env_runners).build_algo()
+
+        def checkpoint(steps: int) -> None:
+            save_rllib_checkpoint(algo, out, {**marker, "agent_steps": steps})
+            write_curve(curve, curve_path(out))
+
         try:
-
-            def checkpoint(steps: int) -> None:
-                save_rllib_checkpoint(algo, out, {**marker, "agent_steps": steps})
-                write_curve(curve, curve_path(out))
-
             log.parent.mkdir(parents=True, exist_ok=True)
-            with log.open("w") as log_file, stop_on_sigint(announce) as stop:
+            with log.open("w") as log_file:
                 steps, interrupted = _iterate(
                     algo,
                     timesteps=timesteps,
@@ -352,7 +353,7 @@ def train_rllib(
                     stop=stop,
                     progress=progress,
                 )
-                checkpoint(steps)
+            checkpoint(steps)
         finally:
             algo.stop()
     return steps, curve, interrupted
