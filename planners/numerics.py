@@ -300,9 +300,24 @@ def free_nodes(quadrature: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ``quadrature.points[keep]``.
     log_q : ndarray, shape (M',)
         log Q at those points (finite).
+
+    Notes
+    -----
+    For a :class:`~planners.occupancy.Quadrature` the three arrays are built once and kept
+    with the grid (:meth:`~planners.occupancy.Quadrature.derived`), read-only.
     """
+    derived = getattr(quadrature, "derived", None)
+    if derived is None:
+        return _free_nodes(quadrature)
+    return derived("numerics.free_nodes", _free_nodes)
+
+
+def _free_nodes(quadrature: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     keep = quadrature.free > 0.0
-    return keep, quadrature.points[keep], np.log(quadrature.free[keep])
+    out = keep, quadrature.points[keep], np.log(quadrature.free[keep])
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def _grid_log_terms(
@@ -510,7 +525,7 @@ def grid_masses(
         Rows sum to 1.
     """
     _, e, log_c = _grid_terms(points, log_q, cell_area, means, prec_chol)
-    return log_c, e / e.sum(axis=1, keepdims=True)
+    return log_c, np.divide(e, e.sum(axis=1, keepdims=True), out=e)
 
 
 def moments_about(raw: np.ndarray, about: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -597,5 +612,6 @@ def grid_log_densities(
             f"{name} {k} (mean {means[k].tolist()}) has no free mass on the quadrature grid: "
             "it lies inside obstacles or outside the workspace"
         )
-    f = e / (e.sum(axis=1, keepdims=True) * cell_area)
-    return log_g - log_c[:, None], f, log_c
+    f = np.divide(e, e.sum(axis=1, keepdims=True) * cell_area, out=e)
+    log_g -= log_c[:, None]
+    return log_g, f, log_c
