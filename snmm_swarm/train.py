@@ -7,6 +7,7 @@ Usage::
         [--n-steps 128] [--batch-size N] [--n-epochs 4] [--learning-rate 3e-4]
         [--gamma 0.99] [--gae-lambda 0.95] [--ent-coef 0.0] [--net-arch 64,64]
         [--normalize] [--tree-contact-penalty 0.5] [--agent-contact-penalty 0.1]
+        [--clearance-penalty 0.0] [--clearance-margin 0.1]
         [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
         [--curve-json PATH] [--tensorboard DIR] [--checkpoint-every 10]
         [--resume CHECKPOINT] [--quiet]
@@ -139,6 +140,8 @@ class EnvSettings:
     normalize: bool = False
     tree_contact_penalty: float = 0.5
     agent_contact_penalty: float = 0.1
+    clearance_penalty: float = 0.0
+    clearance_margin: float = 0.1
 
     def __post_init__(self) -> None:
         from agents.evaluation import REFERENCES
@@ -162,7 +165,10 @@ class EnvSettings:
         from swarm_env import RewardWeights
 
         return RewardWeights(
-            tree_contact=self.tree_contact_penalty, agent_contact=self.agent_contact_penalty
+            tree_contact=self.tree_contact_penalty,
+            agent_contact=self.agent_contact_penalty,
+            clearance=self.clearance_penalty,
+            clearance_margin=self.clearance_margin,
         )
 
     @property
@@ -440,6 +446,8 @@ def command(
     normalize: bool = False,
     tree_contact_penalty: float = 0.5,
     agent_contact_penalty: float = 0.1,
+    clearance_penalty: float = 0.0,
+    clearance_margin: float = 0.1,
     out: Path = DEFAULT_OUT,
     log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
@@ -480,6 +488,8 @@ def command(
         normalize=normalize,
         tree_contact_penalty=tree_contact_penalty,
         agent_contact_penalty=agent_contact_penalty,
+        clearance_penalty=clearance_penalty,
+        clearance_margin=clearance_margin,
     )
     ppo = PPOSettings(
         n_steps=n_steps,

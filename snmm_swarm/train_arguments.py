@@ -99,6 +99,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="reward lost per control period touching an agent (forest_v0's: 0.1)",
     )
     p.add_argument(
+        "--clearance-penalty",
+        type=types.float_in(0.0),
+        default=0.0,
+        help="reward lost per period per unit of closeness to the nearest tree and agent",
+    )
+    p.add_argument(
+        "--clearance-margin",
+        type=types.float_in(0.0, low_open=True),
+        default=0.1,
+        help="metres of free distance below which the closeness grows from 0 to 1",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,

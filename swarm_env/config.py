@@ -36,18 +36,29 @@ class RewardWeights:
         Reward lost per control period in contact with another agent.
     success : float, >= 0
         Reward given to every agent on the step the swarm reaches the goal.
+    clearance : float, >= 0
+        Reward lost per control period and per unit of closeness: the closeness to the
+        nearest tree plus that to the nearest other agent, each ``clip(1 - gap / margin, 0,
+        1)`` with ``gap`` the free distance between the surfaces.
+    clearance_margin : float, > 0
+        The ``margin`` of the closeness, metres.
 
-    The defaults are forest_v0's rewards; forest_v1 takes others for training.
+    The defaults are forest_v0's rewards (no clearance term); forest_v1 takes others for
+    training.
     """
 
     tree_contact: float = 0.5
     agent_contact: float = 0.1
     success: float = 10.0
+    clearance: float = 0.0
+    clearance_margin: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("tree_contact", "agent_contact", "success"):
+        for name in ("tree_contact", "agent_contact", "success", "clearance"):
             value = check_float(getattr(self, name), name, low=0.0)
             object.__setattr__(self, name, value)
+        margin = check_float(self.clearance_margin, "clearance_margin", low=0.0, low_open=True)
+        object.__setattr__(self, "clearance_margin", margin)
 
 
 #: forest_v0's reward weights.

@@ -38,6 +38,7 @@ from swarm_env.scenario import (
     TREE_CONTACT_PENALTY,
     Observer,
     check_start_capacity,
+    closeness,
     reward,
     start_positions,
 )
@@ -448,7 +449,11 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         )
         in_goal = self._goal_regions.inside(after)
         success = bool(in_goal.mean() >= cfg.success_fraction)
-        rewards = reward(progress, touching_tree, touching_agent, success, cfg.reward_weights)
+        weights = cfg.reward_weights
+        near = None
+        if weights.clearance:
+            near = closeness(after, self.trees, cfg.agent_radius, weights.clearance_margin)
+        rewards = reward(progress, touching_tree, touching_agent, success, weights, near)
         truncated = self.t >= cfg.max_steps and not success
         info = self._info_arrays(in_goal)
         if success or truncated:

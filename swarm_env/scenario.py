@@ -28,6 +28,7 @@ __all__ = [
     "TREE_CONTACT_PENALTY",
     "Observer",
     "check_start_capacity",
+    "closeness",
     "reward",
     "start_capacity",
     "start_positions",
@@ -257,25 +258,51 @@ class Observer:
         return obs, touching_tree, touching_agent
 
 
+def closeness(
+    positions: np.ndarray, trees: TreeIndex, agent_radius: float, margin: float
+) -> np.ndarray:
+    """How close each agent is to its nearest tree and its nearest neighbour, shape (n,).
+
+    ``clip(1 - g_tree / margin, 0, 1) + clip(1 - g_agent / margin, 0, 1)`` with ``g_tree``
+    the free distance from the agent's disc to the nearest tree surface and ``g_agent`` to
+    the nearest other agent's disc (a term is 0 without trees or other agents): 0 with a
+    margin's room, 1 per neighbour touching.
+    """
+    n = positions.shape[0]
+    out = np.zeros(n)
+    if trees.k:
+        gaps, _ = trees.query(positions, 1)
+        out += np.clip(1.0 - (gaps[:, 0] - agent_radius) / margin, 0.0, 1.0)
+    if n > 1:
+        dist, _ = nearest_neighbours(positions, 1)
+        out += np.clip(1.0 - (dist[:, 0] - 2.0 * agent_radius) / margin, 0.0, 1.0)
+    return out
+
+
 def reward(
     progress: np.ndarray,
     touching_tree: np.ndarray,
     touching_agent: np.ndarray,
     success: bool,
     weights: RewardWeights = V0_REWARD_WEIGHTS,
+    near: np.ndarray | None = None,
 ) -> np.ndarray:
     """Every agent's reward for one control period, shape (n,).
 
     ``clip(progress, -1, 1) - w.tree_contact [touching a tree]
-    - w.agent_contact [touching an agent] + w.success [success]``, with
-    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv) and
-    ``w = weights``.
+    - w.agent_contact [touching an agent] - w.clearance near + w.success [success]``, with
+    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv),
+    ``w = weights`` and ``near`` the :func:`closeness` (needed when ``w.clearance > 0``).
     """
     rewards = (
         np.clip(progress, -1.0, 1.0)
         - weights.tree_contact * touching_tree
         - weights.agent_contact * touching_agent
     )
+    if weights.clearance:
+        if near is None:
+            raise ValueError("reward weights with clearance > 0 need the closeness `near`")
+        rewards = rewards - weights.clearance * near
     if success:
         rewards = rewards + weights.success
     return rewards

@@ -207,11 +207,22 @@ def test_the_default_route_trains_on_random_forest_v1_layouts(tmp_path):
 
 def test_contact_penalties_reach_every_env_copy():
     vec = make_vec_env(
-        EnvSettings(n_agents=3, n_envs=2, tree_contact_penalty=2.0, agent_contact_penalty=0.4)
+        EnvSettings(
+            n_agents=3,
+            n_envs=2,
+            tree_contact_penalty=2.0,
+            agent_contact_penalty=0.4,
+            clearance_penalty=0.3,
+            clearance_margin=0.2,
+        )
     )
     weights = [env.unwrapped.config.reward_weights for env in vec.envs]
     vec.close()
-    assert [(w.tree_contact, w.agent_contact, w.success) for w in weights] == [(2.0, 0.4, 10.0)] * 2
+    got = [
+        (w.tree_contact, w.agent_contact, w.success, w.clearance, w.clearance_margin)
+        for w in weights
+    ]
+    assert got == [(2.0, 0.4, 10.0, 0.3, 0.2)] * 2
     with pytest.raises(ValueError, match="agent_contact"):
         EnvSettings(agent_contact_penalty=-0.1)
 
@@ -253,6 +264,7 @@ def _v0_checkpoint(path, n_agents=4):
         (["--batch-size", "10000", "--n-agents", "2", "--n-steps", "4"], "--batch-size 10000"),
         (["--tree-contact-penalty", "-1"], "--tree-contact-penalty"),
         (["--agent-contact-penalty", "nan"], "--agent-contact-penalty"),
+        (["--clearance-margin", "0"], "--clearance-margin"),
     ],
 )
 def test_bad_paths_and_options_exit_2_before_training(

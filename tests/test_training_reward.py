@@ -90,3 +90,36 @@ def test_reward_weights_change_only_the_contact_and_success_terms():
         RewardWeights(tree_contact=-1.0)
     with pytest.raises(ValueError, match="reward_weights"):
         forest_v1.parallel_env(n_agents=4, forest="forest-i", reward_weights=(1.0, 0.1, 10.0))
+
+
+def test_the_clearance_term_against_a_plain_loop_over_trees_and_agents():
+    # The clearance penalty recomputed by brute force over every tree and agent.
+    weights = RewardWeights(clearance=0.8, clearance_margin=0.15)
+    runs = []
+    for w in (None, weights):
+        kwargs = {} if w is None else {"reward_weights": w}
+        env = forest_v1.parallel_env(
+            n_agents=30, forest="forest-i", reference="snmm-di", max_steps=25, **kwargs
+        )
+        env.reset(seed=2)
+        rng = np.random.default_rng(4)
+        runs.append(
+            [(res[1], env.unwrapped.positions.copy()) for _, _, res in _drive(env, 25, rng)]
+        )
+    forest = env.unwrapped.forest
+    centres, radii = forest.tree_centers, forest.tree_radii
+    r = env.unwrapped.config.agent_radius
+    near_any = 0.0
+    for (r0, _), (r1, P) in zip(*runs, strict=True):
+        expected = np.zeros(len(P))
+        for i, p in enumerate(P):
+            tree_gap = min(np.hypot(*(p - c)) - R for c, R in zip(centres, radii, strict=True)) - r
+            agent_gap = min(np.hypot(*(p - q)) for j, q in enumerate(P) if j != i) - 2 * r
+            for gap in (tree_gap, agent_gap):
+                expected[i] += min(max(1.0 - gap / 0.15, 0.0), 1.0)
+        near_any += expected.sum()
+        got = np.array([r0[a] - r1[a] for a in env.unwrapped.possible_agents])
+        np.testing.assert_allclose(got, 0.8 * expected, rtol=0, atol=1e-9)
+    assert near_any > 0
+    with pytest.raises(ValueError, match="clearance_margin"):
+        RewardWeights(clearance_margin=0.0)
