@@ -17,6 +17,17 @@ commanded speed.
 Positions and velocities go in and out of pymunk through its batch API
 (:mod:`pymunk.batch`, pymunk >= 7), one call each per control period.
 
+``threads=2`` steps the space with pymunk's threaded solver (``pymunk.Space(threaded=True)``
+with ``space.threads = 2``: Chipmunk's "hasty" space). Only its impulse solver runs on two
+threads, and only in a physics step with more than 50 contacts: each thread then makes half
+of the solver's iterations over every contact at the same time, both writing the velocities
+of the bodies they share without locks, so the result depends on how the threads
+interleave. Such runs are not deterministic (the same seed and actions can give different
+positions, and not those of ``threads=1``). A step with 50 contacts or fewer is solved on
+one thread as the ordinary space solves it. pymunk ignores the option on Windows, which has
+no threaded solver. The default ``threads=1`` is pymunk's ordinary space: every run
+bit-identical. BENCHMARKS.md records what the second thread buys.
+
 A world pickles and deep-copies, and the copy continues bit-identically. pymunk copies a
 space with its bodies, shapes and cached contacts (the solver's accumulated impulses
 included), but builds a fresh collision index (a bounding-box tree) for the copy, and the
@@ -45,6 +56,7 @@ __all__ = [
     "AGENT_RADIUS",
     "COLLISION_SLOP",
     "CONTROL_PERIOD",
+    "MAX_THREADS",
     "OVERLAP_CORRECTION",
     "SUBSTEPS",
     "WALL_THICKNESS",
@@ -66,6 +78,8 @@ WALL_THICKNESS = 1.0
 AGENT_RADIUS = 0.05
 #: Mass (kg) of an agent's disc; only ratios matter when agents push each other.
 AGENT_MASS = 1.0
+#: The most threads pymunk's threaded solver uses.
+MAX_THREADS = 2
 
 _AGENT_GROUP = 1
 
@@ -89,6 +103,10 @@ class SwarmWorld:
         Seconds per call of :meth:`step`.
     substeps : int
         pymunk steps per control period.
+    threads : int, 1 or 2
+        Threads of pymunk's solver; 2 uses its threaded solver, whose results differ from
+        run to run once a physics step has more than 50 contacts (see the module notes).
+        1, the default, is deterministic.
 
     Attributes
     ----------
@@ -107,6 +125,7 @@ class SwarmWorld:
         agent_collisions: bool = True,
         control_period: float = CONTROL_PERIOD,
         substeps: int = SUBSTEPS,
+        threads: int = 1,
     ) -> None:
         (x0, y0), (x1, y1) = bounds
         self.bounds = ((float(x0), float(y0)), (float(x1), float(y1)))
@@ -114,8 +133,13 @@ class SwarmWorld:
         self.control_period = check_float(control_period, "control_period", low=0.0, low_open=True)
         self.substeps = check_int(substeps, "substeps", low=1)
         self._dt = self.control_period / self.substeps
+        self.threads = check_int(threads, "threads", low=1, high=MAX_THREADS)
 
-        space = pymunk.Space()
+        if self.threads > 1:
+            space = pymunk.Space(threaded=True)
+            space.threads = self.threads
+        else:
+            space = pymunk.Space()
         space.gravity = (0.0, 0.0)
         space.damping = 1.0
         space.collision_slop = COLLISION_SLOP
@@ -246,7 +270,7 @@ class SwarmWorld:
     def __repr__(self) -> str:
         return (
             f"SwarmWorld(n_agents={self.n_agents}, agent_radius={self.agent_radius}, "
-            f"substeps={self.substeps}, dt={self._dt:g})"
+            f"substeps={self.substeps}, dt={self._dt:g}, threads={self.threads})"
         )
 
 
