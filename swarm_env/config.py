@@ -16,7 +16,7 @@ from planners.validation import check_bool, check_choice, check_float, check_int
 from swarm_env import reference as reference_module
 from swarm_env.forests import FORESTS, Forest
 from swarm_env.learned_start import START_MODES
-from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, SUBSTEPS
+from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, MAX_THREADS, SUBSTEPS
 
 __all__ = ["RENDER_MODES", "V0_REWARD_WEIGHTS", "EnvConfig", "RewardWeights"]
 
@@ -93,6 +93,7 @@ class EnvConfig:
     reward_weights: RewardWeights = V0_REWARD_WEIGHTS
     start: str = "nominal"
     retime_speed: float | None = None
+    physics_threads: int = 1
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -106,6 +107,10 @@ class EnvConfig:
             ("n_neighbour_obs", 0),
         ):
             put(name, check_int(getattr(self, name), name, low=low))
+        put(
+            "physics_threads",
+            check_int(self.physics_threads, "physics_threads", low=1, high=MAX_THREADS),
+        )
         for name in ("agent_radius", "max_speed", "control_period"):
             put(name, check_float(getattr(self, name), name, low=0.0, low_open=True))
         put(
