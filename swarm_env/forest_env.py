@@ -169,8 +169,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     render_mode=None, agent_radius=0.05, agent_collisions=True, max_speed=1.0,
     control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
     success_fraction=0.95, planner_kwargs=None, verbose=False, max_cycles=None,
-    reward_weights=RewardWeights(), start="nominal", retime_speed=None)``, all
-    keyword-only; ``forest_v0.parallel_env(**kwargs)`` takes the same.
+    reward_weights=RewardWeights(), start="nominal", retime_speed=None,
+    physics_threads=1)``, all keyword-only; ``forest_v0.parallel_env(**kwargs)`` takes the same.
 
     - ``forest``: a name of :data:`swarm_env.FORESTS` (``"forest-i"``, ``"forest-ii"``) or
       a :class:`~swarm_env.forests.Forest`.
@@ -186,6 +186,9 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     - ``max_steps``: the episode limit in control periods (default 1500); ``max_cycles`` is
       PettingZoo's name for it (giving both, with different values, is an error).
     - ``render_mode``: ``None``, ``"rgb_array"`` or ``"human"``.
+    - ``physics_threads``: 1 (deterministic, the default) or 2, pymunk's threaded solver,
+      whose runs are not bit-identical once a physics step has more than 50 contacts (see
+      :mod:`swarm_env.world`).
     - ``agent_radius`` must not exceed the radius the forest's passages were checked for;
       ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
 
@@ -240,6 +243,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         reward_weights: RewardWeights = _DEFAULT.reward_weights,
         start: str = _DEFAULT.start,
         retime_speed: float | None = _DEFAULT.retime_speed,
+        physics_threads: int = _DEFAULT.physics_threads,
     ) -> None:
         if max_cycles is not None:
             max_cycles = check_int(max_cycles, "max_cycles", low=1)
@@ -269,6 +273,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             reward_weights=reward_weights,
             start=start,
             retime_speed=retime_speed,
+            physics_threads=physics_threads,
         )
         self.forest: Forest = (
             make_forest(config.forest) if isinstance(config.forest, str) else config.forest
@@ -366,6 +371,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             agent_collisions=cfg.agent_collisions,
             control_period=cfg.control_period,
             substeps=cfg.substeps,
+            threads=cfg.physics_threads,
         )
         self.agents = list(self.possible_agents)
         self.t = 0
