@@ -134,6 +134,7 @@ class ForestEnvV1(ForestEnv):
         verbose: bool = _DEFAULT.verbose,
         max_cycles: int | None = None,
         reward_weights: RewardWeights = _DEFAULT.reward_weights,
+        physics_threads: int = _DEFAULT.physics_threads,
     ) -> None:
         self.random_layouts = isinstance(forest, str) and forest == RANDOM
         if forest_spec is not None and not self.random_layouts:
@@ -168,6 +169,7 @@ class ForestEnvV1(ForestEnv):
             verbose=verbose,
             max_cycles=max_cycles,
             reward_weights=reward_weights,
+            physics_threads=physics_threads,
         )
         cfg = self.config
         self._egocentric = EgocentricObserver(
