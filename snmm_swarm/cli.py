@@ -250,13 +250,19 @@ def _add_paper_controller_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _add_repulsion_sweep(p: argparse.ArgumentParser) -> None:
-    from snmm_swarm.repulsion_sweep import GAMMA_CS, GAMMA_SN
+    from snmm_swarm.repulsion_sweep import GAMMA_CS, GAMMA_REP, GAMMA_SN
 
     p.add_argument("--forest", type=types.forest_name, default="forest-ii")
     weight = types.float_in(0.0)
     p.add_argument("--gamma-sn", type=weight, nargs="+", metavar="G", help=f"{GAMMA_SN}")
     p.add_argument("--gamma-cs", type=weight, nargs="+", metavar="G", help=f"{GAMMA_CS}")
-    p.add_argument("--gamma-rep", type=weight, default=1.0, help="the paper's 1")
+    p.add_argument(
+        "--gamma-rep",
+        type=weight,
+        nargs="+",
+        metavar="G",
+        help=f"the paper's 1; 0 a control {GAMMA_REP}",
+    )
     p.add_argument("--eta", type=types.float_in(0.0, 1.0), default=0.05, help="the paper's 0.05")
     p.add_argument("--max-steps", type=types.int_at_least(1), default=3000, help="the paper's 3000")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")

@@ -3,7 +3,7 @@
 Usage::
 
     snmm-swarm repulsion-sweep [--forest forest-ii] [--gamma-sn G ...] [--gamma-cs G ...]
-        [--gamma-rep 1] [--eta 0.05] [--max-steps 3000] [--workers 2] [--json PATH]
+        [--gamma-rep G ...] [--eta 0.05] [--max-steps 3000] [--workers 2] [--json PATH]
         [--figure PATH] [--quiet]
 
 The paper's GMM-APF fails on Forest-II: its descent on U_GMM = γ_SN U_SN + γ_CS U_CS +
@@ -12,11 +12,13 @@ budget. The paper sets γ_Rep = 1 and η = 5% but not γ_SN and γ_CS, which mus
 as SNMM-APF's; ours are 1 and 1 (:class:`planners.APFSettings`). This sweep lowers γ_SN and
 γ_CS against γ_Rep = 1, which gives the repulsion a larger share of the descent direction,
 and plans GMM-APF (the planner alone, no agents) from the forest's start to its goal for
-every pair. Each result records:
+every pair; by default every pair is planned again with γ_Rep = 0, the control that says
+whether a failure is the repulsion's doing. Each result records:
 
 - ``converged``, ``termination`` (``converged``; ``max_steps``: the budget ran out;
-  ``stalled``: no step lowers U, a local minimum; ``diverged``), ``steps`` and
-  ``stuck`` (not converged: the paper's failure);
+  ``stalled``: no step lowers U, a local minimum; ``diverged``: a component left the
+  workspace or grew wider than it), ``steps``, and ``stuck``: the budget ran out or the
+  descent stalled short of the goal, the paper's failure;
 - ``final_distance`` (δ, the relative L2 density distance to the goal), ``final_mw2`` (the
   GMM-OT parameter distance to the goal, m) and ``final_mean_x`` (the mixture's mean x at
   the end, m: inside the forest's x range when the plan stops among the trees);
@@ -29,23 +31,26 @@ every pair. Each result records:
 Lowering γ_SN and γ_CS also slows the descent (the learning rates are fixed), so a plan can
 run out of steps without being in a local minimum: ``termination`` and ``final_mean_x`` tell
 the two apart. The figure has one heatmap of the final MW2 distance (annotated with the
-steps and how the plan ended) and one of the largest obstacle mass.
+steps and how the plan ended) and one of the largest obstacle mass, a row per γ_Rep.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from planners import APFSettings
+from planners.apf import PlannerDivergenceWarning
 from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.sweeps import grid, run_grid
 
 __all__ = [
     "DEFAULT_FIGURE",
     "GAMMA_CS",
+    "GAMMA_REP",
     "GAMMA_SN",
     "command",
     "format_table",
@@ -55,9 +60,10 @@ __all__ = [
     "run",
 ]
 
-#: The default grid of γ_SN and γ_CS (γ_Rep = 1, η = 5%: the paper's).
-GAMMA_SN = (1.0, 0.3, 0.1, 0.03)
-GAMMA_CS = (1.0, 0.3, 0.1, 0.03)
+#: The default grid: γ_Rep (the paper's 1, and 0 as the control), γ_SN and γ_CS; η = 5%.
+GAMMA_REP = (1.0, 0.0)
+GAMMA_SN = (1.0, 0.3, 0.1)
+GAMMA_CS = (1.0, 0.5, 0.3, 0.1)
 DEFAULT_FIGURE = Path("results") / "repulsion_sweep.png"
 
 
@@ -122,14 +128,16 @@ def plan(
 
     layout = make_forest(forest)
     settings = APFSettings(max_steps=max_steps, **setting)
-    trajectory = plan_gmm_apf(layout.start, layout.goal, settings, verbose=False)
+    with warnings.catch_warnings():  # a divergence is recorded as the termination
+        warnings.simplefilter("ignore", PlannerDivergenceWarning)
+        trajectory = plan_gmm_apf(layout.start, layout.goal, settings, verbose=False)
     mean_x = np.einsum("tk,tk->t", trajectory.weights, trajectory.means[:, :, 0])
     middle = float(layout.tree_centers[:, 0].mean()) if layout.trees else float(mean_x[-1])
     reached = np.flatnonzero(mean_x >= middle)
     k = int(reached[0]) if reached.size else trajectory.n_steps
     return {
         "converged": bool(trajectory.converged),
-        "stuck": not trajectory.converged,
+        "stuck": trajectory.termination in ("max_steps", "stalled"),
         "termination": trajectory.termination,
         "steps": trajectory.n_steps,
         "final_distance": float(trajectory.final_distance),
@@ -157,13 +165,13 @@ def run(
     forest: str = "forest-ii",
     gamma_sn: tuple[float, ...] = GAMMA_SN,
     gamma_cs: tuple[float, ...] = GAMMA_CS,
-    gamma_rep: float = 1.0,
+    gamma_rep: tuple[float, ...] = GAMMA_REP,
     eta: float = 0.05,
     max_steps: int = 3000,
     workers: int = 2,
     progress: bool = True,
 ) -> list[dict[str, Any]]:
-    """Every (γ_SN, γ_CS) of the grid planned (see :func:`plan`), in grid order.
+    """Every (γ_Rep, γ_SN, γ_CS) of the grid planned (see :func:`plan`), in grid order.
 
     Raises
     ------
@@ -173,7 +181,7 @@ def run(
     from swarm_env import make_forest
 
     make_forest(forest)  # an unknown forest fails before any worker starts
-    settings = grid(gamma_sn=gamma_sn, gamma_cs=gamma_cs, gamma_rep=(gamma_rep,), eta=(eta,))
+    settings = grid(gamma_rep=gamma_rep, gamma_sn=gamma_sn, gamma_cs=gamma_cs, eta=(eta,))
     for s in settings:  # a bad value fails here, not in a worker
         APFSettings(max_steps=max_steps, **s)
     job = _Plan(forest=forest, max_steps=max_steps)
@@ -198,7 +206,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
 
 
 def plot(results: list[dict[str, Any]], path: Path, title: str = "") -> None:
-    """Heatmaps over (γ_SN, γ_CS): the final MW2 distance, and the largest obstacle mass."""
+    """Heatmaps over (γ_SN, γ_CS), a row per γ_Rep: final MW2 distance, largest obstacle mass."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -206,19 +214,27 @@ def plot(results: list[dict[str, Any]], path: Path, title: str = "") -> None:
 
     sns = sorted({r["gamma_sn"] for r in results})
     css = sorted({r["gamma_cs"] for r in results})
-    at = {(r["gamma_sn"], r["gamma_cs"]): r for r in results}
+    reps = sorted({r["gamma_rep"] for r in results}, reverse=True)
+    at = {(r["gamma_rep"], r["gamma_sn"], r["gamma_cs"]): r for r in results}
     panels = (
         ("final_mw2", "final MW2 distance to the goal (m)", "magma_r", 1.0),
         ("max_obstacle_mass", "largest mass over trees (%)", "viridis", 100.0),
     )
-    fig, axes = plt.subplots(1, 2, figsize=(2 * (0.9 * len(css) + 1.8), 0.7 * len(sns) + 1.8))
-    for ax, (key, label, cmap, scale) in zip(axes, panels, strict=True):
+    fig, axes = plt.subplots(
+        len(reps),
+        2,
+        figsize=(2 * (0.9 * len(css) + 1.8), len(reps) * (0.7 * len(sns) + 1.4) + 0.4),
+        squeeze=False,
+    )
+    for (row, col), ax in np.ndenumerate(axes):
+        rep = reps[row]
+        key, label, cmap, scale = panels[col]
         cells = np.full((len(sns), len(css)), np.nan)
         for (i, j), _ in np.ndenumerate(cells):
-            cells[i, j] = scale * at[sns[i], css[j]][key]
+            cells[i, j] = scale * at[rep, sns[i], css[j]][key]
         image = ax.imshow(cells, cmap=cmap, origin="lower")
         for (i, j), value in np.ndenumerate(cells):
-            r = at[sns[i], css[j]]
+            r = at[rep, sns[i], css[j]]
             text = f"{value:.2f}" if key == "final_mw2" else f"{value:.1f}"
             if key == "final_mw2":
                 text += f"\n{r['steps']} {'ok' if r['converged'] else r['termination']}"
@@ -227,7 +243,7 @@ def plot(results: list[dict[str, Any]], path: Path, title: str = "") -> None:
         ax.set_yticks(range(len(sns)), [f"{s:g}" for s in sns], fontsize=7)
         ax.set_xlabel("gamma_CS", fontsize=8)
         ax.set_ylabel("gamma_SN", fontsize=8)
-        ax.set_title(label, fontsize=8)
+        ax.set_title(f"{label}, gamma_Rep = {rep:g}", fontsize=8)
         fig.colorbar(image, ax=ax, shrink=0.8)
     if title:
         fig.suptitle(title, fontsize=9)
@@ -241,7 +257,7 @@ def command(
     forest: str = "forest-ii",
     gamma_sn: list[float] | None = None,
     gamma_cs: list[float] | None = None,
-    gamma_rep: float = 1.0,
+    gamma_rep: list[float] | None = None,
     eta: float = 0.05,
     max_steps: int = 3000,
     workers: int = 2,
@@ -255,9 +271,11 @@ def command(
     -------
     dict
         The JSON document: the settings, ``grid``, ``results`` (in grid order) and
-        ``stuck`` (the settings whose plan did not converge).
+        ``stuck`` (the settings whose plan ran out of steps or stalled short of the goal)
+        and ``diverged``.
     """
     axes = {
+        "gamma_rep": tuple(GAMMA_REP if gamma_rep is None else gamma_rep),
         "gamma_sn": tuple(GAMMA_SN if gamma_sn is None else gamma_sn),
         "gamma_cs": tuple(GAMMA_CS if gamma_cs is None else gamma_cs),
     }
@@ -265,34 +283,32 @@ def command(
         forest=forest,
         gamma_sn=axes["gamma_sn"],
         gamma_cs=axes["gamma_cs"],
-        gamma_rep=gamma_rep,
+        gamma_rep=axes["gamma_rep"],
         eta=eta,
         max_steps=max_steps,
         workers=workers,
         progress=not quiet,
     )
-    stuck = [
-        {k: r[k] for k in ("gamma_sn", "gamma_cs", "termination", "steps")}
-        for r in results
-        if r["stuck"]
-    ]
+    keys = ("gamma_rep", "gamma_sn", "gamma_cs", "termination", "steps")
+    stuck = [{k: r[k] for k in keys} for r in results if r["stuck"]]
+    diverged = [{k: r[k] for k in keys} for r in results if r["termination"] == "diverged"]
     print(format_table(results))
-    if stuck:
-        print(f"not converged within {max_steps} steps: {len(stuck)} of {len(results)} settings")
-    else:
-        print(f"every setting converged within {max_steps} steps: no local minimum")
-    title = f"GMM-APF on {forest}, gamma_Rep = {gamma_rep:g}, eta = {eta:g}, budget {max_steps}"
+    print(
+        f"of {len(results)} settings: {len(stuck)} stuck short of the goal after {max_steps} "
+        f"steps or stalled, {len(diverged)} diverged"
+    )
+    title = f"GMM-APF on {forest}, eta = {eta:g}, budget {max_steps}"
     plot(results, figure, title)
     print(f"figure: {figure}")
     document = {
         "forest": forest,
         "planner": "gmm-apf",
-        "gamma_rep": gamma_rep,
         "eta": eta,
         "max_steps": max_steps,
         "grid": {k: list(v) for k, v in axes.items()},
         "results": results,
         "stuck": stuck,
+        "diverged": diverged,
     }
     if json_path is not None:
         write_json(json_path, document, indent=1)

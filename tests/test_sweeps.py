@@ -95,7 +95,8 @@ def test_repulsion_sweep_writes_its_results_and_which_got_stuck(tmp_path):
     out, figure = tmp_path / "rep.json", tmp_path / "rep.png"
     argv = [
         "repulsion-sweep",
-        *("--gamma-sn", "1", "0.1", "--gamma-cs", "1", "--max-steps", "10", "--workers", "1"),
+        *("--gamma-sn", "1", "0.1", "--gamma-cs", "1", "--gamma-rep", "1"),
+        *("--max-steps", "10", "--workers", "1"),
         *("--json", str(out), "--figure", str(figure), "--quiet"),
     ]
     assert main(argv) == 0
@@ -103,13 +104,12 @@ def test_repulsion_sweep_writes_its_results_and_which_got_stuck(tmp_path):
     assert [(r["gamma_sn"], r["gamma_cs"]) for r in doc["results"]] == [(1.0, 1.0), (0.1, 1.0)]
     for r in doc["results"]:
         assert (r["gamma_rep"], r["eta"]) == (1.0, 0.05)
-        assert r["steps"] <= 10 and r["stuck"] == (not r["converged"])
+        assert r["steps"] <= 10
+        assert r["stuck"] == (r["termination"] in ("max_steps", "stalled"))
         assert 0.0 <= r["repulsion_share"] <= 1.0 and r["max_obstacle_mass"] >= 0.0
-    assert doc["stuck"] == [
-        {k: r[k] for k in ("gamma_sn", "gamma_cs", "termination", "steps")}
-        for r in doc["results"]
-        if not r["converged"]
-    ]
+    keys = ("gamma_rep", "gamma_sn", "gamma_cs", "termination", "steps")
+    assert doc["stuck"] == [{k: r[k] for k in keys} for r in doc["results"] if r["stuck"]]
+    assert doc["stuck"]  # ten steps do not cross a forest
     assert figure.stat().st_size > 1000
 
 
