@@ -9,43 +9,90 @@ The paper's controller descends U_MC = g_Att U_Att + g_CA U_CA. Ours adds two te
 (:class:`agents.PotentialFieldConfig`): a mean-flow pull back to the responsible planned
 component for agents beyond ``flow_radius`` (``flow_gain``), and a feed-forward of the
 plan's component velocities (``feedforward_gain``). The command runs one seeded episode per
-combination and prints success, episode steps, the fraction of agents in the goal region
-at the end (the env's success test asks for 95%), path length and the final W2 distance to
-the goal. The figure shows where the swarm ends under each combination.
+variant (:data:`VARIANTS`) and prints success, episode steps, the fraction of agents in the
+goal region at the end (the env's success test asks for 95%), path length and the final W2
+distance to the goal. The figure shows where the swarm ends under each variant.
+
+The paper gives neither g_Att nor the KDE bandwidth h, and the defaults are tuned for the
+controller with our two terms. So the paper's terms appear twice: with those defaults, and
+with the best setting of ``snmm-swarm paper-controller-sweep`` (h, g_Att and the speed the
+plan is re-timed for: :data:`snmm_swarm.paper_controller_sweep.SWEPT_SETTINGS`, swept on
+Forest-I with SNMM-DI for the paper reproduction).
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from agents import PotentialFieldConfig, PotentialFieldPolicy
-from agents.evaluation import make_env, run_episode
+from agents.evaluation import make_env, resolve_forest, resolve_reference, run_episode
 from snmm_swarm.output import save_figure, write_json
+from snmm_swarm.paper_controller_sweep import SWEPT_SETTINGS
 from swarm_env.forest_env import GOAL_REGION_SIGMAS
 from swarm_env.reference import Regions
 
-__all__ = ["DEFAULT_FIGURE", "VARIANTS", "command", "config_for", "format_table", "plot", "run"]
+__all__ = [
+    "DEFAULT_FIGURE",
+    "VARIANTS",
+    "Variant",
+    "command",
+    "config_for",
+    "format_table",
+    "plot",
+    "run",
+]
 
-#: The combinations: (label, flow_gain, feedforward_gain); None keeps the default gain.
+
+@dataclass(frozen=True)
+class Variant:
+    """One controller of the ablation: its label and what differs from the default.
+
+    Attributes
+    ----------
+    label : str
+    flow_gain, feedforward_gain, bandwidth, attraction_gain : float or None
+        :class:`agents.PotentialFieldConfig` fields; None keeps the default.
+    retime_speed : float or None
+        The speed (m/s) the plan is re-timed for (the env's ``retime_speed``); None: the
+        agents' top speed.
+    """
+
+    label: str
+    flow_gain: float | None = None
+    feedforward_gain: float | None = None
+    bandwidth: float | None = None
+    attraction_gain: float | None = None
+    retime_speed: float | None = None
+
+    def config(self) -> PotentialFieldConfig:
+        """The default controller configuration with this variant's fields."""
+        fields = ("flow_gain", "feedforward_gain", "bandwidth", "attraction_gain")
+        changes = {k: getattr(self, k) for k in fields if getattr(self, k) is not None}
+        return dataclasses.replace(PotentialFieldConfig(), **changes)
+
+
+#: The variants, in the table's order.
 VARIANTS = (
-    ("paper's terms only", 0.0, 0.0),
-    ("+ feed-forward", 0.0, None),
-    ("+ mean flow", None, 0.0),
-    ("+ both (default)", None, None),
+    Variant("paper's terms only", flow_gain=0.0, feedforward_gain=0.0),
+    Variant(
+        "paper's terms only, best swept settings",
+        flow_gain=0.0,
+        feedforward_gain=0.0,
+        **SWEPT_SETTINGS,
+    ),
+    Variant("+ feed-forward", flow_gain=0.0),
+    Variant("+ mean flow", feedforward_gain=0.0),
+    Variant("+ both (default)"),
 )
 DEFAULT_FIGURE = Path("results") / "ablation.png"
 
 
 def config_for(flow_gain: float | None, feedforward_gain: float | None) -> PotentialFieldConfig:
     """The default controller configuration with the given gains (None: the default)."""
-    changes = {}
-    if flow_gain is not None:
-        changes["flow_gain"] = flow_gain
-    if feedforward_gain is not None:
-        changes["feedforward_gain"] = feedforward_gain
-    return dataclasses.replace(PotentialFieldConfig(), **changes)
+    return Variant("", flow_gain=flow_gain, feedforward_gain=feedforward_gain).config()
 
 
 def run(
@@ -58,32 +105,68 @@ def run(
 ) -> tuple[list[dict], object]:
     """Run one episode per variant.
 
-    Returns the evaluate harness's rows plus ``variant``, ``in_goal`` and ``final``
-    (positions, shape (n_agents, 2)), and the forest.
+    Returns the evaluate harness's rows plus ``variant``, ``in_goal``, the variant's
+    settings (``controller``, ``retime_speed``) and ``final`` (positions, shape
+    (n_agents, 2)), and the forest.
     """
     env = make_env(forest, reference, n_agents=n_agents, max_steps=max_steps)
     rows = []
-    for label, flow, feedforward in VARIANTS:
-        env.reset(seed=seed)
-        policy = PotentialFieldPolicy(env, config_for(flow, feedforward))
-        row, snapshots = run_episode(env, "baseline", seed, policy=policy, verbose=verbose)
-        goal = env.forest.goal
+    for variant in VARIANTS:
+        run_env = env
+        if variant.retime_speed is not None and resolve_reference(reference) is not None:
+            run_env = _env_retimed(forest, reference, n_agents, max_steps, variant.retime_speed)
+        run_env.reset(seed=seed)
+        config = variant.config()
+        policy = PotentialFieldPolicy(run_env, config)
+        row, snapshots = run_episode(run_env, "baseline", seed, policy=policy, verbose=verbose)
+        goal = run_env.forest.goal
         regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
         final = snapshots[-1][1]
-        row.update(variant=label, in_goal=float(regions.inside(final).mean()), final=final)
+        row.update(
+            variant=variant.label,
+            in_goal=float(regions.inside(final).mean()),
+            controller={
+                "bandwidth": config.bandwidth,
+                "attraction_gain": config.attraction_gain,
+                "flow_gain": config.flow_gain,
+                "feedforward_gain": config.feedforward_gain,
+            },
+            retime_speed=variant.retime_speed,
+            final=final,
+        )
         rows.append(row)
+        if run_env is not env:
+            run_env.close()
     return rows, env.forest
+
+
+def _env_retimed(
+    forest: str, reference: str, n_agents: int, max_steps: int | None, retime_speed: float
+) -> Any:
+    """:func:`agents.evaluation.make_env`'s env with the plan re-timed for ``retime_speed``."""
+    from swarm_env import forest_v0
+
+    kwargs: dict[str, Any] = {"max_steps": max_steps} if max_steps is not None else {}
+    return forest_v0.parallel_env(
+        n_agents=n_agents,
+        forest=resolve_forest(forest),
+        reference=resolve_reference(reference),
+        retime_speed=retime_speed,
+        **kwargs,
+    )
 
 
 def format_table(rows: list[dict]) -> str:
     """The ablation as plain text."""
+    width = max(20, *(len(r["variant"]) for r in rows))
     lines = [
-        f"{'controller':<20} {'success':>7} {'steps':>6} {'in goal':>8} {'length m':>14} "
+        f"{'controller':<{width}} {'success':>7} {'steps':>6} {'in goal':>8} {'length m':>14} "
         f"{'final W2 m':>10}"
     ]
     for r in rows:
         lines.append(
-            f"{r['variant']:<20} {'yes' if r['success'] else 'no':>7} {r['episode_steps']:>6} "
+            f"{r['variant']:<{width}} {'yes' if r['success'] else 'no':>7} "
+            f"{r['episode_steps']:>6} "
             f"{100 * r['in_goal']:>7.0f}% {r['length_mean']:>7.2f} ± {r['length_std']:<4.2f} "
             f"{r['final_distance']:>10.2f}"
         )
@@ -105,7 +188,8 @@ def plot(rows: list[dict], forest, path: Path) -> None:
             ax.add_patch(CirclePatch(tree.center, tree.radius, color="0.25"))
         ax.scatter(r["final"][:, 0], r["final"][:, 1], s=1, c="tab:red")
         verdict = "success" if r["success"] else f"{100 * r['in_goal']:.0f}% in goal"
-        ax.set_title(f"{r['variant']}\n{verdict}, t = {r['episode_steps']}", fontsize=8)
+        label = r["variant"].replace(", ", ",\n")
+        ax.set_title(f"{label}\n{verdict}, t = {r['episode_steps']}", fontsize=8)
         ax.set(xlim=(x0, x1), ylim=(y0, y1), aspect="equal", xticks=[], yticks=[])
     fig.tight_layout()
     save_figure(fig, path, dpi=90)

@@ -57,8 +57,8 @@ __all__ = [
 ]
 
 #: The default grid: KDE bandwidths h (m), attraction gains g_Att, re-timing speeds v (m/s).
-BANDWIDTHS = (0.5, 1.0, 1.5)
-GAINS = (50.0, 100.0, 200.0, 400.0, 800.0)
+BANDWIDTHS = (0.5, 1.0, 2.0, 3.0, 4.0)
+GAINS = (50.0, 200.0, 400.0, 800.0, 1600.0)
 SPEEDS = (1.0, 0.8, 0.6)
 #: Control periods per episode of the sweep.
 MAX_STEPS = 500
