@@ -10,7 +10,8 @@ the layouts here are ours:
   ``x in [10, 20]``;
 - Forest-II (:func:`forest_ii`): 50 trees of radius 0.4 m placed at random with a fixed seed
   in ``x in [9, 21]``, at least :data:`FOREST_II_MIN_GAP` apart;
-- :func:`random_forest` builds other layouts from a seed.
+- :func:`random_forest` builds other layouts from a seed, and :func:`scaled_forest` Forest-II's
+  densities of trees and agents for a larger swarm.
 
 :func:`make_forest` is the one reading of "a forest by name" (the env, the evaluation
 harness, the command's arguments and ``snmm-swarm plan`` all call it or
@@ -26,6 +27,7 @@ in :mod:`swarm_env.forest_layout`; its names are re-exported here. Random layout
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from types import MappingProxyType
@@ -69,6 +71,7 @@ __all__ = [
     "RANDOM_FOREST_RADIUS",
     "RANDOM_FOREST_TREES",
     "REGION_SIGMAS",
+    "SCALE_AGENTS",
     "START_COVARIANCES",
     "START_MEANS",
     "START_WEIGHTS",
@@ -82,6 +85,7 @@ __all__ = [
     "parse_forest_name",
     "passage_exists",
     "random_forest",
+    "scaled_forest",
 ]
 
 Bounds = tuple[tuple[float, float], tuple[float, float]]
@@ -107,6 +111,9 @@ FOREST_II_MIN_GAP = 0.5
 RANDOM_FOREST_PREFIX = "random-"
 RANDOM_FOREST_TREES = FOREST_II_TREES
 RANDOM_FOREST_RADIUS = FOREST_II_RADIUS
+
+#: The swarm of :func:`scaled_forest` at scale 1: the paper's 300 agents in Forest-II.
+SCALE_AGENTS = 300
 
 
 def forest_i() -> Forest:
@@ -199,6 +206,38 @@ def random_forest(
         bounds=occupancy.bounds,
         name=name if name is not None else f"random-{seed}",
         agent_radius=agent_radius,
+    )
+
+
+def scaled_forest(n_agents: int, seed: int = FOREST_II_SEED) -> Forest:
+    """Forest-II's density of trees for ``n_agents`` agents at Forest-II's density of agents.
+
+    ``random_forest(round(50 n / 300), 0.4, seed, min_gap=0.5, scale=sqrt(n / 300))``:
+    Forest-II's tree count, radius, gap and x range with the workspace, the start and the
+    goal stretched by ``sqrt(n / 300)`` (:data:`SCALE_AGENTS` agents is scale 1), so trees
+    per square metre and agents per square metre of the start stay those of 300 agents in
+    Forest-II. With 300 agents and the default seed the layout is Forest-II's. Named
+    ``scaled-N-SEED``. The large-swarm benchmark (``benchmarks/bench_scale.py``) uses it.
+
+    Parameters
+    ----------
+    n_agents : int, >= 1
+    seed : int, >= 0
+
+    Returns
+    -------
+    Forest
+    """
+    n = check_int(n_agents, "n_agents", low=1)
+    seed = check_seed(seed, allow_none=False)
+    return random_forest(
+        round(FOREST_II_TREES * n / SCALE_AGENTS),
+        FOREST_II_RADIUS,
+        seed,
+        x_range=FOREST_II_X_RANGE,
+        min_gap=FOREST_II_MIN_GAP,
+        scale=math.sqrt(n / SCALE_AGENTS),
+        name=f"scaled-{n}-{seed}",
     )
 
 
