@@ -12,6 +12,7 @@ from swarm_env.forests import (
     load,
     make_forest,
     random_forest,
+    scaled_forest,
 )
 from swarm_env.rendering import record_episode, write_gif
 from swarm_env.sensing import TreeIndex
@@ -31,5 +32,6 @@ __all__ = [
     "make_forest",
     "random_forest",
     "record_episode",
+    "scaled_forest",
     "write_gif",
 ]
