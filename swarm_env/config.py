@@ -150,6 +150,7 @@ class EnvConfig:
         step = self.max_speed * self.control_period / self.substeps
         if step > self.agent_radius:
             raise ValueError(
-                f"an agent at max_speed={self.max_speed} moves {step:.3g} m per physics step, "
+                f"an agent at max_speed={self.max_speed} with control_period="
+                f"{self.control_period} moves {step:.3g} m per physics step, "
                 f"more than agent_radius={self.agent_radius}: raise substeps"
             )
