@@ -179,3 +179,111 @@ def test_moments_about_gives_the_mean_and_the_scatter_about_a_point():
         want_scatter = (w[:, None, None] * d[:, :, None] * d[:, None, :]).sum(0) / w.sum()
         np.testing.assert_allclose(mean[k], want_mean, rtol=1e-12)
         np.testing.assert_allclose(scatter[k], want_scatter, rtol=1e-10, atol=1e-12)
+
+
+# -- the grid sums at scale: blocks, numpy's pairwise order, separable components ----------
+
+
+def test_blocked_row_sums_add_up_as_numpy_sums_a_row():
+    # Runs split as numpy's pairwise summation splits them give its sum bit for bit, at
+    # lengths around the block size and the split points.
+    rng = np.random.default_rng(3)
+    B = numerics.GRID_BLOCK
+    for n in (1, 7, 128, 129, B - 1, B, B + 1, 2 * B + 8, 3 * B + 5, 10 * B + 3, 123_457):
+        a = rng.normal(size=(3, n)) * 30.0
+        top = a.max(axis=1, keepdims=True)
+        want = np.exp(a - top).sum(axis=1)
+        np.testing.assert_array_equal(numerics._pairwise_row_sums(a.copy(), top), want)
+
+
+def test_grid_functions_over_many_blocks_equal_the_whole_grid_formulas():
+    # Far more nodes than one block: the blocked passes give the values of evaluating the
+    # formulas on every node at once with plain numpy, bit for bit.
+    rng = np.random.default_rng(4)
+    M = 5 * numerics.GRID_BLOCK + 11
+    points = rng.uniform(-6.0, 6.0, size=(M, 2))
+    log_q = np.log(rng.uniform(0.05, 1.0, size=M))
+    L = numerics.precision_cholesky(COVS)
+    d = points[None, :, :] - MEANS[:, None, :]  # (K, M, 2)
+    z0 = L[:, 0, 0, None] * d[..., 0] + L[:, 1, 0, None] * d[..., 1]
+    z1 = L[:, 1, 1, None] * d[..., 1]
+    log_g = (-math.log(2 * math.pi) + np.log(L[:, 0, 0] * L[:, 1, 1]))[:, None] - 0.5 * (
+        z0 * z0 + z1 * z1
+    )
+    a = log_g + log_q
+    top = a.max(axis=1, keepdims=True)
+    want = np.log(np.exp(a - top).sum(axis=1)) + top[:, 0] + math.log(0.01)
+    got = numerics.grid_log_normalizers(points, log_q, 0.01, MEANS, L)
+    np.testing.assert_allclose(got, want, rtol=1e-14)  # our own op order, checked bitwise below
+    blocked_a = numerics._grid_log_terms(points, log_q, MEANS, L)
+    whole_a = numerics._log_gaussian_kn(points, MEANS, L) + log_q
+    np.testing.assert_array_equal(blocked_a, whole_a)
+    log_c_whole = np.log(np.exp(whole_a - top).sum(axis=1)) + top[:, 0] + math.log(0.01)
+    np.testing.assert_array_equal(got, log_c_whole)
+    log_f, f, log_c = numerics.grid_log_densities(points, log_q, 0.01, MEANS, L)
+    np.testing.assert_array_equal(log_c, got)
+    e = np.exp(whole_a - top)
+    np.testing.assert_array_equal(f, e / (e.sum(axis=1, keepdims=True) * 0.01))
+    np.testing.assert_array_equal(log_f, whole_a - log_c[:, None])
+
+
+def _forest_grid():
+    """A 24 m x 16 m workspace with 30 trees on a 0.1 m grid: its axes and blocked nodes."""
+    from planners.obstacles import Circle
+
+    rng = np.random.default_rng(8)
+    centers = rng.uniform((3.0, 2.0), (21.0, 14.0), size=(30, 2))
+    trees = [Circle(tuple(c), r) for c, r in zip(centers, rng.uniform(0.2, 0.8, 30), strict=True)]
+    quad = OccupancyMap(trees, ((0.0, 0.0), (24.0, 16.0))).quadrature(0.1)
+    ny, nx = quad.shape
+    blocked = np.argwhere(quad.free.reshape(ny, nx) == 0.0)
+    return quad, quad.points[:nx, 0], quad.points[::nx, 1], blocked
+
+
+def test_separable_normalisers_equal_the_direct_sum_over_the_free_nodes():
+    quad, xs, ys, blocked = _forest_grid()
+    _, points, _ = numerics.free_nodes(quad)
+    rng = np.random.default_rng(9)
+    means = rng.uniform((-2.0, -2.0), (26.0, 18.0), size=(12, 2))  # some off the grid
+    stds = rng.uniform(0.2, 6.0, size=(12, 2))
+    L = numerics.precision_cholesky(stds[:, :, None] ** 2 * np.eye(2))
+    assert np.all(L[:, 1, 0] == 0.0)
+    got, free = numerics.separable_log_normalizers(xs, ys, blocked, quad.cell_area, means, L)
+    want = numerics.grid_log_normalizers(points, None, quad.cell_area, means, L)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the free fraction is the free nodes' share of each component's whole-grid sum
+    whole = numerics.grid_log_normalizers(quad.points, None, quad.cell_area, means, L)
+    np.testing.assert_allclose(free, np.exp(want - whole), rtol=1e-10)
+    assert np.all(free < 1.0)
+
+
+def test_separable_normalisers_of_a_free_box_match_the_normal_cdf():
+    # No trees: c = Π_d [Φ((b_d - μ_d) / σ_d) - Φ((a_d - μ_d) / σ_d)] up to the midpoint rule.
+    quad = OccupancyMap([], ((0.0, 0.0), (8.0, 6.0))).quadrature(0.02)
+    nx = quad.shape[1]
+    means = np.array([[1.0, 2.0], [7.5, 3.0], [4.0, 0.2]])
+    stds = np.array([[0.6, 1.1], [0.9, 0.4], [1.5, 0.7]])
+    L = numerics.precision_cholesky(stds[:, :, None] ** 2 * np.eye(2))
+    got, free = numerics.separable_log_normalizers(
+        quad.points[:nx, 0], quad.points[::nx, 1], np.zeros((0, 2), int), quad.cell_area, means, L
+    )
+    upper = np.array([8.0, 6.0])
+    exact = np.prod(norm.cdf((upper - means) / stds) - norm.cdf((0.0 - means) / stds), axis=1)
+    np.testing.assert_allclose(np.exp(got), exact, rtol=1e-4)
+    np.testing.assert_allclose(free, 1.0, rtol=1e-14)
+
+
+def test_separable_normalisers_refuse_a_rotated_component():
+    quad, xs, ys, blocked = _forest_grid()
+    L = numerics.precision_cholesky(COVS[:2])
+    with pytest.raises(ValueError, match="component 0 has a non-diagonal covariance"):
+        numerics.separable_log_normalizers(xs, ys, blocked, quad.cell_area, MEANS[:2], L)
+
+
+def test_free_nodes_are_built_once_per_grid_and_read_only():
+    quad, _, _, _ = _forest_grid()
+    first = numerics.free_nodes(quad)
+    assert all(a is b for a, b in zip(numerics.free_nodes(quad), first, strict=True))
+    keep, points, log_q = first
+    np.testing.assert_array_equal(points, quad.points[quad.free > 0])
+    assert not (keep.flags.writeable or points.flags.writeable or log_q.flags.writeable)
