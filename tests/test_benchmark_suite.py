@@ -371,7 +371,14 @@ def test_the_command_prints_the_summary_and_writes_the_json(monkeypatch, tmp_pat
     out = tmp_path / "sub" / "bench.json"
     status = main(["benchmark", "--policy", "random", "--n-agents", "4", "--json", str(out)])
     assert status == 0
-    assert seen == {"n_agents": 4, "workers": 2, "progress": True, "suite": SUITE}
+    assert seen == {
+        "n_agents": 4,
+        "workers": 2,
+        "progress": True,
+        "suite": SUITE,
+        "ray": False,
+        "address": None,
+    }
     text = capsys.readouterr().out
     assert "forest-suite-v1" in text and "success rate" in text and "final W2 m" in text
     document = json.loads(out.read_text())
