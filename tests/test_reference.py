@@ -60,3 +60,57 @@ def test_regions_measure_mahalanobis_distances_like_scipy():
     )
     np.testing.assert_allclose(regions.mahalanobis(X), want, rtol=1e-12)
     np.testing.assert_array_equal(regions.inside(X), (want <= 1.5).any(axis=1))
+
+
+class _Trajectory:
+    """The arrays of a re-timed plan that PullField reads, on a given occupancy map."""
+
+    def __init__(self, means, covariances, occupancy, resolution):
+        self.means = np.asarray(means, dtype=float)
+        self.covariances = np.asarray(covariances, dtype=float)
+        T, K = self.means.shape[:2]
+        self.weights = np.full((T, K), 1.0 / K)
+        self.density_occupancy = occupancy
+        self.resolution = resolution
+
+
+def _mixed_field():
+    """Forest-II's map; at each of 3 times an axis-aligned component, a rotated one, and an
+    axis-aligned one sitting on a tree (almost all of its mass blocked)."""
+    from swarm_env import forest_ii
+
+    forest = forest_ii()
+    tree = forest.trees[0]
+    means = [[[4.0, 7.0], [15.0, 10.0], list(tree.center)]] * 3
+    covariances = [
+        [np.diag([1.0, 1.5]) * s, [[2.0, 0.7], [0.7, 1.0]], np.diag([0.01, 0.01])]
+        for s in (0.5, 1.0, 4.0)
+    ]
+    traj = _Trajectory(means, covariances, forest.occupancy, 0.1)
+    return PullField(traj, 3.0), traj
+
+
+def test_pull_field_normalisers_by_factors_and_directly_match_scipy():
+    field, traj = _mixed_field()
+    for k in range(3):
+        want = _scipy_log_normalizers(traj, k)
+        np.testing.assert_allclose(field.log_normalizers(k), want, rtol=0, atol=1e-10)
+
+
+def test_axis_aligned_components_on_a_forest_are_not_summed_node_by_node(monkeypatch):
+    # SNMM-DI between axis-aligned components on a binary map: the factored sum only; the
+    # direct sum over the free nodes runs for the rotated and the mostly blocked component.
+    from swarm_env import reference
+
+    field, traj = _mixed_field()
+    calls = []
+    real = reference.numerics.grid_log_normalizers
+
+    def counting(nodes, log_q, cell_area, means, prec_chol, **kw):
+        calls.append(means.copy())
+        return real(nodes, log_q, cell_area, means, prec_chol, **kw)
+
+    monkeypatch.setattr(reference.numerics, "grid_log_normalizers", counting)
+    field.log_normalizers(1)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(calls[0], traj.means[1, 1:])
