@@ -257,6 +257,8 @@ def test_a_copied_world_continues_bit_identically(how):
         ({"agent_radius": True}, "agent_radius must be a finite number > 0; got True"),
         ({"agent_radius": "0.05"}, "agent_radius must be a finite number > 0"),
         ({"control_period": 0.0}, "control_period must be a finite number > 0; got 0.0"),
+        ({"threads": 3}, "threads must be an integer >= 1 and <= 2; got 3"),
+        ({"threads": 0}, "threads must be an integer >= 1 and <= 2; got 0"),
     ],
 )
 def test_swarm_world_refuses_loose_arguments(kwargs, match):
@@ -272,3 +274,25 @@ def test_tree_index_refuses_points_that_are_not_numbers():
         index.query(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="points holds 1 non-finite row"):
         index.query([[np.nan, 1.0]])
+
+
+def test_two_solver_threads_without_crowding_step_as_one_does():
+    # A threaded space solves on one thread while a physics step has at most 50 contacts
+    # (swarm_env.world): agents far apart, a few of them touching a tree, move bit for bit
+    # as in the ordinary space.
+    start = np.c_[np.linspace(2.0, 28.0, 40), np.full(40, 10.0)]
+    runs = []
+    for threads in (1, 2):
+        world = SwarmWorld([Circle((15.0, 12.0), 1.5)], BOUNDS, start, threads=threads)
+        assert world.space.threaded == (threads == 2) and world.space.threads == threads
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            world.step(np.c_[rng.uniform(-1, 1, 40), np.ones(40)] / np.sqrt(2.0))
+        runs.append(world.positions)
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_a_threaded_world_copies_with_its_threads():
+    world = SwarmWorld([], BOUNDS, [[5.0, 5.0]], threads=2)
+    for twin in (copy.deepcopy(world), pickle.loads(pickle.dumps(world))):
+        assert twin.threads == 2 and twin.space.threaded and twin.space.threads == 2
