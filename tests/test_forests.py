@@ -303,3 +303,49 @@ def test_the_harness_and_the_parser_read_one_random_forest():
     assert forest_name("random-5") == "random-5"
     with pytest.raises(argparse.ArgumentTypeError, match="unknown forest 'random-x'"):
         forest_name("random-x")
+
+
+def _all_pairs_place_trees(rng, n_trees, radius, x_range, bounds, min_gap, keep_out):
+    """The tree sampler written the plain way: every candidate against every placed centre."""
+    (_, y0), (_, y1) = bounds
+    lo = np.array([x_range[0], y0 + radius + min_gap])
+    hi = np.array([x_range[1], y1 - radius - min_gap])
+    centers = np.empty((0, 2))
+    while len(centers) < n_trees:
+        batch = rng.uniform(lo, hi, size=(1024, 2))
+        clear = np.ones(1024, dtype=bool)
+        for region in keep_out:
+            clear &= region.signed_distance(batch) >= radius
+        for c in batch[clear]:
+            if len(centers) == n_trees:
+                break
+            if np.all(np.sum((centers - c) ** 2, axis=1) >= (2 * radius + min_gap) ** 2):
+                centers = np.vstack([centers, c])
+    return [tuple(c) for c in centers.tolist()]
+
+
+@pytest.mark.parametrize(
+    ("n_trees", "radius", "min_gap", "seed"),
+    [(50, 0.4, 0.5, 2), (200, 0.3, 0.2, 5), (900, 0.15, 0.05, 8)],
+)
+def test_tree_placement_matches_the_all_pairs_sampler(n_trees, radius, min_gap, seed):
+    from swarm_env.forests import START_COVARIANCES, START_MEANS, component_region
+    from swarm_env.generation import place_trees
+
+    keep_out = [component_region(m, c) for m, c in zip(START_MEANS, START_COVARIANCES, strict=True)]
+    args = (n_trees, radius, (9.0, 21.0), ((0.0, 0.0), (30.0, 20.0)), min_gap, keep_out)
+    got = place_trees(np.random.default_rng(seed), *args)
+    want = _all_pairs_place_trees(np.random.default_rng(seed), *args)
+    assert [t.center for t in got] == want
+
+
+def test_scaled_forest_is_forest_ii_at_300_agents_and_keeps_its_densities():
+    from swarm_env.forests import scaled_forest
+
+    base = forest_ii()
+    assert scaled_forest(300).trees == base.trees
+    big = scaled_forest(2700)
+    assert len(big.trees) == 450 and big.name == "scaled-2700-2"
+    area = np.prod(np.subtract(*big.bounds[::-1]))
+    assert area == pytest.approx(9.0 * np.prod(np.subtract(*base.bounds[::-1])))
+    np.testing.assert_allclose(big.start.covariances_, 9.0 * np.asarray(base.start.covariances_))
