@@ -229,6 +229,8 @@ def test_actions_must_be_a_dict():
             r"planner_kwargs \['verbose'\]",
         ),
         ({"reference": "gmm-apf", "planner_kwargs": {"start": None}}, r"\['start'\]"),
+        ({"physics_threads": 3}, "physics_threads must be an integer >= 1 and <= 2; got 3"),
+        ({"physics_threads": True}, "physics_threads must be an integer"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):
@@ -479,3 +481,39 @@ def test_reset_refuses_a_seed_that_is_not_an_integer_at_least_0(seed):
     env = forest_v0.parallel_env(n_agents=5)
     with pytest.raises(ValueError, match="seed must be an integer >= 0"):
         env.reset(seed=seed)
+
+
+def test_more_agents_than_the_start_region_holds_fail_before_any_allocation():
+    # 2**40 agents: one name each would take terabytes; the env refuses at once, naming
+    # the start region's capacity.
+    from swarm_env import make_forest
+    from swarm_env.scenario import start_capacity
+
+    capacity = start_capacity(make_forest("forest-i"), 0.05)
+    with pytest.raises(ValueError, match=rf"could not place {2**40} agents .* at most {capacity}"):
+        forest_v0.parallel_env(n_agents=2**40)
+    with pytest.raises(ValueError, match=f"at most {capacity} agents"):
+        forest_v0.parallel_env(n_agents=capacity + 1)
+    assert forest_v0.parallel_env(n_agents=capacity).n_agents == capacity  # built, not reset
+
+
+def test_start_capacity_is_the_densest_packing_of_the_two_sigma_ellipses():
+    # Two components of standard deviations (1, sqrt 1.5) m: ellipses of area 4 π sqrt(1.5)
+    # each, agents 0.05 m in radius kept 0.01 m apart (discs of radius 0.055 m), hexagonal
+    # packing π / (2 sqrt 3).
+    from swarm_env import forest_ii, scaled_forest
+    from swarm_env.scenario import start_capacity
+
+    area = 2 * 4 * np.pi * np.sqrt(1.5)
+    fits = np.pi / (2 * np.sqrt(3)) * area / (np.pi * 0.055**2)
+    assert start_capacity(forest_ii(), 0.05) == int(fits) == 2937
+    assert start_capacity(scaled_forest(3000), 0.05) == int(10 * fits)  # 10 times the area
+
+
+def test_physics_threads_reach_the_world():
+    env = small_env(physics_threads=2)
+    env.reset(seed=0)
+    assert env.world.threads == 2 and env.world.space.threaded
+    env = small_env()
+    env.reset(seed=0)
+    assert env.world.threads == 1 and not env.world.space.threaded
