@@ -13,10 +13,40 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
+import socket
 from collections.abc import Iterator
 from typing import Any
 
-__all__ = ["cluster_cpus", "ray_session"]
+__all__ = ["CONNECT_TIMEOUT", "check_reachable", "cluster_cpus", "ray_session"]
+
+#: Seconds :func:`check_reachable` waits for a cluster's port to answer.
+CONNECT_TIMEOUT = 10.0
+
+
+def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Fail fast if a ``HOST:PORT`` address (``ray://`` too) does not accept a TCP connection.
+
+    ``ray.init`` retries an unreachable address for minutes; this answers in ``timeout``
+    seconds. Addresses without a port (``auto``, ``local``) are left to Ray.
+
+    Raises
+    ------
+    ValueError
+        Naming the address and why it could not be reached.
+    """
+    text = address.split("://", 1)[-1]
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ValueError(
+            f"no Ray cluster answers at {address!r} ({exc.strerror or exc}): start one with "
+            "ray start --head, or give its address"
+        ) from None
 
 
 @contextlib.contextmanager
@@ -50,6 +80,9 @@ def ray_session(
         logging.getLogger("ray").setLevel(logging.ERROR)
     started = not ray.is_initialized()
     if started:
+        target = address if address is not None else os.environ.get("RAY_ADDRESS")
+        if target:
+            check_reachable(target)
         kwargs: dict[str, Any] = {}
         if num_cpus is not None and address is None:
             kwargs["num_cpus"] = num_cpus

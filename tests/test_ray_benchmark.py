@@ -47,3 +47,19 @@ def test_ray_tasks_give_the_serial_rows_episode_for_episode(
 def test_an_address_without_ray_is_refused():
     with pytest.raises(ValueError, match="address is only used with ray=True"):
         run_suite("random", suite=TWO_LAYOUTS, address="127.0.0.1:6379", progress=False)
+
+
+def test_an_unreachable_cluster_is_one_error_in_seconds_not_minutes_of_retries():
+    import socket
+
+    from agents.ray_session import check_reachable
+
+    with socket.socket() as server:  # a port that answers
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        check_reachable(f"127.0.0.1:{port}", timeout=2)
+        check_reachable(f"ray://127.0.0.1:{port}", timeout=2)
+    with pytest.raises(ValueError, match=rf"no Ray cluster answers at '127.0.0.1:{port}'"):
+        check_reachable(f"127.0.0.1:{port}", timeout=2)  # closed now
+    check_reachable("auto")  # no port: left to Ray
