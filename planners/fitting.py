@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 from planners import brfsn
 from planners._inputs import check_weights
 from planners.numerics import check_covariances, cholesky_to_covariance, precision_cholesky
+from planners.obstacles import MAX_COORDINATE
 from planners.validation import check_array, check_points, check_seed
 
 __all__ = [
@@ -159,7 +160,7 @@ def check_start(model: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     w = check_weights(model.weights_init, "weights_init")
     if w.shape[0] != K:
         raise ValueError(f"weights_init must have shape ({K},); got {w.shape}")
-    m = check_array(model.means_init, "means_init", shape=(K, 2))
+    m = check_array(model.means_init, "means_init", shape=(K, 2), max_abs=MAX_COORDINATE)
     C = check_covariances(model.covariances_init, K, "covariances_init")
     if C.shape[1] != 2:
         raise ValueError(f"covariances_init must have shape ({K}, 2, 2); got {C.shape}")

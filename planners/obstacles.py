@@ -150,7 +150,8 @@ class Circle(Obstacle):
         object.__setattr__(self, "radius", _length(self.radius, "Circle.radius"))
 
     def _signed_distance(self, X: np.ndarray) -> np.ndarray:
-        return np.hypot(X[:, 0] - self.center[0], X[:, 1] - self.center[1]) - self.radius
+        with np.errstate(over="ignore"):  # a distance beyond the float range is +inf
+            return np.hypot(X[:, 0] - self.center[0], X[:, 1] - self.center[1]) - self.radius
 
     def bounding_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Axis-aligned box ((x_min, y_min), (x_max, y_max)) enclosing the disc."""
@@ -191,7 +192,8 @@ class Rectangle(Obstacle):
         lo, hi = np.asarray(self.lower), np.asarray(self.upper)
         centre, half = (lo + hi) / 2.0, (hi - lo) / 2.0
         d = np.abs(X - centre) - half
-        outside = np.hypot(np.maximum(d[:, 0], 0.0), np.maximum(d[:, 1], 0.0))
+        with np.errstate(over="ignore"):  # a distance beyond the float range is +inf
+            outside = np.hypot(np.maximum(d[:, 0], 0.0), np.maximum(d[:, 1], 0.0))
         inside = np.minimum(np.maximum(d[:, 0], d[:, 1]), 0.0)
         return outside + inside
 
@@ -314,7 +316,8 @@ class Ellipse(Obstacle):
     side decreases monotonically in s on (z1 - 1, ∞), so bisection finds the root. Points
     on an axis are closed-form. This is Eberly's robust algorithm ("Distance from a Point
     to an Ellipse, an Ellipsoid, or a Hyperellipsoid", Geometric Tools, 2013), written in
-    the scaled variables z and s so that no intermediate overflows or underflows.
+    the scaled variables z and u = s + 1 (bisected to full relative precision, since near
+    the major axis u is as small as z1) so that nothing overflows, underflows or cancels.
     """
 
     center: tuple[float, float]
@@ -353,40 +356,47 @@ class Ellipse(Obstacle):
         y0, y1 = np.abs(local[:, 0]), np.abs(local[:, 1])
         z0, z1 = y0 / e0, y1 / e1
         g = z0 * z0 + z1 * z1 - 1.0
-        q = e1 / e0
+        # 1 - (e1/e0)^2 and (e0/e1)^2 - 1 from ratios (no underflow for tiny axes) and
+        # without cancellation when e0 is close to e1 (e0 - e1 is exact then).
+        d = (e0 - e1) / e0
+        lens_width = d * (2.0 - d)
+        r0m1 = lens_width / ((1.0 - d) * (1.0 - d))
         dist = np.empty_like(y0)
         # On the minor axis (y0 = 0): the closest point is the minor vertex.
         minor = (y0 == 0.0) & (y1 > 0.0)
         dist[minor] = np.abs(y1[minor] - e1)
         # On the major axis (y1 = 0): the major vertex, or a point above it between the foci.
         major = y1 == 0.0
-        lens = major & (z0 < 1.0 - q * q)
-        xde0 = z0[lens] / (1.0 - q * q)
+        lens = major & (z0 < lens_width)
+        xde0 = z0[lens] / lens_width
         dist[lens] = np.hypot(e0 * xde0 - y0[lens], e1 * np.sqrt(1.0 - xde0 * xde0))
         vertex = major & ~lens
         dist[vertex] = np.abs(y0[vertex] - e0)
-        # Elsewhere: the root of the secular equation, by bisection.
+        # Elsewhere: the root of the secular equation, by bisection on u = s + 1 > z1.
         general = (y0 > 0.0) & (y1 > 0.0)
         dist[general & (g == 0.0)] = 0.0
         root = general & (g != 0.0)
         if root.any():
-            r0 = 1.0 / (q * q)
             za, zb, ga = z0[root], z1[root], g[root]
-            n0 = r0 * za
-            s0 = zb - 1.0
-            s1 = np.where(ga < 0.0, 0.0, np.hypot(n0, zb) - 1.0)
-            for _ in range(1100):
-                s = 0.5 * (s0 + s1)
+            n0 = (1.0 + r0m1) * za  # r0 z0
+            # F(u) = (n0 / (u + r0 - 1))^2 + (z1 / u)^2 - 1 decreases from +inf at u = z1; the
+            # root is in (z1, 1] inside the ellipse and in (z1, |(n0, z1)|] outside.
+            u0 = zb.copy()
+            u1 = np.where(ga < 0.0, 1.0, np.hypot(n0, zb))
+            for _ in range(2200):
+                # Halve the interval, geometrically while it spans more than a factor of 4
+                # (near the major axis u can be as small as z1, and is needed to full
+                # relative precision there).
+                u = np.where(u1 > 4.0 * u0, np.sqrt(u0 * u1), 0.5 * (u0 + u1))
                 with np.errstate(over="ignore"):
-                    f = (n0 / (s + r0)) ** 2 + (zb / (s + 1.0)) ** 2 - 1.0
-                s0 = np.where(f > 0.0, s, s0)
-                s1 = np.where(f < 0.0, s, s1)
-                # s enters as s + 1 and s + r0 (r0 >= 1): an absolute 1 ulp of 1 is exact.
-                if np.all((s1 - s0 <= 2.3e-16 * (1.0 + np.abs(s))) | (f == 0.0)):
+                    f = (n0 / (u + r0m1)) ** 2 + (zb / u) ** 2 - 1.0
+                u0 = np.where(f > 0.0, u, u0)
+                u1 = np.where(f < 0.0, u, u1)
+                if np.all((u1 - u0 <= 2.3e-16 * u0) | (f == 0.0)):
                     break
-            s = 0.5 * (s0 + s1)
+            u = 0.5 * (u0 + u1)
             ya, yb = y0[root], y1[root]
-            dist[root] = np.hypot(r0 * ya / (s + r0) - ya, yb / (s + 1.0) - yb)
+            dist[root] = np.hypot(n0 * e0 / (u + r0m1) - ya, yb / u - yb)
         return np.where(g < 0.0, -dist, dist)
 
     def bounding_box(self) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -419,10 +429,10 @@ def obstacle_from_dict(data: Any) -> Obstacle:
         If the dictionary names an unknown kind or has missing or unknown fields.
     """
     if not isinstance(data, dict) or "kind" not in data:
-        raise ValueError(f"an obstacle must be a dict with a 'kind' key; got {data!r}")
+        raise ValueError(f"an obstacle must be a dict with a 'kind' key; got {data!r:.100}")
     kind = data["kind"]
     if not isinstance(kind, str) or kind not in _KINDS:
-        raise ValueError(f"unknown obstacle kind {kind!r}; expected one of {sorted(_KINDS)}")
+        raise ValueError(f"unknown obstacle kind {kind!r:.50}; expected one of {sorted(_KINDS)}")
     fields = {k: v for k, v in data.items() if k != "kind"}
     try:
         return _KINDS[kind](**fields)

@@ -91,6 +91,14 @@ class Quadrature:
 Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 
+def _obstacle(i: int, data: Any) -> Obstacle:
+    """:func:`obstacle_from_dict` with the obstacle's index in the error message."""
+    try:
+        return obstacle_from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"occupancy map obstacles[{i}]: {exc}") from exc
+
+
 def _bounds(value: Any, name: str = "OccupancyMap.bounds") -> Bounds:
     """``((x_min, y_min), (x_max, y_max))`` as floats, with x_min < x_max and y_min < y_max.
 
@@ -246,7 +254,8 @@ class OccupancyMap:
         elif self.softness == 0.0:
             q = (self._signed_distance(X) > 0.0).astype(np.float64)
         else:
-            q = expit(self._signed_distance(X) / self.softness)
+            with np.errstate(over="ignore"):  # d / softness = ±inf: Q is 0 or 1 exactly
+                q = expit(self._signed_distance(X) / self.softness)
         return np.where(inside, q, 0.0)
 
     def _circle_index(self) -> tuple[cKDTree, float, int] | None:
@@ -314,13 +323,14 @@ class OccupancyMap:
         key = ("quadrature", resolution)
         if key not in self._cache:
             (x0, y0), (x1, y1) = self.bounds
-            nx = max(2, math.ceil((x1 - x0) / resolution - 1e-9))
-            ny = max(2, math.ceil((y1 - y0) / resolution - 1e-9))
-            if nx * ny > 20_000_000:
+            cells_x, cells_y = (x1 - x0) / resolution, (y1 - y0) / resolution  # may be inf
+            if not cells_x * cells_y <= 20_000_000:
                 raise ValueError(
-                    f"resolution={resolution} gives a {nx} x {ny} grid over {self.bounds}; "
-                    "choose a coarser resolution"
+                    f"resolution={resolution} gives a {cells_x:.3g} x {cells_y:.3g} grid over "
+                    f"the bounds {self.bounds}; choose a coarser resolution (at most 2e7 cells)"
                 )
+            nx = max(2, math.ceil(cells_x - 1e-9))
+            ny = max(2, math.ceil(cells_y - 1e-9))
             dx, dy = (x1 - x0) / nx, (y1 - y0) / ny
             xs = x0 + dx * (np.arange(nx) + 0.5)
             ys = y0 + dy * (np.arange(ny) + 0.5)
@@ -396,7 +406,7 @@ class OccupancyMap:
                 )
             return cls.from_grid(data["free_grid"], data["bounds"])
         return cls(
-            obstacles=tuple(obstacle_from_dict(o) for o in obstacles),
+            obstacles=tuple(_obstacle(i, o) for i, o in enumerate(obstacles)),
             bounds=data["bounds"],
             softness=data.get("softness", 0.0),
         )

@@ -25,6 +25,7 @@ from planners._inputs import check_weights
 from planners.brfsn import MAX_REJECTION_DRAWS
 from planners.fitting import MIN_CELLS_PER_STD, check_random_state
 from planners.numerics import check_covariances, precision_cholesky
+from planners.obstacles import MAX_COORDINATE
 from planners.occupancy import OccupancyMap
 from planners.validation import (
     check_array,
@@ -243,7 +244,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
             )
         model = cls(n_components=w.shape[0], occupancy=occupancy, resolution=resolution, **kwargs)
         model._check_hyperparameters()
-        m = check_array(means, "means", shape=(w.shape[0], 2))
+        m = check_array(means, "means", shape=(w.shape[0], 2), max_abs=MAX_COORDINATE)
         C = check_covariances(covariances, w.shape[0])
         if C.shape[1] != 2:
             raise ValueError(f"covariances must have shape (K, 2, 2); got {C.shape}")

@@ -167,6 +167,7 @@ def check_array(
     shape: tuple[int | None, ...] | None = None,
     finite: bool = True,
     min_rows: int = 0,
+    max_abs: float | None = None,
 ) -> np.ndarray:
     """A real float64 array of the given shape.
 
@@ -183,6 +184,9 @@ def check_array(
         Whether NaN and infinities are refused (the default).
     min_rows : int
         The least size of the first axis.
+    max_abs : float, optional
+        The largest magnitude an entry may have (for coordinates: a documented range far
+        below the float limits, so that squares and products of them cannot overflow).
 
     Returns
     -------
@@ -242,6 +246,11 @@ def check_array(
         bad = np.argwhere(~np.isfinite(out))[0]
         where = tuple(int(i) for i in bad)
         raise ValueError(f"{name} holds a non-finite value at index {where}: {out[where]}")
+    if max_abs is not None and out.size:
+        with np.errstate(invalid="ignore"):
+            worst = np.nanmax(np.abs(out)) if not np.isnan(out).all() else 0.0
+        if worst > max_abs:
+            raise ValueError(f"{name} must have entries within ±{max_abs:g}; got {worst:g}")
     return out
 
 

@@ -210,20 +210,22 @@ class Forest:
             if not isinstance(tree, Circle):
                 raise ValueError(f"trees[{i}] must be a planners.Circle; got {tree!r}")
         occupancy = OccupancyMap(trees, bounds)
-        start = SkewNormalMixture.from_parameters(
-            start_weights,
-            start_means,
-            start_covariances,
-            occupancy=occupancy,
-            resolution=QUADRATURE_RESOLUTION,
-        )
-        goal = SkewNormalMixture.from_parameters(
-            goal_weights,
-            goal_means,
-            goal_covariances,
-            occupancy=occupancy,
-            resolution=QUADRATURE_RESOLUTION,
-        )
+        mixtures = {}
+        for role, weights, means, covariances in (
+            ("start", start_weights, start_means, start_covariances),
+            ("goal", goal_weights, goal_means, goal_covariances),
+        ):
+            try:
+                mixtures[role] = SkewNormalMixture.from_parameters(
+                    weights,
+                    means,
+                    covariances,
+                    occupancy=occupancy,
+                    resolution=QUADRATURE_RESOLUTION,
+                )
+            except ValueError as exc:
+                raise ValueError(f"Forest.{role} on these trees and bounds: {exc}") from exc
+        start, goal = mixtures["start"], mixtures["goal"]
         return cls(
             bounds=occupancy.bounds,
             trees=trees,

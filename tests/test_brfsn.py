@@ -204,17 +204,19 @@ def test_grid_constants_live_and_die_with_their_grid():
 def test_building_and_dropping_maps_keeps_memory_flat():
     import gc
 
-    _build_grid_constants()
+    occ = _build_grid_constants()
+    quad = occ.quadrature(0.1)
+    # What one map's grid and its constants take, counted from the arrays themselves (an
+    # RSS difference for one build is at the allocator's mercy).
+    arrays = (quad.points, quad.free, *brfsn._node_cache(quad))
+    one = sum(a.nbytes for a in arrays if isinstance(a, np.ndarray)) / 2**20
+    del occ, quad, arrays
     gc.collect()
     before = _rss_mb()
-    held = _build_grid_constants()  # what one live map with its grid constants costs
-    one = _rss_mb() - before
-    del held
-    gc.collect()
     for _ in range(30):
         _build_grid_constants()
     gc.collect()
     grown = _rss_mb() - before
-    # One map with its grid constants takes a few MB; 30 dead ones kept would take 30 times that.
+    # 30 dead maps kept alive would take 30 times ``one`` (about 5 MB each).
     assert one > 2.0
     assert grown < 3.0 * one

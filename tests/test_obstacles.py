@@ -214,6 +214,7 @@ def _ellipse_distance_by_search(ob, X):
         Ellipse((3.0, -1.0), (1e-6, 2.0), 0.7),
         Ellipse((0.0, 0.0), (1e6, 1.0)),
         Ellipse((1.0, 1.0), (1.0, 1.0)),  # a circle
+        Ellipse((1.0, 1.1e-152), (6.0, 1.0)),  # points a hair off the major axis
     ],
 )
 def test_extreme_ellipses_match_a_search_over_the_boundary(ob):
@@ -270,3 +271,25 @@ def test_far_and_huge_query_points_give_no_nan_or_overflow(ob):
     for i in range(3):
         assert d[i] == pytest.approx(far[i], rel=1e-15)
     assert d[3] == pytest.approx(ob.signed_distance(X[3:])[0])
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    axes=st.tuples(st.floats(1e-3, 1e3), st.floats(1e-3, 1e3)),
+    angle=st.floats(-4, 4),
+    offsets=st.lists(
+        st.tuples(st.floats(-3, 3), st.sampled_from([0.0, 1e-300, 1e-150, 1e-9, 0.3, -2.0])),
+        min_size=1,
+        max_size=4,
+    ),
+)
+def test_property_ellipse_distance_matches_a_40_digit_search(axes, angle, offsets):
+    ob = Ellipse((0.5, -0.25), axes, angle)
+    scale = max(axes)
+    c, s = math.cos(angle), math.sin(angle)
+    # Points given in the ellipse's frame (some on or a hair off its axes), in units of a.
+    local = np.array(offsets) * scale
+    X = np.asarray(ob.center) + local @ np.array([[c, s], [-s, c]])
+    np.testing.assert_allclose(
+        ob.signed_distance(X), _ellipse_distance_by_search(ob, X), rtol=1e-7, atol=1e-9 * scale
+    )
