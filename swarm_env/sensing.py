@@ -250,9 +250,10 @@ class TreeIndex:
             Surface points minus x, metres, nearest first.
         """
         X, k = self._check(X, k)
-        gaps, idx = self.query(X, k)
-        rel = self.centers[idx] - X[:, None, :]  # (n, k, 2)
-        dist = np.sqrt(np.einsum("nki,nki->nk", rel, rel))
+        if k == 0:
+            return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, 2))
+        gaps, _, away, dist = self._nearest_k(X, k)  # away = x - c_j, dist = |x - c_j|
+        rel = np.negative(away)  # c_j - x, (n, k, 2)
         rel *= (gaps / np.maximum(dist, 1e-12))[..., None]
         return gaps, rel
 
