@@ -76,6 +76,7 @@ __all__ = [
     "PPOSettings",
     "command",
     "curve_path",
+    "env_kwargs",
     "log_path",
     "make_vec_env",
     "read_curve",
@@ -249,24 +250,27 @@ def make_vec_env(settings: EnvSettings) -> Any:
     Seeding is the VecEnv's (``vec.seed(s)``, as ``PPO(seed=s)`` calls it): copy j resets
     with ``s + j``. With ``normalize``, the caller wraps it in ``VecNormalize``.
     """
-    from agents.evaluation import resolve_forest, resolve_reference
     from swarm_env.vec_env import SwarmVecEnv
 
     module = import_module(f"swarm_env.{settings.env}")
+    kwargs = env_kwargs(settings)
+    return SwarmVecEnv([module.parallel_env(**kwargs) for _ in range(settings.n_envs)])
+
+
+def env_kwargs(settings: EnvSettings) -> dict[str, Any]:
+    """The ``parallel_env`` keyword arguments of one env copy (both engines build from these)."""
+    from agents.evaluation import resolve_forest, resolve_reference
+
     forest = (
         settings.forest if settings.forest == RANDOM_FOREST else resolve_forest(settings.forest)
     )
-
-    def make() -> Any:
-        return module.parallel_env(
-            n_agents=settings.n_agents,
-            forest=forest,
-            reference=resolve_reference(settings.reference),
-            max_steps=settings.max_steps,
-            reward_weights=settings.reward_weights(),
-        )
-
-    return SwarmVecEnv([make() for _ in range(settings.n_envs)])
+    return {
+        "n_agents": settings.n_agents,
+        "forest": forest,
+        "reference": resolve_reference(settings.reference),
+        "max_steps": settings.max_steps,
+        "reward_weights": settings.reward_weights(),
+    }
 
 
 def read_curve(path: Path) -> list[tuple[int, float, float]]:

@@ -58,6 +58,7 @@ from snmm_swarm.train import (
     EnvSettings,
     PPOSettings,
     curve_path,
+    env_kwargs,
     log_path,
     write_curve,
     write_figure,
@@ -123,20 +124,10 @@ def _callbacks() -> type:
 
 
 def env_config(env: EnvSettings) -> dict[str, Any]:
-    """The ``env_config`` of :func:`swarm_env.rllib_env.make_env` for these settings."""
-    from agents.evaluation import resolve_forest, resolve_reference
+    """The ``env_config`` of :func:`swarm_env.rllib_env.make_env`: the SB3 engine's env copy."""
     from swarm_env.rllib_env import COPIES_KEY, ENV_KEY
 
-    forest = env.forest if env.forest == "random" else resolve_forest(env.forest)
-    return {
-        ENV_KEY: env.env,
-        COPIES_KEY: env.n_envs,
-        "n_agents": env.n_agents,
-        "forest": forest,
-        "reference": resolve_reference(env.reference),
-        "max_steps": env.max_steps,
-        "reward_weights": env.reward_weights(),
-    }
+    return {ENV_KEY: env.env, COPIES_KEY: env.n_envs, **env_kwargs(env)}
 
 
 def build_config(env: EnvSettings, ppo: PPOSettings, *, seed: int, num_env_runners: int) -> Any:
@@ -361,12 +352,6 @@ def train_rllib(
 
 def command(
     *,
-    env: str = "forest_v1",
-    forest: str = "random",
-    reference: str = "snmm-di",
-    n_agents: int = 20,
-    n_envs: int = 1,
-    max_steps: int = 400,
     timesteps: int = 4096,
     seed: int = 0,
     n_steps: int = 128,
@@ -377,8 +362,6 @@ def command(
     gae_lambda: float = 0.95,
     ent_coef: float = 0.0,
     net_arch: tuple[int, ...] = (64, 64),
-    tree_contact_penalty: float = 0.5,
-    agent_contact_penalty: float = 0.1,
     out: Path = DEFAULT_RLLIB_OUT,
     log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
@@ -387,39 +370,41 @@ def command(
     num_env_runners: int = 0,
     address: str | None = None,
     quiet: bool = False,
-    normalize: bool = False,
     tensorboard: Path | None = None,
     resume: Path | None = None,
+    **env_options: Any,
 ) -> int:
     """``snmm-swarm train --engine rllib``: train, checkpoint, write the curve and figure.
 
     Returns the agent-steps trained. After Ctrl-C the final checkpoint, curve and figure
     are written and ``SystemExit(130)`` is raised.
 
-    ``normalize``, ``tensorboard`` and ``resume`` (the stable-baselines3 engine's) must keep
-    their defaults.
+    ``env_options`` are the fields of :class:`snmm_swarm.train.EnvSettings` (``env``,
+    ``forest``, ``n_agents``, the reward weights, ...), as the stable-baselines3 engine takes
+    them; ``normalize``, ``tensorboard`` and ``resume`` (that engine's) must keep their
+    defaults.
 
     Raises
     ------
     ValueError
         If the distributed extra is missing or a setting is refused.
     """
-    for name, value in (("normalize", normalize), ("tensorboard", tensorboard), ("resume", resume)):
+    sb3_only = {
+        "normalize": env_options.get("normalize", False),
+        "tensorboard": tensorboard,
+        "resume": resume,
+    }
+    for name, value in sb3_only.items():
         if value not in (False, None):
             raise ValueError(f"{name} is an option of the stable-baselines3 engine, not rllib")
+    fields = {f.name for f in dataclasses.fields(EnvSettings)}
+    unknown = sorted(set(env_options) - fields)
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown} for --engine rllib")
     require_distributed_extra()
     if Path(out) == DEFAULT_OUT:  # train.command's default, a zip name: use the directory's
         out = DEFAULT_RLLIB_OUT
-    env_settings = EnvSettings(
-        env=env,
-        forest=forest,
-        reference=reference,
-        n_agents=n_agents,
-        max_steps=max_steps,
-        n_envs=n_envs,
-        tree_contact_penalty=tree_contact_penalty,
-        agent_contact_penalty=agent_contact_penalty,
-    )
+    env_settings = EnvSettings(**env_options)
     ppo = PPOSettings(
         n_steps=n_steps,
         batch_size=batch_size,
@@ -430,7 +415,7 @@ def command(
         ent_coef=ent_coef,
         net_arch=tuple(net_arch),
     )
-    ppo.batch(env_settings.n_slots * max(num_env_runners, 1))
+    ppo.batch(env_settings.n_slots * max(num_env_runners, 1))  # a --batch-size too large
     t0 = time.perf_counter()
     try:
         steps, curve, interrupted = train_rllib(
@@ -449,7 +434,8 @@ def command(
     except KeyboardInterrupt:
         print(f"\ninterrupted again: {out} holds the last checkpoint", flush=True)
         raise SystemExit(INTERRUPTED) from None
-    title = f"RLlib PPO on {env}, forest {forest}, {n_agents} agents x {n_envs}"
+    e = env_settings
+    title = f"RLlib PPO on {e.env}, forest {e.forest}, {e.n_agents} agents x {e.n_envs}"
     write_figure(curve, Path(figure), title)
     if curve_json is not None:
         write_curve(curve, Path(curve_json))
