@@ -28,9 +28,9 @@ What a run writes, every path checked before Ray starts:
   directory, plus :data:`agents.rllib_policy.MARKER` (module id, algorithm, settings,
   agent-steps). It is saved every ``--checkpoint-every`` iterations and at the end into a
   new directory beside the target, then swapped in
-  (:func:`snmm_swarm.rllib_checkpoints.replace_directory`), so a kill
-  never leaves half a checkpoint. ``agents.load_policy(out, env)`` loads it, and so do
-  ``snmm-swarm evaluate --policy`` and ``snmm-swarm benchmark --policy``.
+  (:func:`snmm_swarm.rllib_checkpoints.replace_directory`), so a kill never leaves half a
+  checkpoint. ``agents.load_policy(out, env)`` loads it, and so does
+  ``snmm-swarm benchmark --policy`` (``evaluate --policy`` too, for a forest_v0 policy).
 - ``--log`` (default ``NAME.log.jsonl``): one JSON line per iteration, the fields of
   :mod:`snmm_swarm.training_monitor` (``rollout`` counts iterations).
 - ``NAME.curve.json`` with every checkpoint, and ``--figure`` / ``--curve-json`` at the end.
@@ -55,6 +55,7 @@ from snmm_swarm.train import (
     DEFAULT_FIGURE,
     DEFAULT_OUT,
     DEFAULT_RLLIB_OUT,
+    INTERRUPTED,
     EnvSettings,
     PPOSettings,
     curve_path,
@@ -66,17 +67,12 @@ from snmm_swarm.train import (
 
 __all__ = [
     "DEFAULT_RLLIB_OUT",
-    "INTERRUPTED",
     "build_config",
     "command",
     "env_config",
-    "last_seed",
     "require_distributed_extra",
     "train_rllib",
 ]
-
-#: Exit status after Ctrl-C (128 + SIGINT), once the final checkpoint is saved.
-INTERRUPTED = 130
 
 
 def require_distributed_extra() -> None:
@@ -89,11 +85,6 @@ def require_distributed_extra() -> None:
                 f"--engine rllib needs {module} ({exc}); install the distributed extra: "
                 "pip install 'snmm-swarm[distributed]'"
             ) from None
-
-
-def last_seed(seed: int, n_envs: int, num_env_runners: int) -> int:
-    """The largest first-reset seed of a run: ``seed + (N + 1) * n_envs - 1``."""
-    return seed + (num_env_runners + 1) * n_envs - 1
 
 
 def _callbacks() -> type:
