@@ -24,8 +24,10 @@ array path ``act_arrays``). The figures of one size:
   through ``pymunk.batch``): the physics any env on pymunk pays. The copy's positions are
   checked to equal the env's after each step. Blocks of env steps and bare steps alternate,
   so that other load on the machine hits both alike;
-- **threaded**: the same bare physics on ``physics_threads=2`` (pymunk's threaded solver)
-  against one thread, and whether two threaded copies stepped alike stay bit-identical;
+- **threaded**: bare physics in a crowd (every agent driven towards its start component's
+  mean for 20 control periods, then 10 more timed) with pymunk's threaded solver
+  (``physics_threads=2``) against one thread, the crowd's contacts, and whether two
+  threaded runs with the same commands stay bit-identical (and equal the one-thread run);
 - **peak RSS**: ``resource.getrusage`` of the process at the end.
 
 The parent prints a table, the cost per agent-step (env.step plus controller over n) at
@@ -98,25 +100,49 @@ def _bare_stepper(world):
     return step
 
 
-def _threaded_probe(forest, positions, velocities, steps):
-    """Bare physics with one and two solver threads from the same positions, same commands.
+def _threaded_probe(forest, positions, steps):
+    """Bare physics with one and two solver threads in a crowd, from the same positions.
 
-    Returns (seconds per step with 1 thread, with 2, whether two 2-thread runs agreed bit for
-    bit, whether the 2-thread run agreed with the 1-thread run).
+    Every agent is driven towards the mean of its nearest start component for ``2 steps``
+    control periods (on one thread) to make a crowd with many contacts; from there
+    one-thread and two-thread worlds take ``steps`` more periods with the same commands.
+    Returns the contacts in the crowd, seconds per period with 1 thread and with 2, whether
+    two 2-thread runs agreed bit for bit, and whether a 2-thread run agreed with the
+    1-thread run.
     """
+    from scipy.spatial import cKDTree
+
     from swarm_env.world import SwarmWorld
 
+    means = np.asarray(forest.start.means_)
+
+    def towards_centroid(P):  # of the agent's nearest start component
+        nearest = np.argmin(((P[:, None, :] - means[None]) ** 2).sum(axis=2), axis=1)
+        d = means[nearest] - P
+        return d / np.maximum(1e-9, np.linalg.norm(d, axis=1, keepdims=True))
+
+    world = SwarmWorld(forest.trees, forest.bounds, positions)
+    for _ in range(2 * steps):
+        world.step(towards_centroid(world.positions))
+    crowd = world.positions.copy()
+    r = world.agent_radius
+    contacts = len(cKDTree(crowd).query_pairs(2 * r + 1e-3))
+    commands = []
+    for _ in range(steps):
+        commands.append(towards_centroid(world.positions))
+        world.step(commands[-1])
+
     def run(threads):
-        world = SwarmWorld(forest.trees, forest.bounds, positions, threads=threads)
+        world = SwarmWorld(forest.trees, forest.bounds, crowd, threads=threads)
         t0 = time.perf_counter()
-        for v in velocities[:steps]:
+        for v in commands:
             world.step(v)
         return (time.perf_counter() - t0) / steps, world.positions.copy()
 
     one, p1 = run(1)
     two, p2 = run(2)
     _, p2b = run(2)
-    return one, two, bool(np.array_equal(p2, p2b)), bool(np.array_equal(p1, p2))
+    return contacts, one, two, bool(np.array_equal(p2, p2b)), bool(np.array_equal(p1, p2))
 
 
 def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dict:
@@ -162,7 +188,7 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
 
     for _ in range(2):  # warm up
         obs, *_ = closed_loop_step(obs)
-    ctrl, env_t, bare, commands = [], [], [], []
+    ctrl, env_t, bare = [], [], []
     same, ended, info = True, False, None
     per_block = max(1, steps // blocks)
     for _ in range(blocks):
@@ -181,7 +207,6 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
             reached = bare_step(velocities)
             bare.append(time.perf_counter() - t0)
             same &= bool(np.array_equal(reached, positions))
-        commands += [v for v, _ in block]
         if ended:
             break
     out.update(
@@ -191,10 +216,11 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
         bare_ms=1e3 * statistics.median(bare),
         bare_matches_env=same,
     )
-    one, two, repeatable, like_one = _threaded_probe(
-        forest, env.world.positions.copy(), commands, min(len(commands), 5)
+    contacts, one, two, repeatable, like_one = _threaded_probe(
+        forest, env.world.positions.copy(), 10
     )
     out.update(
+        threaded_crowd_contacts=contacts,
         threaded_bare_ms={"1": 1e3 * one, "2": 1e3 * two},
         threaded_repeatable=repeatable,
         threaded_equals_one_thread=like_one,
