@@ -3,8 +3,9 @@
 :func:`ray_session` is the one place that decides where Ray work runs, for RLlib training
 (``snmm-swarm train --engine rllib``) and the benchmark's episodes as Ray tasks
 (``snmm-swarm benchmark --ray``): ``address`` (``HOST:PORT`` of a head started with
-``ray start --head``, or ``"auto"``), else the ``RAY_ADDRESS`` variable (Ray reads it
-itself), else a local Ray started for the block and stopped after it. A Ray already
+``ray start --head``, or ``"auto"``: the one ``ray start`` runs on this machine), else
+the ``RAY_ADDRESS`` variable, else a new local Ray started for the block and stopped after
+it (never a cluster some ``ray start`` left on this machine unnamed). A Ray already
 initialised in this process is used as it is and left running. Needs the ``distributed``
 extra.
 """
@@ -81,14 +82,16 @@ def ray_session(
     started = not ray.is_initialized()
     if started:
         target = address if address is not None else os.environ.get("RAY_ADDRESS")
+        kwargs: dict[str, Any] = {}
         if target:
             check_reachable(target)
-        kwargs: dict[str, Any] = {}
-        if num_cpus is not None and address is None:
-            kwargs["num_cpus"] = num_cpus
+        else:  # a new local Ray, not one a `ray start` on this machine may have left
+            target = "local"
+            if num_cpus is not None:
+                kwargs["num_cpus"] = num_cpus
         try:
             ray.init(
-                address=address,
+                address=target,
                 include_dashboard=False,
                 log_to_driver=not quiet,
                 logging_level=logging.ERROR if quiet else logging.WARNING,

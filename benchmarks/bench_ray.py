@@ -90,7 +90,13 @@ def training(args):
 
     routes = ["SB3", "RLlib N=0", "RLlib N=1", "RLlib N=2"]
     runs = {r: [] for r in routes}
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    ray.init(
+        address="local",
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        logging_level="ERROR",
+    )
     try:
         for rep in range(args.repeats):
             for route in routes:

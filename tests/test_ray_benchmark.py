@@ -21,7 +21,7 @@ TWO_LAYOUTS = BenchmarkSuite(
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray", reason=NEEDS_RAY)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 

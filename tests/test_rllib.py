@@ -157,7 +157,7 @@ def test_the_registered_env_is_forest_v1_with_distinct_first_seeds():
 def local_ray():
     ray = pytest.importorskip("ray", reason=NEEDS_RAY)
     pytest.importorskip("ray.rllib", reason=NEEDS_RAY)
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
