@@ -66,7 +66,7 @@ DEFAULT_FIGURE = Path("results") / "paper_controller_sweep.png"
 
 #: The best setting of the default grid on Forest-I with SNMM-DI, seed 0, 300 agents
 #: (``snmm-swarm paper-controller-sweep``; its result is in README.md).
-SWEPT_SETTINGS = {"bandwidth": 1.0, "attraction_gain": 400.0, "retime_speed": 1.0}
+SWEPT_SETTINGS = {"bandwidth": 3.0, "attraction_gain": 800.0, "retime_speed": 1.0}
 
 
 def paper_config(bandwidth: float, attraction_gain: float) -> PotentialFieldConfig:
