@@ -336,7 +336,9 @@ def test_normalisers_are_computed_per_time_and_match_the_whole_batch():
         field._prec_chol[times].reshape(-1, 2, 2),
     ).reshape(times.size, K)
     w = field._log_weights[times]
-    np.testing.assert_array_equal(w - lazy, w - batch)
+    # The lazy normalisers of axis-aligned components are summed by factors
+    # (numerics.separable_log_normalizers): the batch's values up to rounding.
+    np.testing.assert_allclose(w - lazy, w - batch, rtol=0, atol=1e-12)
 
 
 def test_plan_cache_keeps_the_most_recently_used(monkeypatch):
