@@ -401,6 +401,23 @@ def test_bad_training_data(occ, X, match):
         SkewNormalMixture(2, occupancy=occ).fit(X)
 
 
+@pytest.mark.parametrize(
+    ("X", "what"),
+    [
+        (np.full((10, 2), 6.0) + 1j, "complex numbers"),  # not cast to its real part
+        (np.full((10, 2), 6.0).astype(complex), "complex numbers"),  # even with 0j
+        (np.full((10, 2), 6, dtype="datetime64[s]"), "datetimes"),
+        (np.full((10, 2), 6, dtype="timedelta64[s]"), "timedeltas"),
+        (np.full((10, 2), "6.0", dtype=object), "element 0 is a str"),
+        (np.full((10, 2), "6.0"), "strings"),
+        ([[6.0, 6.0]] * 9 + [[6.0, 6.0 + 1j]], "element 19 is a complex"),
+    ],
+)
+def test_training_data_that_is_not_real_numbers_is_refused(occ, X, what):
+    with pytest.raises(ValueError, match=f"X must hold real numbers.*{what}"):
+        SkewNormalMixture(1, occupancy=occ).fit(X)
+
+
 @pytest.mark.parametrize("seed", ["abc", -1, 1.5])
 def test_a_bad_random_state_is_a_clear_error(truth, data, occ, seed):
     with pytest.raises(ValueError, match=f"random_state must be .*; got {seed!r}"):
@@ -599,7 +616,7 @@ def test_diverging_algorithm_1_says_to_lower_the_learning_rates(occ, data):
     model = SkewNormalMixture(
         1, occupancy=occ, solver="em", learning_rate_precision=50.0, random_state=0
     )
-    with pytest.raises(ValueError, match="(?i)lower learning_rate"), warnings.catch_warnings():
+    with pytest.raises(ValueError, match=r"(?i)lower learning_rate"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model.fit(data)
 
