@@ -28,6 +28,7 @@ array path ``act_arrays``). The figures of one size:
   mean for 20 control periods, then 10 more timed) with pymunk's threaded solver
   (``physics_threads=2``) against one thread, the crowd's contacts, and whether two
   threaded runs with the same commands stay bit-identical (and equal the one-thread run);
+  and the same for pymunk's SIMD contact solver (``space.solver_mode = SolverMode.AUTO``);
 - **peak RSS**: ``resource.getrusage`` of the process at the end.
 
 The parent prints a table, the cost per agent-step (env.step plus controller over n) at
@@ -106,10 +107,12 @@ def _threaded_probe(forest, positions, steps):
     Every agent is driven towards the mean of its nearest start component for ``2 steps``
     control periods (on one thread) to make a crowd with many contacts; from there
     one-thread and two-thread worlds take ``steps`` more periods with the same commands.
-    Returns the contacts in the crowd, seconds per period with 1 thread and with 2, whether
-    two 2-thread runs agreed bit for bit, and whether a 2-thread run agreed with the
-    1-thread run.
+    Returns the contacts in the crowd, ms per period with 1 thread and with 2, whether two
+    2-thread runs agreed bit for bit, and whether a 2-thread run agreed with the 1-thread
+    run; and the same for pymunk's SIMD contact solver (``solver_mode=AUTO``, one thread)
+    where pymunk has it.
     """
+    import pymunk
     from scipy.spatial import cKDTree
 
     from swarm_env.world import SwarmWorld
@@ -132,8 +135,10 @@ def _threaded_probe(forest, positions, steps):
         commands.append(towards_centroid(world.positions))
         world.step(commands[-1])
 
-    def run(threads):
+    def run(threads, accelerated=False):
         world = SwarmWorld(forest.trees, forest.bounds, crowd, threads=threads)
+        if accelerated:  # pymunk >= 7.4: its AVX2 (or other SIMD) contact solver if built
+            world.space.solver_mode = pymunk.SolverMode.AUTO
         t0 = time.perf_counter()
         for v in commands:
             world.step(v)
@@ -142,7 +147,21 @@ def _threaded_probe(forest, positions, steps):
     one, p1 = run(1)
     two, p2 = run(2)
     _, p2b = run(2)
-    return contacts, one, two, bool(np.array_equal(p2, p2b)), bool(np.array_equal(p1, p2))
+    out = {
+        "crowd_contacts": contacts,
+        "bare_ms": {"1": 1e3 * one, "2": 1e3 * two},
+        "repeatable": bool(np.array_equal(p2, p2b)),
+        "equals_one_thread": bool(np.array_equal(p1, p2)),
+    }
+    if hasattr(pymunk, "SolverMode"):
+        simd, p3 = run(1, accelerated=True)
+        _, p3b = run(1, accelerated=True)
+        out["simd_solver"] = {
+            "bare_ms": 1e3 * simd,
+            "repeatable": bool(np.array_equal(p3, p3b)),
+            "equals_baseline": bool(np.array_equal(p1, p3)),
+        }
+    return out
 
 
 def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dict:
@@ -216,15 +235,7 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
         bare_ms=1e3 * statistics.median(bare),
         bare_matches_env=same,
     )
-    contacts, one, two, repeatable, like_one = _threaded_probe(
-        forest, env.world.positions.copy(), 10
-    )
-    out.update(
-        threaded_crowd_contacts=contacts,
-        threaded_bare_ms={"1": 1e3 * one, "2": 1e3 * two},
-        threaded_repeatable=repeatable,
-        threaded_equals_one_thread=like_one,
-    )
+    out["threaded"] = _threaded_probe(forest, env.world.positions.copy(), 10)
     if episode:
         t_start, step_times = time.perf_counter(), []
         while not ended:
@@ -289,7 +300,7 @@ def table(rows: list[dict], summary: dict) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         n = str(r["n_agents"])
-        th = r["threaded_bare_ms"]
+        th = r["threaded"]["bare_ms"]
         lines.append(
             f"{r['n_agents']:>7,} {r['n_trees']:>6,} {r['forest_s']:>9.2f} {r['reset_s']:>8.2f} "
             f"{r['env_step_ms']:>12.1f} {r['controller_ms']:>8.1f} {r['bare_ms']:>8.1f} "
@@ -302,9 +313,23 @@ def table(rows: list[dict], summary: dict) -> str:
         lines.append(f"scaling exponents (cost ~ n^b): {fits}")
     lines.append(
         "per agent-step: (env.step + controller) / n relative to "
-        f"{summary['reference_size']} agents; 2 threads: bare pymunk speed-up with "
-        "physics_threads=2"
+        f"{summary['reference_size']} agents; 2 threads: bare pymunk's speed-up in a crowd "
+        "with physics_threads=2"
     )
+    for r in rows:
+        th = r["threaded"]
+        line = (
+            f"crowd at {r['n_agents']:,} agents ({th['crowd_contacts']:,} contacts): 1 thread "
+            f"{th['bare_ms']['1']:.1f} ms, 2 threads {th['bare_ms']['2']:.1f} ms "
+            f"(repeatable: {th['repeatable']}, equal to 1 thread: {th['equals_one_thread']})"
+        )
+        simd = th.get("simd_solver")
+        if simd:
+            line += (
+                f"; SIMD solver {simd['bare_ms']:.1f} ms (repeatable: {simd['repeatable']}, "
+                f"equal to the baseline solver: {simd['equals_baseline']})"
+            )
+        lines.append(line)
     for r in rows:
         if not r["bare_matches_env"]:
             lines.append(f"WARNING: bare pymunk did not reproduce the env at {r['n_agents']}")
