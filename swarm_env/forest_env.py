@@ -135,7 +135,11 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
 
     Positions are drawn from the forest's start mixture with ``self.np_random``; any draw
     closer than :data:`START_CLEARANCE` to a tree, a wall or an earlier agent is drawn again.
-    Velocities are zero. The pymunk space is rebuilt on every reset.
+    Velocities are zero. The pymunk space is rebuilt on every reset. More agents than the
+    start region can hold (:func:`~swarm_env.scenario.start_capacity`: its 2-sigma ellipses
+    at the densest packing, 2,937 agents on the standard start) are refused at construction,
+    before anything of the swarm's size is allocated; :func:`swarm_env.scaled_forest` makes
+    a layout for a larger swarm.
 
     ## Episode End
 
