@@ -238,7 +238,9 @@ def plot(results: list[dict[str, Any]], path: Path, title: str = "") -> None:
             text = f"{value:.2f}" if key == "final_mw2" else f"{value:.1f}"
             if key == "final_mw2":
                 text += f"\n{r['steps']} {'ok' if r['converged'] else r['termination']}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=6, color="white")
+            red, green, blue, _ = image.cmap(image.norm(value))
+            ink = "black" if 0.299 * red + 0.587 * green + 0.114 * blue > 0.5 else "white"
+            ax.text(j, i, text, ha="center", va="center", fontsize=6, color=ink)
         ax.set_xticks(range(len(css)), [f"{c:g}" for c in css], fontsize=7)
         ax.set_yticks(range(len(sns)), [f"{s:g}" for s in sns], fontsize=7)
         ax.set_xlabel("gamma_CS", fontsize=8)
