@@ -15,9 +15,9 @@ Usage: ``python benchmarks/bench_controller.py [--steps 200] [--skip-table] [--s
    every agent (what the controller did before the index); blocks of the two alternate in
    one run, so load hits both alike. Both give the same commands (checked here).
 4. Scale (issue 10): the controller on the scaled forests of ``snmm-swarm vlsr``
-   (``snmm_swarm.vlsr.scaled_forest``: Forest-II's densities of trees and agents) at 300,
-   3,000 and 10,000 agents, at the env's start positions with the SNMM-DI plan of the
-   reset, through the array path (``PotentialFieldPolicy.act_arrays``), against the same
+   (``swarm_env.scaled_forest``, seed 0 as vlsr's: Forest-II's densities of trees and
+   agents) at 300, 3,000 and 10,000 agents, at the env's start positions with the SNMM-DI
+   plan of the reset, through the array path (``PotentialFieldPolicy.act_arrays``), against the same
    controller with the attraction on the whole workspace grid (the KDE, its filters and the
    planned density with its normalisers over every cell: the step before issue 10), blocks
    alternating in one run. Reported per agent-step (target: 10,000 agents within 1.3x of
@@ -38,8 +38,7 @@ import numpy as np
 
 from agents import PotentialFieldController, PotentialFieldPolicy, attraction_gradient
 from planners import PlannedMixture
-from snmm_swarm.vlsr import scaled_forest
-from swarm_env import forest_v0, random_forest
+from swarm_env import forest_v0, random_forest, scaled_forest
 from swarm_env.forests import FOREST_II_MIN_GAP, FOREST_II_RADIUS, FOREST_II_SEED, forest_ii
 
 
@@ -156,7 +155,7 @@ class WholeGrid(PotentialFieldController):
 def scale(n_agents: int, repeats: int, blocks: int = 5) -> dict[str, float]:
     """Median seconds per controller step on the scaled forest, windowed and whole-grid."""
     env = forest_v0.parallel_env(
-        n_agents=n_agents, forest=scaled_forest(n_agents), reference="snmm-di"
+        n_agents=n_agents, forest=scaled_forest(n_agents, 0), reference="snmm-di"
     )
     observations, _ = env.reset_arrays(seed=0)
     policy = PotentialFieldPolicy(env)

@@ -5,10 +5,11 @@ Usage::
     snmm-swarm vlsr [--n-agents 10000] [--seed 0] [--forest-seed 0] [--max-steps T]
         [--frames 40] [--figure PATH] [--gif PATH] [--json PATH] [--quiet]
 
-The forest is Forest-II's density of trees and agents scaled up (:func:`scaled_forest`):
-``round(50 n / 300)`` trees of radius 0.4 m with gaps of at least 0.5 m, on a workspace,
-start and goal stretched by ``sqrt(n / 300)``, so that ``n`` agents are as crowded as the
-paper's 300. forest_v0 plans the swarm's density with SNMM-DI at reset and the paper's
+The forest is Forest-II's density of trees and agents scaled up
+(:func:`swarm_env.scaled_forest`): ``round(50 n / 300)`` trees of radius 0.4 m with gaps of
+at least 0.5 m, on a workspace, start and goal stretched by ``sqrt(n / 300)``, so that
+``n`` agents are as crowded as the paper's 300 (``--forest-seed 2`` at 300 agents is
+Forest-II itself). forest_v0 plans the swarm's density with SNMM-DI at reset and the paper's
 controller (:class:`agents.PotentialFieldPolicy`, through its array path
 ``act_arrays``) drives every agent each control period, with ``env.step_arrays``: no dict
 of 10,000 entries on the way. The run ends at the env's success test or after
@@ -45,15 +46,12 @@ __all__ = [
     "format_summary",
     "plot_snapshots",
     "run",
-    "scaled_forest",
 ]
 
 DEFAULT_N_AGENTS = 10_000
 DEFAULT_FIGURE = Path("results") / "vlsr.png"
 DEFAULT_GIF = Path("results") / "vlsr.gif"
 DEFAULT_JSON = Path("results") / "vlsr.json"
-#: The number of agents Forest-II's density of trees is made for (the paper's swarm).
-BASE_AGENTS = 300
 #: The default step budget: this many control periods per unit of scale (the crossing's
 #: length grows with the scale; 300 agents cross Forest-II in about 250).
 STEPS_PER_SCALE = 600
@@ -63,42 +61,11 @@ SNAPSHOTS = 6
 GIF_FPS = 8.0
 
 
-def scaled_forest(n_agents: int, seed: int = 0) -> Any:
-    """Forest-II's densities of trees and of agents, for ``n_agents`` agents.
-
-    ``swarm_env.random_forest(round(50 n / 300), 0.4, seed, min_gap=0.5,
-    scale=sqrt(n / 300))``: the trees of Forest-II (count, radius, gap, x range) scaled with
-    the workspace, the start and the goal. Named ``scaled-N-SEED``.
-
-    Parameters
-    ----------
-    n_agents : int, >= 1
-    seed : int, >= 0
-        The layout's seed.
-
-    Returns
-    -------
-    swarm_env.Forest
-    """
-    from planners.validation import check_int, check_seed
-    from swarm_env import random_forest
-    from swarm_env.forests import FOREST_II_MIN_GAP, FOREST_II_RADIUS, FOREST_II_TREES
-
-    n = check_int(n_agents, "n_agents", low=1)
-    seed = check_seed(seed, allow_none=False)
-    return random_forest(
-        round(FOREST_II_TREES * n / BASE_AGENTS),
-        FOREST_II_RADIUS,
-        seed,
-        min_gap=FOREST_II_MIN_GAP,
-        scale=math.sqrt(n / BASE_AGENTS),
-        name=f"scaled-{n}-{seed}",
-    )
-
-
 def default_max_steps(n_agents: int) -> int:
     """``ceil(600 sqrt(n / 300))`` control periods: 600 for 300 agents, 3,465 for 10,000."""
-    return math.ceil(STEPS_PER_SCALE * math.sqrt(n_agents / BASE_AGENTS))
+    from swarm_env.forests import SCALE_AGENTS
+
+    return math.ceil(STEPS_PER_SCALE * math.sqrt(n_agents / SCALE_AGENTS))
 
 
 def _percentiles(seconds: list[float]) -> dict[str, float]:
@@ -130,7 +97,7 @@ def run(
     frames: int = 40,
     verbose: bool = True,
 ) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """One episode of ``n_agents`` agents through :func:`scaled_forest`, measured.
+    """One episode of ``n_agents`` agents through ``swarm_env.scaled_forest``, measured.
 
     Parameters
     ----------
@@ -164,7 +131,7 @@ def run(
     from agents import PotentialFieldPolicy
     from agents.evaluation import swarm_goal_distance
     from planners.validation import check_int
-    from swarm_env import forest_v0
+    from swarm_env import forest_v0, scaled_forest
 
     n = check_int(n_agents, "n_agents", low=2)
     frames = check_int(frames, "frames", low=1)

@@ -3,23 +3,13 @@
 import json
 import math
 
-import numpy as np
 import pytest
 
 from snmm_swarm.cli import main
-from snmm_swarm.vlsr import default_max_steps, scaled_forest
+from snmm_swarm.vlsr import default_max_steps
 
 
-def test_the_scaled_forest_keeps_forest_iis_densities():
-    from swarm_env.forests import forest_ii
-
-    base, big = forest_ii(), scaled_forest(1200, seed=3)
-    assert len(big.trees) == 200  # 50 per 300 agents
-    (x0, y0), (x1, y1) = base.bounds
-    np.testing.assert_allclose(big.bounds, [[2 * x0, 2 * y0], [2 * x1, 2 * y1]])
-    assert {t.radius for t in big.trees} == {0.4}
-    np.testing.assert_allclose(big.start.means_, 2 * np.asarray(base.start.means_))
-    np.testing.assert_allclose(big.goal.covariances_, 4 * np.asarray(base.goal.covariances_))
+def test_the_step_budget_grows_with_the_crossing():
     assert default_max_steps(300) == 600 and default_max_steps(1200) == 1200
 
 
