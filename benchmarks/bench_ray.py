@@ -23,7 +23,8 @@ wall time includes starting Ray), and in 2 worker processes. The rows of the thr
 be equal. From the serial per-episode costs the script estimates the wall time of the whole
 suite on W one-CPU workers: the longest-processing-time-first schedule of the 48 episodes
 (costs of the layouts not measured drawn from the measured ones in turn) plus the measured
-Ray overhead.
+start of Ray (a local Ray, a first task on each of 2 workers importing the package, the
+shutdown).
 """
 
 from __future__ import annotations
@@ -132,6 +133,23 @@ def _lpt(costs, workers):
     return max(loads)
 
 
+def _import_package():
+    import agents.benchmark  # noqa: F401  (what an episode task imports first)
+
+    return True
+
+
+def _ray_start():
+    """Seconds to start a local Ray, run a first task on each of 2 workers, and stop it."""
+    from agents.ray_session import ray_session
+
+    t0 = time.perf_counter()
+    with ray_session(quiet=True) as ray:
+        task = ray.remote(num_cpus=1)(_import_package)
+        ray.get([task.remote() for _ in range(2)])
+    return time.perf_counter() - t0
+
+
 def suite(args):
     from agents.benchmark import SUITE, BenchmarkSuite, _episode, run_suite
 
@@ -149,6 +167,8 @@ def suite(args):
         costs.append(time.perf_counter() - e0)
     serial = time.perf_counter() - t0
     print(f"  serial: {serial:.1f} s for {len(episodes)} episodes", flush=True)
+    start = _ray_start()
+    print(f"  ray start (init, 2 workers importing the package, shutdown): {start:.1f} s")
     t0 = time.perf_counter()
     ray_rows = run_suite(
         args.suite_policy, n_agents=args.suite_agents, progress=False, suite=small, ray=True
@@ -162,9 +182,9 @@ def suite(args):
     pool_wall = time.perf_counter() - t0
     print(f"  pool:   {pool_wall:.1f} s", flush=True)
     equal = serial_rows == ray_rows == pool_rows
-    overhead = max(ray_wall - _lpt(costs, 2), 0.0)
+    overhead = start
     full = [costs[k % len(costs)] for k in range(len(SUITE.episodes()))]
-    estimate = {w: _lpt(full, w) + overhead for w in (1, 2, 4, 8, 16, 24, 48)}
+    estimate = {w: _lpt(full, w) + (overhead if w > 1 else 0.0) for w in (1, 2, 4, 8, 16, 24, 48)}
     print(
         f"\nsuite: {len(episodes)} episodes of {small.name} ({args.suite_agents} agents, ", end=""
     )
@@ -175,7 +195,8 @@ def suite(args):
         print(f"| {name} | {serial if name == 'serial' else wall:.1f} | {serial / wall:.2f} |")
     print(
         f"\nper-episode cost: median {statistics.median(costs):.1f} s, "
-        f"min {min(costs):.1f}, max {max(costs):.1f}; Ray overhead {overhead:.1f} s"
+        f"min {min(costs):.1f}, max {max(costs):.1f}; Ray start {overhead:.1f} s; "
+        f"2-CPU schedule of the measured costs {_lpt(costs, 2):.1f} s"
     )
     print("| workers (1 CPU each) | full-suite wall estimate [s] | speedup |")
     print("|---|---|---|")
