@@ -182,7 +182,7 @@ def plot(rows: list[dict], forest, path: Path) -> None:
     from matplotlib.patches import Circle as CirclePatch
 
     (x0, y0), (x1, y1) = forest.bounds
-    fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows), 2.6))
+    fig, axes = plt.subplots(1, len(rows), figsize=(3.2 * len(rows), 2.9))
     for ax, r in zip(axes, rows, strict=True):
         for tree in forest.trees:
             ax.add_patch(CirclePatch(tree.center, tree.radius, color="0.25"))
