@@ -323,7 +323,10 @@ def nearest_neighbours(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """
     n = X.shape[0]
     dist, idx = cKDTree(X).query(X, k=k + 1)
+    dist, idx = dist.reshape(n, k + 1), idx.reshape(n, k + 1)
     own = idx == np.arange(n)[:, None]
+    if own[:, 0].all():  # every row holds itself first (no two points coincide)
+        return dist[:, 1:], idx[:, 1:]
     # Each row holds itself once, normally first; move it to the end and drop it.
     order = np.argsort(own, axis=1, kind="stable")[:, :k]
     return np.take_along_axis(dist, order, axis=1), np.take_along_axis(idx, order, axis=1)
