@@ -354,6 +354,10 @@ class Ellipse(Obstacle):
     def _near_distance(self, X: np.ndarray) -> np.ndarray:
         local, e0, e1 = self._local(X)
         y0, y1 = np.abs(local[:, 0]), np.abs(local[:, 1])
+        # A coordinate below 1e-290 of its axis is on the other axis (the distance moves by
+        # less than that): the bisection below would divide by its subnormal ratio.
+        y0 = np.where(y0 < 1e-290 * e0, 0.0, y0)
+        y1 = np.where(y1 < 1e-290 * e1, 0.0, y1)
         z0, z1 = y0 / e0, y1 / e1
         g = z0 * z0 + z1 * z1 - 1.0
         # 1 - (e1/e0)^2 and (e0/e1)^2 - 1 from ratios (no underflow for tiny axes) and
@@ -387,7 +391,7 @@ class Ellipse(Obstacle):
                 # Halve the interval, geometrically while it spans more than a factor of 4
                 # (near the major axis u can be as small as z1, and is needed to full
                 # relative precision there).
-                u = np.where(u1 > 4.0 * u0, np.sqrt(u0 * u1), 0.5 * (u0 + u1))
+                u = np.where(u1 > 4.0 * u0, np.sqrt(u0) * np.sqrt(u1), 0.5 * (u0 + u1))
                 with np.errstate(over="ignore"):
                     f = (n0 / (u + r0m1)) ** 2 + (zb / u) ** 2 - 1.0
                 u0 = np.where(f > 0.0, u, u0)

@@ -70,12 +70,14 @@ def _check_mixtures(w: np.ndarray, C: np.ndarray, prefix: str) -> None:
             f"{prefix}weights{_index(idx)} must be positive and sum to 1; "
             f"got {w[tuple(idx)].tolist()}"
         )
-    a, b, c, d = C[..., 0, 0], C[..., 0, 1], C[..., 1, 0], C[..., 1, 1]
+    # In units of each matrix's largest entry, so that nothing overflows near the float limit.
     scale = np.maximum(np.abs(C).max(axis=(-2, -1)), 1e-300)
+    U = C / scale[..., None, None]
+    a, b, c, d = U[..., 0, 0], U[..., 0, 1], U[..., 1, 0], U[..., 1, 1]
     # Eigenvalues of the symmetric part: (a + d) / 2 ± sqrt(((a - d) / 2)^2 + ((b + c) / 2)^2).
     half_gap = np.hypot(0.5 * (a - d), 0.5 * (b + c))
     low, high = 0.5 * (a + d) - half_gap, 0.5 * (a + d) + half_gap
-    bad = (np.abs(b - c) > 1e-8 * scale) | (low <= 1e-12 * np.maximum(high, 1e-300))
+    bad = (np.abs(b - c) > 1e-8) | (low <= 1e-12 * np.maximum(high, 1e-300))
     for idx in np.argwhere(bad):
         raise ValueError(
             f"{prefix}covariances{_index(idx)} is not symmetric positive definite: "
