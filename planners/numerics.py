@@ -20,17 +20,18 @@ Only grid nodes with Q > 0 enter (:func:`free_nodes`). The planners' potentials,
 mixtures, the density trajectories, the environment's pull field and the controller all call
 these functions, so that the same parameters give the same bits everywhere.
 
-The grid functions work through the nodes in blocks of :data:`GRID_BLOCK`, so that no
-temporary array of the grid's size is made per operation (a large workspace's grid has
-millions of nodes). Every value is computed by the same operations as on the whole grid, and
-:func:`grid_log_normalizers` adds its blocks' sums in the order of numpy's own pairwise sum
-over a row (:func:`_pairwise_row_sums`), so the results are the whole-grid results bit for
-bit.
+The grid functions work through the nodes in blocks that stay in the processor's cache, so
+that no temporary array of the grid's size is made per operation (a large workspace's grid
+has millions of nodes). Every value is computed by the same operations as on the whole
+grid, and :func:`grid_log_normalizers` (which keeps no array of the grid's size at all) adds
+its runs' sums in the order of numpy's own pairwise sum over a row
+(:func:`_pairwise_run_sums`), so the results are the whole-grid results bit for bit.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,6 @@ import numpy as np
 from planners.validation import check_array
 
 __all__ = [
-    "GRID_BLOCK",
     "GRID_CHUNK",
     "check_covariances",
     "cholesky_to_covariance",
@@ -62,9 +62,11 @@ _LOG_2PI = math.log(2.0 * math.pi)
 #: components (a re-timed trajectory has T x K of them).
 GRID_CHUNK = 64
 
-#: Grid nodes per block of the grid functions (a block of one component's values stays in
-#: the processor's cache).
-GRID_BLOCK = 8192
+#: Values (components x nodes) per block of the grid functions: a block's temporaries stay
+#: in the processor's cache.
+_BLOCK_VALUES = 1 << 16
+#: numpy's pairwise summation adds runs of at most this many numbers directly.
+_PAIRWISE_LEAF = 128
 
 #: A component with log c_k below this has no free mass on the grid (c_k < 1e-304).
 _LOG_NO_MASS = -700.0
@@ -323,22 +325,20 @@ def _free_nodes(quadrature: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _grid_log_terms(
     points: np.ndarray, log_q: np.ndarray | None, means: np.ndarray, L: np.ndarray
 ) -> np.ndarray:
-    """``a_km = log φ_k(ξ_m) + log Q(ξ_m)``, shape (K, M), :data:`GRID_BLOCK` nodes at a time.
+    """``a_km = log φ_k(ξ_m) + log Q(ξ_m)``, shape (K, M), a block of nodes at a time.
 
-    Each value is the one :func:`_log_gaussian_kn` of all the nodes at once gives.
+    Each value is the one :func:`_log_gaussian_kn` of all the nodes at once gives. A block
+    holds about :data:`_BLOCK_VALUES` values (at least 1024 nodes), so its temporaries stay
+    in the processor's cache whatever K is.
     """
     K, M = means.shape[0], points.shape[0]
-    if M <= GRID_BLOCK:
-        a = _log_gaussian_kn(points, means, L)
-        if log_q is not None:
-            a += log_q
-        return a
     a = np.empty((K, M))
-    for s in range(0, M, GRID_BLOCK):
-        part = _log_gaussian_kn(points[s : s + GRID_BLOCK], means, L)
+    step = max(1024, _BLOCK_VALUES // max(K, 1))
+    for s in range(0, M, step):
+        part = _log_gaussian_kn(points[s : s + step], means, L)
         if log_q is not None:
-            part += log_q[s : s + GRID_BLOCK]
-        a[:, s : s + GRID_BLOCK] = part
+            part += log_q[s : s + step]
+        a[:, s : s + step] = part
     return a
 
 
@@ -348,28 +348,25 @@ def _row_shift(a: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(top), top, 0.0)
 
 
-def _pairwise_row_sums(a: np.ndarray, top: np.ndarray, block: int = GRID_BLOCK) -> np.ndarray:
-    """``Σ_m exp(a_km - t_k)`` for each row, (K,), overwriting ``a`` (K, M) with the terms.
+def _pairwise_run_sums(terms: Callable[[int, int], np.ndarray], M: int, leaf: int) -> np.ndarray:
+    """``Σ_m t_km`` for each row of values produced run by run, in numpy's pairwise order.
 
-    Equal, bit for bit, to ``np.exp(a - top).sum(axis=1)``. numpy sums a row pairwise: a run
-    of at most 128 numbers with 8 accumulators, a longer run of n as its first
-    ``h = n // 2 - (n // 2) % 8`` numbers plus the rest. Runs longer than ``block`` (a
-    multiple of 8, at least 128) are split here the same way, each shorter run is a subtree
-    of numpy's and is exponentiated and summed by numpy, and the partial sums are added as
-    numpy adds its subtrees.
+    numpy sums a row pairwise: a run of at most 128 numbers with 8 accumulators, a longer run
+    of n as its first ``h = n // 2 - (n // 2) % 8`` numbers plus the rest. Runs longer than
+    ``leaf`` (at least 128) are split here the same way; each shorter run is a subtree of
+    numpy's, its values ``terms(start, stop)`` (K, n) are made and summed by numpy, and the
+    partial sums are added as numpy adds its subtrees: the result equals, bit for bit,
+    numpy's sum of the whole rows (K, M).
     """
 
     def run(start: int, n: int) -> np.ndarray:
-        if n <= block:
-            part = a[:, start : start + n]
-            part -= top
-            np.exp(part, out=part)
-            return part.sum(axis=1)
+        if n <= leaf:
+            return terms(start, start + n).sum(axis=1)
         half = n // 2
         half -= half % 8
         return run(start, half) + run(start + half, n - half)
 
-    return run(0, a.shape[1])
+    return run(0, M)
 
 
 def _grid_terms(
@@ -426,11 +423,45 @@ def grid_log_normalizers(
     out = np.empty(K)
     for s in range(0, K, chunk):
         part = slice(s, s + chunk)
-        a = _grid_log_terms(points, log_q, means[part], prec_chol[part])
-        top = _row_shift(a)
-        with np.errstate(divide="ignore"):
-            out[part] = np.log(_pairwise_row_sums(a, top)) + top[:, 0] + math.log(cell_area)
+        out[part] = _blocked_log_normalizers(points, log_q, cell_area, means[part], prec_chol[part])
     return out
+
+
+def _blocked_log_normalizers(
+    points: np.ndarray,
+    log_q: np.ndarray | None,
+    cell_area: float,
+    means: np.ndarray,
+    L: np.ndarray,
+) -> np.ndarray:
+    """:func:`grid_log_normalizers` of a few components, (K,), in two passes over blocks.
+
+    The first pass finds each row's maximum t_k of ``a_km = log φ_k + log Q``, the second
+    sums ``exp(a_km - t_k)`` run by run in numpy's pairwise order; each block of about
+    :data:`_BLOCK_VALUES` values is made when needed (twice), so the values and the sums are
+    those of the whole-grid formula bit for bit and no array of the grid's size is kept.
+    """
+    K, M = means.shape[0], points.shape[0]
+    step = max(_PAIRWISE_LEAF, _BLOCK_VALUES // K)
+
+    def log_terms(start: int, stop: int) -> np.ndarray:
+        a = _log_gaussian_kn(points[start:stop], means, L)
+        if log_q is not None:
+            a += log_q[start:stop]
+        return a
+
+    top = np.full((K, 1), -np.inf)
+    for b in range(0, M, step):
+        np.maximum(top, log_terms(b, b + step).max(axis=1, keepdims=True), out=top)
+    top = np.where(np.isfinite(top), top, 0.0)
+
+    def shifted_exp(start: int, stop: int) -> np.ndarray:
+        a = log_terms(start, stop)
+        a -= top
+        return np.exp(a, out=a)
+
+    with np.errstate(divide="ignore"):
+        return np.log(_pairwise_run_sums(shifted_exp, M, step)) + top[:, 0] + math.log(cell_area)
 
 
 def separable_log_normalizers(

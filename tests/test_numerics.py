@@ -184,23 +184,22 @@ def test_moments_about_gives_the_mean_and_the_scatter_about_a_point():
 # -- the grid sums at scale: blocks, numpy's pairwise order, separable components ----------
 
 
-def test_blocked_row_sums_add_up_as_numpy_sums_a_row():
+def test_run_sums_add_up_as_numpy_sums_a_row():
     # Runs split as numpy's pairwise summation splits them give its sum bit for bit, at
-    # lengths around the block size and the split points.
+    # lengths around the leaf sizes and the split points.
     rng = np.random.default_rng(3)
-    B = numerics.GRID_BLOCK
-    for n in (1, 7, 128, 129, B - 1, B, B + 1, 2 * B + 8, 3 * B + 5, 10 * B + 3, 123_457):
-        a = rng.normal(size=(3, n)) * 30.0
-        top = a.max(axis=1, keepdims=True)
-        want = np.exp(a - top).sum(axis=1)
-        np.testing.assert_array_equal(numerics._pairwise_row_sums(a.copy(), top), want)
+    for leaf in (128, 1000, 8192):
+        for n in (1, 7, 128, 129, 1023, 8191, 8192, 8193, 2 * 8192 + 8, 10 * 8192 + 3, 123_457):
+            a = rng.normal(size=(3, n)) * 30.0
+            got = numerics._pairwise_run_sums(lambda s, e, a=a: a[:, s:e], n, leaf)
+            np.testing.assert_array_equal(got, a.sum(axis=1))
 
 
 def test_grid_functions_over_many_blocks_equal_the_whole_grid_formulas():
     # Far more nodes than one block: the blocked passes give the values of evaluating the
     # formulas on every node at once with plain numpy, bit for bit.
     rng = np.random.default_rng(4)
-    M = 5 * numerics.GRID_BLOCK + 11
+    M = 5 * 8192 + 11  # many blocks of the grid functions
     points = rng.uniform(-6.0, 6.0, size=(M, 2))
     log_q = np.log(rng.uniform(0.05, 1.0, size=M))
     L = numerics.precision_cholesky(COVS)
