@@ -94,8 +94,9 @@ class TreeIndex:
 
         For each cell centre c a k-d tree over the tree centres gives ``U``, the largest
         surface distance among the k trees with the nearest centres, so ``d_(k)(c) <= U``;
-        every candidate then has ``|c - c_j| <= U + 2 h + R_max``, and one ball query finds
-        them all without measuring every tree from every cell.
+        every candidate then has ``|c - c_j| <= U + 2 h + R_max``, and ball queries of that
+        radius (:func:`_balls`, vectorised) find them all without measuring every tree from
+        every cell.
         """
         m, k = self.radii.size, self.k
         slack = 2.0 * (0.5 * float(np.hypot(*self.cell))) + 1e-9
