@@ -25,17 +25,19 @@ that no temporary array of the grid's size is made per operation (a large worksp
 has millions of nodes). Every value is computed by the same operations as on the whole
 grid, and :func:`grid_log_normalizers` (which keeps no array of the grid's size at all) adds
 its runs' sums in the order of numpy's own pairwise sum over a row
-(:func:`_pairwise_run_sums`), so the results are the whole-grid results bit for bit.
+(:func:`planners.grid_sums.blocked_logsumexp`), so the results are the whole-grid results
+bit for bit. :func:`separable_log_normalizers` (from :mod:`planners.grid_sums`) sums
+axis-aligned components on a binary grid by factors.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from planners.grid_sums import BLOCK_VALUES, blocked_logsumexp, separable_log_normalizers
 from planners.validation import check_array
 
 __all__ = [
@@ -62,11 +64,6 @@ _LOG_2PI = math.log(2.0 * math.pi)
 #: components (a re-timed trajectory has T x K of them).
 GRID_CHUNK = 64
 
-#: Values (components x nodes) per block of the grid functions: a block's temporaries stay
-#: in the processor's cache.
-_BLOCK_VALUES = 1 << 16
-#: numpy's pairwise summation adds runs of at most this many numbers directly.
-_PAIRWISE_LEAF = 128
 
 #: A component with log c_k below this has no free mass on the grid (c_k < 1e-304).
 _LOG_NO_MASS = -700.0
@@ -328,12 +325,12 @@ def _grid_log_terms(
     """``a_km = log φ_k(ξ_m) + log Q(ξ_m)``, shape (K, M), a block of nodes at a time.
 
     Each value is the one :func:`_log_gaussian_kn` of all the nodes at once gives. A block
-    holds about :data:`_BLOCK_VALUES` values (at least 1024 nodes), so its temporaries stay
+    holds about :data:`BLOCK_VALUES` values (at least 1024 nodes), so its temporaries stay
     in the processor's cache whatever K is.
     """
     K, M = means.shape[0], points.shape[0]
     a = np.empty((K, M))
-    step = max(1024, _BLOCK_VALUES // max(K, 1))
+    step = max(1024, BLOCK_VALUES // max(K, 1))
     for s in range(0, M, step):
         part = _log_gaussian_kn(points[s : s + step], means, L)
         if log_q is not None:
@@ -346,27 +343,6 @@ def _row_shift(a: np.ndarray) -> np.ndarray:
     """Each row's maximum, (K, 1); 0 where it is not finite (as in :func:`logsumexp_rows`)."""
     top = a.max(axis=1, keepdims=True)
     return np.where(np.isfinite(top), top, 0.0)
-
-
-def _pairwise_run_sums(terms: Callable[[int, int], np.ndarray], M: int, leaf: int) -> np.ndarray:
-    """``Σ_m t_km`` for each row of values produced run by run, in numpy's pairwise order.
-
-    numpy sums a row pairwise: a run of at most 128 numbers with 8 accumulators, a longer run
-    of n as its first ``h = n // 2 - (n // 2) % 8`` numbers plus the rest. Runs longer than
-    ``leaf`` (at least 128) are split here the same way; each shorter run is a subtree of
-    numpy's, its values ``terms(start, stop)`` (K, n) are made and summed by numpy, and the
-    partial sums are added as numpy adds its subtrees: the result equals, bit for bit,
-    numpy's sum of the whole rows (K, M).
-    """
-
-    def run(start: int, n: int) -> np.ndarray:
-        if n <= leaf:
-            return terms(start, start + n).sum(axis=1)
-        half = n // 2
-        half -= half % 8
-        return run(start, half) + run(start + half, n - half)
-
-    return run(0, M)
 
 
 def _grid_terms(
@@ -423,117 +399,17 @@ def grid_log_normalizers(
     out = np.empty(K)
     for s in range(0, K, chunk):
         part = slice(s, s + chunk)
-        out[part] = _blocked_log_normalizers(points, log_q, cell_area, means[part], prec_chol[part])
+        mu, L = means[part], prec_chol[part]
+
+        def log_terms(start: int, stop: int, mu: np.ndarray = mu, L: np.ndarray = L):
+            a = _log_gaussian_kn(points[start:stop], mu, L)
+            if log_q is not None:
+                a += log_q[start:stop]
+            return a
+
+        out[part] = blocked_logsumexp(log_terms, mu.shape[0], points.shape[0])
+    out += math.log(cell_area)
     return out
-
-
-def _blocked_log_normalizers(
-    points: np.ndarray,
-    log_q: np.ndarray | None,
-    cell_area: float,
-    means: np.ndarray,
-    L: np.ndarray,
-) -> np.ndarray:
-    """:func:`grid_log_normalizers` of a few components, (K,), in two passes over blocks.
-
-    The first pass finds each row's maximum t_k of ``a_km = log φ_k + log Q``, the second
-    sums ``exp(a_km - t_k)`` run by run in numpy's pairwise order; each block of about
-    :data:`_BLOCK_VALUES` values is made when needed (twice), so the values and the sums are
-    those of the whole-grid formula bit for bit and no array of the grid's size is kept.
-    """
-    K, M = means.shape[0], points.shape[0]
-    step = max(_PAIRWISE_LEAF, _BLOCK_VALUES // K)
-
-    def log_terms(start: int, stop: int) -> np.ndarray:
-        a = _log_gaussian_kn(points[start:stop], means, L)
-        if log_q is not None:
-            a += log_q[start:stop]
-        return a
-
-    top = np.full((K, 1), -np.inf)
-    for b in range(0, M, step):
-        np.maximum(top, log_terms(b, b + step).max(axis=1, keepdims=True), out=top)
-    top = np.where(np.isfinite(top), top, 0.0)
-
-    def shifted_exp(start: int, stop: int) -> np.ndarray:
-        a = log_terms(start, stop)
-        a -= top
-        return np.exp(a, out=a)
-
-    with np.errstate(divide="ignore"):
-        return np.log(_pairwise_run_sums(shifted_exp, M, step)) + top[:, 0] + math.log(cell_area)
-
-
-def separable_log_normalizers(
-    xs: np.ndarray,
-    ys: np.ndarray,
-    blocked: np.ndarray,
-    cell_area: float,
-    means: np.ndarray,
-    prec_chol: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Log free mass of axis-aligned components on a whole grid with a binary Q, by factors.
-
-    The grid's nodes are ``ξ_ij = (xs[j], ys[i])``, Q = 0 at the ``blocked`` nodes and 1 at
-    every other. For a diagonal Σ_k (``L_k,10 = 0``) the Gaussian factorises,
-    ``φ_k(ξ_ij) = C_k g_kj h_ki`` with ``C_k = L_k,00 L_k,11 / 2π``,
-    ``g_kj = exp(-(L_k,00 (x_j - μ_kx))^2 / 2)`` and ``h_ki = exp(-(L_k,11 (y_i - μ_ky))^2 / 2)``,
-    so the quadrature of :func:`grid_log_normalizers` over the free nodes is
-
-        c_k = C_k ΔA Σ_i h_ki (Σ_j g_kj - Σ_{j: (i, j) blocked} g_kj),
-
-    which costs O(nx + ny + n_blocked) per component instead of O(nx ny). g and h are scaled
-    by their largest values (log-space shifts), so no factor underflows near its peak.
-
-    Parameters
-    ----------
-    xs : ndarray, shape (nx,)
-        The grid's node x, increasing.
-    ys : ndarray, shape (ny,)
-        The grid's node y, increasing.
-    blocked : ndarray, shape (n_blocked, 2) of int
-        (row i, column j) of the nodes with Q = 0.
-    cell_area : float
-        ΔA.
-    means : ndarray, shape (K, 2)
-    prec_chol : ndarray, shape (K, 2, 2)
-        Lower-triangular L_k with Σ_k^-1 = L_k L_k^T and ``L_k,10 = 0``.
-
-    Returns
-    -------
-    log_c : ndarray, shape (K,)
-        As :func:`grid_log_normalizers` over the free nodes, up to rounding; -inf for a
-        component with no free mass.
-    free_fraction : ndarray, shape (K,)
-        The share of each component's grid mass on free nodes. The subtraction loses about
-        ``-log2(free_fraction)`` bits: a caller may want the direct sum where it is small.
-
-    Raises
-    ------
-    ValueError
-        If a component's covariance is not diagonal (``L_k,10 != 0``).
-    """
-    L = np.asarray(prec_chol, dtype=np.float64)
-    skew = np.flatnonzero(L[:, 1, 0] != 0.0)
-    if skew.size:
-        raise ValueError(
-            f"component {int(skew[0])} has a non-diagonal covariance: its Gaussian does not "
-            "factorise on the grid's axes"
-        )
-    ux = 0.5 * (L[:, 0, 0, None] * (xs[None, :] - means[:, 0, None])) ** 2  # (K, nx)
-    uy = 0.5 * (L[:, 1, 1, None] * (ys[None, :] - means[:, 1, None])) ** 2  # (K, ny)
-    sx, sy = ux.min(axis=1, keepdims=True), uy.min(axis=1, keepdims=True)
-    g, h = np.exp(sx - ux), np.exp(sy - uy)
-    rows, cols = blocked[:, 0], blocked[:, 1]
-    whole_rows = g.sum(axis=1, keepdims=True)  # (K, 1)
-    lost = np.stack([np.bincount(rows, weights=gk[cols], minlength=ys.size) for gk in g])
-    row_free = np.maximum(whole_rows - lost, 0.0)  # (K, ny)
-    total = np.einsum("ki,ki->k", h, row_free)
-    whole = whole_rows[:, 0] * h.sum(axis=1)
-    log_scale = -_LOG_2PI + np.log(np.abs(L[:, 0, 0] * L[:, 1, 1])) + math.log(cell_area)
-    with np.errstate(divide="ignore"):
-        log_c = np.log(total) - sx[:, 0] - sy[:, 0] + log_scale
-    return log_c, total / whole
 
 
 def grid_masses(

@@ -8,7 +8,7 @@ import pytest
 from scipy.special import logsumexp, softmax
 from scipy.stats import multivariate_normal, norm
 
-from planners import numerics
+from planners import grid_sums, numerics
 from planners.obstacles import Rectangle
 from planners.occupancy import OccupancyMap
 
@@ -191,7 +191,7 @@ def test_run_sums_add_up_as_numpy_sums_a_row():
     for leaf in (128, 1000, 8192):
         for n in (1, 7, 128, 129, 1023, 8191, 8192, 8193, 2 * 8192 + 8, 10 * 8192 + 3, 123_457):
             a = rng.normal(size=(3, n)) * 30.0
-            got = numerics._pairwise_run_sums(lambda s, e, a=a: a[:, s:e], n, leaf)
+            got = grid_sums.pairwise_run_sums(lambda s, e, a=a: a[:, s:e], n, leaf)
             np.testing.assert_array_equal(got, a.sum(axis=1))
 
 
