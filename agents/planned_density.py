@@ -34,9 +34,6 @@ __all__ = ["SUPPORT_SIGMAS", "Window", "planned_density_on_grid"]
 #: A component's direct normaliser sums the cells within this many marginal standard
 #: deviations of its mean; beyond lies less than e^(-SUPPORT_SIGMAS^2 / 2) of its mass.
 SUPPORT_SIGMAS = 10.0
-#: A component with less than this share of its grid mass on free cells is summed directly
-#: (the factored sum subtracts the blocked cells' mass from the whole grid's).
-SEPARABLE_MIN_FREE = 1e-3
 #: A component whose free mass on the grid is below e^this has none.
 _LOG_NO_MASS = -700.0
 
@@ -141,13 +138,11 @@ def _log_normalizers(planned: PlannedMixture, grid: Quadrature, L: np.ndarray) -
     log_c = np.empty(K)
     direct = np.ones(K, dtype=bool)
     blocked = cells.blocked if planned.skewed else np.zeros((0, 2), dtype=np.intp)
-    aligned = L[:, 1, 0] == 0.0
-    if blocked is not None and aligned.any():
-        sep, free = numerics.separable_log_normalizers(
-            cells.xs, cells.ys, blocked, grid.cell_area, planned.means[aligned], L[aligned]
+    if blocked is not None:
+        log_c, done = numerics.separable_where_exact(
+            cells.xs, cells.ys, blocked, grid.cell_area, planned.means, L
         )
-        log_c[aligned] = sep
-        direct[aligned] = free < SEPARABLE_MIN_FREE
+        direct = ~done
     for k in np.flatnonzero(direct):
         log_c[k] = _direct_log_normalizer(
             planned.means[k], planned.covariances[k], L[k], cells, planned.skewed, grid.cell_area

@@ -22,9 +22,11 @@ import numpy as np
 __all__ = [
     "BLOCK_VALUES",
     "PAIRWISE_LEAF",
+    "SEPARABLE_MIN_FREE",
     "blocked_logsumexp",
     "pairwise_run_sums",
     "separable_log_normalizers",
+    "separable_where_exact",
 ]
 
 _LOG_2PI = math.log(2.0 * math.pi)
@@ -33,6 +35,9 @@ _LOG_2PI = math.log(2.0 * math.pi)
 BLOCK_VALUES = 1 << 16
 #: numpy's pairwise summation adds runs of at most this many numbers directly.
 PAIRWISE_LEAF = 128
+#: Below this share of its grid mass on free nodes a component's factored sum loses too
+#: many digits to its subtraction (:func:`separable_where_exact` leaves it to the direct sum).
+SEPARABLE_MIN_FREE = 1e-3
 
 
 def pairwise_run_sums(terms: Callable[[int, int], np.ndarray], M: int, leaf: int) -> np.ndarray:
@@ -151,3 +156,35 @@ def separable_log_normalizers(
     with np.errstate(divide="ignore"):
         log_c = np.log(total) - sx[:, 0] - sy[:, 0] + log_scale
     return log_c, total / whole
+
+
+def separable_where_exact(
+    xs: np.ndarray,
+    ys: np.ndarray,
+    blocked: np.ndarray,
+    cell_area: float,
+    means: np.ndarray,
+    prec_chol: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`separable_log_normalizers` for the components it suits; which ones it did.
+
+    A component is summed by factors when its covariance is axis-aligned (``L_k,10 = 0``)
+    and at least :data:`SEPARABLE_MIN_FREE` of its grid mass lies on free nodes; the caller
+    sums the others directly.
+
+    Returns
+    -------
+    log_c : ndarray, shape (K,)
+        The factored log normalisers where ``done``; unset (NaN) elsewhere.
+    done : ndarray, shape (K,) of bool
+    """
+    L = np.asarray(prec_chol, dtype=np.float64)
+    log_c = np.full(L.shape[0], np.nan)
+    done = L[:, 1, 0] == 0.0
+    if done.any():
+        sep, free = separable_log_normalizers(
+            xs, ys, blocked, cell_area, np.asarray(means)[done], L[done]
+        )
+        log_c[done] = sep
+        done[done] = free >= SEPARABLE_MIN_FREE
+    return log_c, done

@@ -37,7 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from planners.grid_sums import BLOCK_VALUES, blocked_logsumexp, separable_log_normalizers
+from planners.grid_sums import (
+    BLOCK_VALUES,
+    blocked_logsumexp,
+    separable_log_normalizers,
+    separable_where_exact,
+)
 from planners.validation import check_array
 
 __all__ = [
@@ -54,6 +59,7 @@ __all__ = [
     "precision_cholesky",
     "responsibilities",
     "separable_log_normalizers",
+    "separable_where_exact",
     "squared_mahalanobis",
 ]
 

@@ -30,10 +30,6 @@ PLAN_CACHE_SIZE = 32
 
 _CACHE: OrderedDict[str, tuple[Any, Any, PullField]] = OrderedDict()
 
-#: A component with less than this share of its grid mass on free nodes is normalised by
-#: the direct sum (the factored sum subtracts the blocked nodes' mass from the whole grid's).
-_SEPARABLE_MIN_FREE = 1e-3
-
 
 class _PlanGrid(NamedTuple):
     """The plan's quadrature grid as the pull field uses it."""
@@ -137,22 +133,19 @@ class PullField:
         (SNMM-DI between axis-aligned start and goal components keeps them so) are summed
         by factors (:func:`planners.numerics.separable_log_normalizers`: the same quadrature,
         O(nx + ny + blocked nodes) instead of O(nx ny)); the others, and any component with
-        less than :data:`_SEPARABLE_MIN_FREE` of its grid mass on free nodes (where the
-        factored sum's subtraction would lose digits), by the direct sum over the free nodes.
+        less than :data:`planners.grid_sums.SEPARABLE_MIN_FREE` of its grid mass on free
+        nodes (where the factored sum's subtraction would lose digits), by the direct sum
+        over the free nodes (:func:`planners.numerics.separable_where_exact` chooses).
         """
         grid = self._quadrature_grid()
         means, prec_chol = self.means[k], self._prec_chol[k]
-        direct = np.ones(means.shape[0], dtype=bool)
         log_c = np.empty(means.shape[0])
+        direct = np.ones(means.shape[0], dtype=bool)
         if grid.axes is not None:
-            axis_aligned = prec_chol[:, 1, 0] == 0.0
-            if axis_aligned.any():
-                xs, ys, blocked = grid.axes
-                sep, free = numerics.separable_log_normalizers(
-                    xs, ys, blocked, grid.cell_area, means[axis_aligned], prec_chol[axis_aligned]
-                )
-                log_c[axis_aligned] = sep
-                direct[axis_aligned] = free < _SEPARABLE_MIN_FREE
+            log_c, done = numerics.separable_where_exact(
+                *grid.axes, grid.cell_area, means, prec_chol
+            )
+            direct = ~done
         if direct.any():
             log_c[direct] = numerics.grid_log_normalizers(
                 grid.nodes, grid.log_q, grid.cell_area, means[direct], prec_chol[direct]
