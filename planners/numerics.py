@@ -54,6 +54,7 @@ __all__ = [
     "grid_log_normalizers",
     "grid_masses",
     "log_gaussian",
+    "log_gaussian_from_squared",
     "logsumexp_rows",
     "moments_about",
     "precision_cholesky",
@@ -180,10 +181,17 @@ def _squared_mahalanobis_kn(X: np.ndarray, means: np.ndarray, L: np.ndarray) -> 
 
 def _log_gaussian_kn(X: np.ndarray, means: np.ndarray, L: np.ndarray) -> np.ndarray:
     """The log Gaussian log φ(x_n | μ_k, Σ_k), shape (K, n): components along rows."""
-    out = _squared_mahalanobis_kn(X, means, L)
-    out *= 0.5
+    return _log_gaussian_from_squared(_squared_mahalanobis_kn(X, means, L), L, out=True)
+
+
+def _log_gaussian_from_squared(sq: np.ndarray, L: np.ndarray, out: bool = False) -> np.ndarray:
+    """``-log 2π + log |L_00 L_11| - sq / 2`` from squared Mahalanobis distances sq (K, n).
+
+    With ``out`` the result overwrites ``sq``; else sq is kept (a caller reusing it).
+    """
+    half = np.multiply(sq, 0.5, out=sq if out else None)
     return np.subtract(
-        -_LOG_2PI + np.log(np.abs(L[:, 0, 0, None] * L[:, 1, 1, None])), out, out=out
+        -_LOG_2PI + np.log(np.abs(L[:, 0, 0, None] * L[:, 1, 1, None])), half, out=half
     )
 
 
@@ -224,6 +232,25 @@ def log_gaussian(X: np.ndarray, means: np.ndarray, prec_chol: np.ndarray) -> np.
     ndarray, shape (n, K)
     """
     return _log_gaussian_kn(X, means, prec_chol).T
+
+
+def log_gaussian_from_squared(sq: np.ndarray, prec_chol: np.ndarray) -> np.ndarray:
+    """:func:`log_gaussian` from the squared Mahalanobis distances, for a caller that has them.
+
+    ``log φ = -log 2π + log |L_00 L_11| - sq / 2``, bit for bit :func:`log_gaussian` when
+    ``sq`` is :func:`squared_mahalanobis` of the same points and components.
+
+    Parameters
+    ----------
+    sq : ndarray, shape (n, K)
+        Not modified.
+    prec_chol : ndarray, shape (K, 2, 2)
+
+    Returns
+    -------
+    ndarray, shape (n, K)
+    """
+    return _log_gaussian_from_squared(np.asarray(sq).T, prec_chol).T
 
 
 # -- log-sum-exp and responsibilities ------------------------------------------------------
@@ -281,8 +308,10 @@ def responsibilities(joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Rows sum to 1; a row with p(x_n) = 0 is uniform, 1/K.
     """
     log_prob = logsumexp_rows(joint)
-    resp = np.full(joint.shape, 1.0 / joint.shape[1])
     ok = np.isfinite(log_prob)
+    if ok.all():  # the usual case, without the masks' copies
+        return log_prob, np.exp(joint - log_prob[:, None])
+    resp = np.full(joint.shape, 1.0 / joint.shape[1])
     resp[ok] = np.exp(joint[ok] - log_prob[ok, None])
     return log_prob, resp
 

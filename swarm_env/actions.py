@@ -105,9 +105,8 @@ def velocity_array(actions: Any, n_agents: int, max_speed: float) -> np.ndarray:
 
 def _velocities(A: np.ndarray, max_speed: float, names: list[str] | None) -> np.ndarray:
     """Velocities from float64 commands A (n, 2), modified in place; refuses NaN / inf."""
-    finite = np.isfinite(A).all(axis=1)
-    if not finite.all():
-        bad = np.flatnonzero(~finite)
+    if not np.isfinite(A).all():
+        bad = np.flatnonzero(~np.isfinite(A).all(axis=1))
         first = f"agent_{bad[0]}" if names is None else names[bad[0]]
         raise ValueError(
             f"actions hold NaN or infinite values for {bad.size} agent(s), first "

@@ -12,6 +12,7 @@ views (:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium
@@ -27,7 +28,7 @@ from swarm_env.env_state import StateViews
 from swarm_env.forests import Forest, make_forest
 from swarm_env.learned_start import planning_forest
 from swarm_env.parallel_api import PerAgentDicts
-from swarm_env.reference import Regions
+from swarm_env.reference import FieldAt, Regions
 from swarm_env.render_support import RenderSupport
 from swarm_env.scenario import (
     AGENT_CONTACT_PENALTY,
@@ -57,6 +58,21 @@ __all__ = [
 ]
 
 _DEFAULT = EnvConfig()
+
+
+@dataclasses.dataclass
+class _Here:
+    """The reference at one step's positions, formed once.
+
+    The observation's pull and the reward's target distance share it, and the next step's
+    D_t(x_t) is this step's D_{t+1}(x_{t+1}).
+    """
+
+    positions: np.ndarray  # the world's (read-only) array of that step
+    t: int
+    field: FieldAt | None  # None without a reference
+    pull: np.ndarray | None = None
+    target_distance: np.ndarray | None = None
 
 
 class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
@@ -316,6 +332,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self._seeded = False
         self.world: SwarmWorld | None = None
         self.t = 0
+        self._here_cache: _Here | None = None
         self._renderer = None
 
     # -- checks, the plan's clock ---------------------------------------------------------
@@ -442,10 +459,10 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, np.ndarray]]:
         """One control period with checked velocities (n, 2): the body of both steps."""
         cfg = self.config
-        before = self.world.positions.copy()
+        before = self.world.positions  # a snapshot: the world hands out fresh arrays
         # D_t(x_t): the distance to the target of this step's start, so that an agent the
-        # plan leaves behind loses what the plan gained on it.
-        target_before = self._target_distance(before, self.t)
+        # plan leaves behind loses what the plan gained on it (the last step's D_{t+1}).
+        target_before = self._target_distance()
         self.world.step(velocities)
         self.t += 1
         after = self.world.positions
@@ -454,9 +471,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self._tree_contacts += touching_tree
         self._agent_contacts += touching_agent
 
-        progress = (target_before - self._target_distance(after, self.t)) / (
-            cfg.max_speed * cfg.control_period
-        )
+        progress = (target_before - self._target_distance()) / (cfg.max_speed * cfg.control_period)
         in_goal = self._goal_regions.inside(after)
         success = bool(in_goal.mean() >= cfg.success_fraction)
         weights = cfg.reward_weights
@@ -476,11 +491,29 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations (n, obs_dim) float32 and this step's tree / agent contacts (n,) bool."""
+        return self._observer.observe(
+            self.world.positions, self.world.velocities, self._reference_pull(), self.t
+        )
+
+    def _here(self) -> _Here:
+        """The reference at the agents' positions now, formed once per step and reset."""
         P = self.world.positions
-        pull = None
-        if self._pull_field is not None:
-            pull = self._pull_field.pull(P, self._reference_index(self.t))
-        return self._observer.observe(P, self.world.velocities, pull, self.t)
+        here = self._here_cache
+        if here is None or here.positions is not P or here.t != self.t:
+            field = None
+            if self._pull_field is not None:
+                field = self._pull_field.at(P, self._reference_index(self.t))
+            here = self._here_cache = _Here(P, self.t, field)
+        return here
+
+    def _reference_pull(self) -> np.ndarray | None:
+        """The reference pull at the agents now, (n, 2), or None without a reference."""
+        here = self._here()
+        if here.field is None:
+            return None
+        if here.pull is None:
+            here.pull = here.field.pull()
+        return here.pull
 
     def _info_arrays(self, in_goal: np.ndarray) -> dict[str, np.ndarray]:
         return {
@@ -490,8 +523,12 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             "in_goal": in_goal,
         }
 
-    def _target_distance(self, X: np.ndarray, t: int) -> np.ndarray:
-        """D(x): how far each point lies outside the target's region, shape (n,)."""
-        if self._pull_field is None:
-            return self._goal_regions.outside_distance(X)
-        return self._pull_field.regions(self._reference_index(t)).outside_distance(X)
+    def _target_distance(self) -> np.ndarray:
+        """D_t(x_t): how far each agent lies outside the target's region now, shape (n,)."""
+        here = self._here()
+        if here.target_distance is None:
+            if here.field is None:
+                here.target_distance = self._goal_regions.outside_distance(here.positions)
+            else:
+                here.target_distance = here.field.outside_distance()
+        return here.target_distance

@@ -224,17 +224,13 @@ class ForestEnvV1(ForestEnv):
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Egocentric observations (n, obs_dim) float32 and this step's contacts (n,) bool."""
-        P = self.world.positions
-        pull = None
-        if self._pull_field is not None:
-            pull = self._pull_field.pull(P, self._reference_index(self.t))
         return self._egocentric.observe(
-            P,
+            self.world.positions,
             self.world.velocities,
             trees=self.trees,
             bounds=self.forest.bounds,
             components=self._components(),
-            pull=pull,
+            pull=self._reference_pull(),
             progress=self.plan_progress(),
         )
 

@@ -22,11 +22,22 @@ from planners import numerics
 from planners.apf import APFSettings
 from planners.registry import PLANNERS, get_planner
 
-__all__ = ["PLAN_CACHE_SIZE", "PullField", "Regions", "clear_cache", "plan"]
+__all__ = [
+    "MIX_CHUNK_VALUES",
+    "PLAN_CACHE_SIZE",
+    "FieldAt",
+    "PullField",
+    "Regions",
+    "clear_cache",
+    "plan",
+]
 
 #: The most plans kept (least recently used first out): random layouts would otherwise
 #: grow the cache without limit.
 PLAN_CACHE_SIZE = 32
+
+#: Grid values (components x grid terms) a pull field's normalisers are summed over at once.
+MIX_CHUNK_VALUES = 1 << 20
 
 _CACHE: OrderedDict[str, tuple[Any, Any, PullField]] = OrderedDict()
 
@@ -52,10 +63,27 @@ class Regions:
     """
 
     def __init__(self, means: np.ndarray, covariances: np.ndarray, sigmas: float) -> None:
-        self.means = np.asarray(means, dtype=np.float64)
         covariances = np.asarray(covariances, dtype=np.float64)
-        self.prec_chol = numerics.precision_cholesky(covariances)
-        self.scales = np.linalg.det(covariances) ** 0.25  # geometric-mean standard deviation
+        self._set(
+            means,
+            numerics.precision_cholesky(covariances),
+            np.linalg.det(covariances) ** 0.25,  # geometric-mean standard deviation
+            sigmas,
+        )
+
+    @classmethod
+    def from_factors(
+        cls, means: np.ndarray, prec_chol: np.ndarray, scales: np.ndarray, sigmas: float
+    ) -> Regions:
+        """The regions from precision Choleskys (K, 2, 2) and ``det(Σ_i)^(1/4)`` (K,)."""
+        regions = cls.__new__(cls)
+        regions._set(means, prec_chol, scales, sigmas)
+        return regions
+
+    def _set(self, means, prec_chol, scales, sigmas) -> None:
+        self.means = np.asarray(means, dtype=np.float64)
+        self.prec_chol = prec_chol
+        self.scales = scales
         self.sigmas = float(sigmas)
 
     def mahalanobis(self, X: np.ndarray) -> np.ndarray:
@@ -68,7 +96,11 @@ class Regions:
 
     def outside_distance(self, X: np.ndarray) -> np.ndarray:
         """``min_i max(0, m_i(x) - s) * scale_i``: roughly metres outside the regions, (n,)."""
-        excess = np.maximum(self.mahalanobis(X) - self.sigmas, 0.0) * self.scales[None, :]
+        return self.outside_from_mahalanobis(self.mahalanobis(X))
+
+    def outside_from_mahalanobis(self, m: np.ndarray) -> np.ndarray:
+        """:meth:`outside_distance` from the Mahalanobis distances m (n, K) of the points."""
+        excess = np.maximum(m - self.sigmas, 0.0) * self.scales[None, :]
         return excess.min(axis=1)
 
 
@@ -102,6 +134,7 @@ class PullField:
         self._prec_chol = flat.reshape(T, K, 2, 2)
         # Σ_i^-1 = L_i L_i^T from the same factors (numerics.precision_cholesky).
         self.precisions = self._prec_chol @ np.swapaxes(self._prec_chol, -1, -2)
+        self._scales = np.linalg.det(self.covariances) ** 0.25  # (T, K), as Regions'
         self.sigmas = sigmas
         self._regions: tuple[int, Regions] | None = None
         self._occupancy = trajectory.density_occupancy
@@ -119,15 +152,32 @@ class PullField:
         return self._log_weights[k] - self._mix(k)
 
     def _mix(self, k: int) -> np.ndarray:
-        """The log weights minus the log normalisers at time index k, (K,), computed once."""
-        row = self._log_mix[k]
-        if not self._have_mix[k]:
-            row[:] = self._log_weights[k] - self._log_normalizers(k)
-            self._have_mix[k] = True
-        return row
+        """The log weights minus the log normalisers at time index k, (K,), computed once.
 
-    def _log_normalizers(self, k: int) -> np.ndarray:
-        """The log normalisers log c_i at time index k on the plan's grid, shape (K,).
+        A missing row is computed with the missing rows after it, up to
+        :data:`MIX_CHUNK_VALUES` grid values at once (the agents step through the times in
+        order, and one call for many components costs little more than one for K): the
+        same numbers, since every component's sum is its own.
+        """
+        if not self._have_mix[k]:
+            T, K = self._log_mix.shape
+            grid = self._quadrature_grid()
+            factored = grid.axes is not None and not self._prec_chol[k, :, 1, 0].any()
+            per_time = K * (
+                grid.axes[0].size + grid.axes[1].size + grid.axes[2].shape[0]
+                if factored
+                else grid.nodes.shape[0]
+            )
+            stop = min(T, k + max(1, MIX_CHUNK_VALUES // max(per_time, 1)))
+            missing = ~self._have_mix[k:stop]  # missing[0]: k itself
+            ks = np.arange(k, k + (missing.size if missing.all() else int(np.argmin(missing))))
+            log_c = self._log_normalizers(ks)
+            self._log_mix[ks] = self._log_weights[ks] - log_c.reshape(ks.size, K)
+            self._have_mix[ks] = True
+        return self._log_mix[k]
+
+    def _log_normalizers(self, ks: np.ndarray) -> np.ndarray:
+        """The log normalisers log c_i at the time indices ks on the plan's grid, (len(ks) K,).
 
         On a binary skewing function (a forest), components with axis-aligned covariances
         (SNMM-DI between axis-aligned start and goal components keeps them so) are summed
@@ -138,7 +188,8 @@ class PullField:
         over the free nodes (:func:`planners.numerics.separable_where_exact` chooses).
         """
         grid = self._quadrature_grid()
-        means, prec_chol = self.means[k], self._prec_chol[k]
+        means = self.means[ks].reshape(-1, 2)
+        prec_chol = self._prec_chol[ks].reshape(-1, 2, 2)
         log_c = np.empty(means.shape[0])
         direct = np.ones(means.shape[0], dtype=bool)
         if grid.axes is not None:
@@ -173,32 +224,91 @@ class PullField:
 
     def responsibilities(self, X: np.ndarray, k: int) -> np.ndarray:
         """The responsibilities γ_i(x) at time index k, shape (n, K), by ``numerics``."""
-        joint = numerics.log_gaussian(X, self.means[k], self._prec_chol[k]) + self._mix(k)
-        return numerics.responsibilities(joint)[1]
+        return self.at(X, k).responsibilities()
 
     def gradient(self, X: np.ndarray, k: int) -> np.ndarray:
         """g(x), the gradient of the planned log-density away from obstacles, (n, 2)."""
-        if self.means.shape[1] == 1:  # one component: γ = 1
-            return (self.means[k, 0] - X) @ self.precisions[k, 0].T
-        gamma = self.responsibilities(X, k)  # (n, K)
-        d = self.means[k][None, :, :] - X[:, None, :]  # (n, K, 2)
-        pulled = np.einsum("kij,nkj->nki", self.precisions[k], d)
-        return np.einsum("nk,nki->ni", gamma, pulled)
+        return self.at(X, k).gradient()
 
     def pull(self, X: np.ndarray, k: int) -> np.ndarray:
         """``g / max(1, |g|)`` at time index k, shape (n, 2)."""
-        g = self.gradient(X, k)
-        return g / np.maximum(1.0, np.sqrt(np.sum(g * g, axis=1)))[:, None]
+        return self.at(X, k).pull()
 
     def regions(self, k: int) -> Regions:
         """The components' regions at time index k."""
         if self._regions is None or self._regions[0] != k:
-            self._regions = (k, Regions(self.means[k], self.covariances[k], self.sigmas))
+            regions = Regions.from_factors(
+                self.means[k], self._prec_chol[k], self._scales[k], self.sigmas
+            )
+            self._regions = (k, regions)
         return self._regions[1]
+
+    def at(self, X: np.ndarray, k: int) -> FieldAt:
+        """The field at points X (n, 2) and time index k: its pull and regions, one pass."""
+        return FieldAt(self, X, k)
 
     def density_grid(self, k: int, resolution: float = 0.25) -> np.ndarray:
         """The planned density on a grid over the workspace, shape (ny, nx)."""
         return self.trajectory.density_grid(k, resolution=resolution)
+
+
+class FieldAt:
+    """A :class:`PullField` at points X and time index k, from one Mahalanobis pass.
+
+    The pull (through the responsibilities) and the distance outside the components'
+    regions both start from the squared Mahalanobis distances of X to the components at k;
+    an env asks for both at the agents' positions every step, so they are formed once.
+    Every value equals, bit for bit, that of the field's own methods.
+
+    Parameters
+    ----------
+    field : PullField
+    X : ndarray, shape (n, 2)
+        Not copied: not to be changed while this is in use.
+    k : int
+        A time index of the field.
+    """
+
+    def __init__(self, field: PullField, X: np.ndarray, k: int) -> None:
+        self.field, self.X, self.k = field, X, k
+        self._sq: np.ndarray | None = None
+
+    def squared_mahalanobis(self) -> np.ndarray:
+        """``|L_i^T (x - μ_i)|^2`` at time index k, shape (n, K) (computed once)."""
+        if self._sq is None:
+            f = self.field
+            self._sq = numerics.squared_mahalanobis(self.X, f.means[self.k], f._prec_chol[self.k])
+        return self._sq
+
+    def responsibilities(self) -> np.ndarray:
+        """γ_i(x) ∝ ω_i φ(x | μ_i, Σ_i) / c_i, shape (n, K)."""
+        f, k = self.field, self.k
+        log_phi = numerics.log_gaussian_from_squared(self.squared_mahalanobis(), f._prec_chol[k])
+        return numerics.responsibilities(log_phi + f._mix(k))[1]
+
+    def gradient(self) -> np.ndarray:
+        """g(x) = Σ_i γ_i(x) Σ_i^-1 (μ_i - x), shape (n, 2)."""
+        f, k, X = self.field, self.k, self.X
+        if f.means.shape[1] == 1:  # one component: γ = 1
+            return (f.means[k, 0] - X) @ f.precisions[k, 0].T
+        gamma = self.responsibilities()  # (n, K)
+        (mx, my), P = f.means[k].T, f.precisions[k]
+        dx, dy = mx[None, :] - X[:, 0, None], my[None, :] - X[:, 1, None]  # μ_i - x, (n, K)
+        # Σ_i^-1 (μ_i - x), (n, K, 2): written out, as einsum("kij,nkj->nki") rounds, faster.
+        pulled = np.stack(
+            [P[:, 0, 0] * dx + P[:, 0, 1] * dy, P[:, 1, 0] * dx + P[:, 1, 1] * dy], axis=-1
+        )
+        return np.einsum("nk,nki->ni", gamma, pulled)
+
+    def pull(self) -> np.ndarray:
+        """``g / max(1, |g|)``, shape (n, 2)."""
+        g = self.gradient()
+        return g / np.maximum(1.0, np.sqrt(np.sum(g * g, axis=1)))[:, None]
+
+    def outside_distance(self) -> np.ndarray:
+        """:meth:`Regions.outside_distance` of X for the regions at k, shape (n,)."""
+        m = np.sqrt(self.squared_mahalanobis())
+        return self.field.regions(self.k).outside_from_mahalanobis(m)
 
 
 def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:

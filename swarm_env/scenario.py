@@ -176,7 +176,7 @@ class Observer:
         self.k_trees = min(config.n_tree_obs, len(forest.trees))
         self.k_neighbours = min(config.n_neighbour_obs, config.n_agents - 1)
         obs_dim = 6 + 2 * (self.k_trees + self.k_neighbours) + 1
-        self._buffer = np.zeros((config.n_agents, obs_dim))
+        self._buffer = np.zeros((config.n_agents, obs_dim), dtype=np.float32)
         self._no_contacts = np.zeros(config.n_agents, dtype=bool)
         (x0, y0), (x1, y1) = forest.bounds
         width, height = x1 - x0, y1 - y0
@@ -229,7 +229,7 @@ class Observer:
         P = positions
         n = P.shape[0]
         r = self.agent_radius
-        out = self._buffer
+        out = self._buffer  # float32: every value rounds once, as ``astype`` would
         out[:, 0:2] = P
         out[:, 2:4] = velocities
         if pull is not None:
@@ -238,7 +238,7 @@ class Observer:
         touching_tree = self._no_contacts
         k = self.k_trees
         if k:
-            gaps, offsets = self.trees.surface_points(P, k)  # (n, k), (n, k, 2) nearest first
+            gaps, offsets = self.trees._surface_points(P, k)  # (n, k), (n, k, 2) nearest first
             out[:, col : col + 2 * k] = offsets.reshape(n, 2 * k)
             col += 2 * k
         elif self.trees.k:
@@ -250,12 +250,12 @@ class Observer:
             dist, idx = nearest_neighbours(P, max(self.k_neighbours, 1))
             touching_agent = dist[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
             k = self.k_neighbours
-            if k:
-                out[:, col : col + 2 * k] = (P[idx] - P[:, None, :]).reshape(n, 2 * k)
+            if k:  # x and y of each neighbour's offset, interleaved
+                x, y = P[:, 0], P[:, 1]
+                out[:, col : col + 2 * k : 2] = x.take(idx) - x[:, None]
+                out[:, col + 1 : col + 2 * k : 2] = y.take(idx) - y[:, None]
         out[:, -1] = t / self.max_steps
-        obs = out.astype(np.float32)
-        np.clip(obs, self.low, self.high, out=obs)
-        return obs, touching_tree, touching_agent
+        return np.clip(out, self.low, self.high), touching_tree, touching_agent
 
 
 def closeness(

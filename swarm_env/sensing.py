@@ -80,6 +80,8 @@ class TreeIndex:
         # A virtual tree at infinity (index m) pads short rows: never among the nearest.
         self._centers = np.vstack([self.centers, [[1e12, 1e12]]])
         self._radii = np.append(self.radii, 0.0)
+        self._cx = np.ascontiguousarray(self._centers[:, 0])
+        self._cy = np.ascontiguousarray(self._centers[:, 1])
         self._table = self._candidates() if m else None
 
     @classmethod
@@ -163,19 +165,20 @@ class TreeIndex:
     def _select(
         self, X: np.ndarray, cand: np.ndarray, k: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        d = X[:, None, :] - self._centers[cand]  # (n, c, 2)
-        dist = np.sqrt(np.einsum("nci,nci->nc", d, d))
-        gaps = dist - self._radii[cand]
+        n, c = cand.shape
+        # Flat gathers (``take``) of the candidates' coordinates: fancy indexing of (m, 2)
+        # rows, ``take_along_axis`` and (n, c, 2) temporaries cost more than the arithmetic.
+        dx = X[:, 0, None] - self._cx.take(cand)  # (n, c)
+        dy = X[:, 1, None] - self._cy.take(cand)
+        dist = np.sqrt(dx * dx + dy * dy)
+        gaps = dist - self._radii.take(cand)
         if k == 1:
             order = np.argmin(gaps, axis=1)[:, None]
         else:
             order = np.argsort(gaps, axis=1, kind="stable")[:, :k]
-        return (
-            np.take_along_axis(gaps, order, axis=1),
-            np.take_along_axis(cand, order, axis=1),
-            np.take_along_axis(d, order[..., None], axis=1),
-            np.take_along_axis(dist, order, axis=1),
-        )
+        flat = order + (c * np.arange(n))[:, None]  # (n, k) into the raveled (n, c) arrays
+        away = np.stack([dx.take(flat), dy.take(flat)], axis=-1)  # (n, k, 2)
+        return gaps.take(flat), cand.take(flat), away, dist.take(flat)
 
     def _check(self, X: Any, k: int | None) -> tuple[np.ndarray, int]:
         X = check_points(X, "points")
@@ -250,7 +253,10 @@ class TreeIndex:
         offsets : ndarray, shape (n, k, 2)
             Surface points minus x, metres, nearest first.
         """
-        X, k = self._check(X, k)
+        return self._surface_points(*self._check(X, k))
+
+    def _surface_points(self, X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`surface_points` of checked points X (n, 2) float64, 0 <= k <= self.k."""
         if k == 0:
             return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, 2))
         gaps, _, away, dist = self._nearest_k(X, k)  # away = x - c_j, dist = |x - c_j|

@@ -316,9 +316,10 @@ def test_bad_arguments(kwargs, match):
 # -- the reference's costs -----------------------------------------------------------------
 
 
-def test_normalisers_are_computed_per_time_and_match_the_whole_batch():
+def test_normalisers_are_computed_per_time_and_match_the_whole_batch(monkeypatch):
     from planners import numerics
 
+    monkeypatch.setattr(reference, "MIX_CHUNK_VALUES", 1)  # one time per call
     env = small_env()
     env.reset(seed=2)
     field = env._pull_field

@@ -111,6 +111,43 @@ def test_axis_aligned_components_on_a_forest_are_not_summed_node_by_node(monkeyp
         return real(nodes, log_q, cell_area, means, prec_chol, **kw)
 
     monkeypatch.setattr(reference.numerics, "grid_log_normalizers", counting)
-    field.log_normalizers(1)
+    field.log_normalizers(1)  # times 1 and 2 at once (the times after a missing one)
     assert len(calls) == 1
-    np.testing.assert_array_equal(calls[0], traj.means[1, 1:])
+    np.testing.assert_array_equal(calls[0], traj.means[1:, 1:].reshape(-1, 2))
+    field.log_normalizers(2)
+    field.log_normalizers(1)
+    assert len(calls) == 1  # computed once
+
+
+def test_normalisers_are_the_same_in_any_order_and_chunk(monkeypatch):
+    # The agents' clock asks for the times in order, and each missing time is computed with
+    # the missing ones after it; every component's sum is its own, so the numbers do not
+    # depend on which times were summed together.
+    from swarm_env import reference
+
+    timed = plan_displacement_interpolation(START, GOAL, n_steps=20).retime(1.0, 0.5)
+    T = timed.means.shape[0]
+    forward = PullField(timed, 3.0)
+    ahead = np.array([forward.log_normalizers(k) for k in range(T)])
+    monkeypatch.setattr(reference, "MIX_CHUNK_VALUES", 1)  # one time per call
+    backward = PullField(timed, 3.0)
+    one_by_one = np.array([backward.log_normalizers(k) for k in reversed(range(T))])[::-1]
+    np.testing.assert_array_equal(ahead, one_by_one)
+    for k in (0, T - 1):
+        want = _scipy_log_normalizers(timed, k)
+        np.testing.assert_allclose(ahead[k], want, rtol=0, atol=1e-10)
+
+
+def test_field_at_points_shares_one_pass_and_matches_regions(field):
+    # FieldAt forms the squared Mahalanobis distances once for the pull and the regions;
+    # its values are those of the field's methods and of Regions built from scratch.
+    X = np.random.default_rng(3).uniform((0.5, 0.5), (11.5, 7.5), size=(50, 2))
+    traj = field.trajectory
+    for k in (0, field.n_times // 2, field.n_times - 1):
+        here = field.at(X, k)
+        regions = Regions(traj.means[k], traj.covariances[k], field.sigmas)
+        np.testing.assert_array_equal(here.outside_distance(), regions.outside_distance(X))
+        np.testing.assert_array_equal(here.pull(), field.pull(X, k))
+        d = X[:, None, :] - traj.means[k][None]
+        sq = np.einsum("nki,kij,nkj->nk", d, np.linalg.inv(traj.covariances[k]), d)
+        np.testing.assert_allclose(here.squared_mahalanobis(), sq, rtol=1e-12)
