@@ -310,7 +310,10 @@ def responsibilities(joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     log_prob = logsumexp_rows(joint)
     ok = np.isfinite(log_prob)
     if ok.all():  # the usual case, without the masks' copies
-        return log_prob, np.exp(joint - log_prob[:, None])
+        # C order whatever joint's (often a transposed view): the sums over it downstream
+        # then round as they always have.
+        resp = np.subtract(joint, log_prob[:, None], order="C")
+        return log_prob, np.exp(resp, out=resp)
     resp = np.full(joint.shape, 1.0 / joint.shape[1])
     resp[ok] = np.exp(joint[ok] - log_prob[ok, None])
     return log_prob, resp

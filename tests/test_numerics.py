@@ -88,6 +88,19 @@ def test_responsibilities_are_a_softmax_and_uniform_where_the_density_is_zero():
     np.testing.assert_array_equal(resp[5], np.full(3, 1 / 3))
 
 
+def test_responsibilities_are_c_ordered_for_a_transposed_joint():
+    # log_gaussian returns a transposed view; the EM's sums over the responsibilities round
+    # by their memory order, so the fast path (every density positive) keeps C order: the
+    # same fitted mixtures, bit for bit, as the masked path gives.
+    rng = np.random.default_rng(5)
+    joint = rng.normal(scale=20.0, size=(3, 500)).T  # (500, 3), F-ordered
+    log_prob, resp = numerics.responsibilities(joint)
+    assert resp.flags.c_contiguous
+    np.testing.assert_allclose(resp, softmax(joint, axis=1), rtol=1e-12)
+    masked = np.exp(joint[np.isfinite(log_prob)] - log_prob[:, None])
+    np.testing.assert_array_equal(resp.sum(axis=0), masked.sum(axis=0))
+
+
 def _half_plane(cut, resolution):
     """A workspace 16 standard deviations wide, blocked for x >= ``cut``, its grid and nodes."""
     bounds = ((-12.0, -12.0), (12.0, 12.0))
