@@ -29,6 +29,9 @@ array path ``act_arrays``). The figures of one size:
   (``physics_threads=2``) against one thread, the crowd's contacts, and whether two
   threaded runs with the same commands stay bit-identical (and equal the one-thread run);
   and the same for pymunk's SIMD contact solver (``space.solver_mode = SolverMode.AUTO``);
+- **neighbours**: after each timed env step, ``swarm_env.sensing.nearest_neighbours`` (the
+  ``scipy.spatial.cKDTree`` build and k-nearest query the observation makes) timed again on
+  its own at the same positions: the part of env.step no numpy work can shed;
 - **peak RSS**: ``resource.getrusage`` of the process at the end.
 
 The parent prints a table, the cost per agent-step (env.step plus controller over n) at
@@ -64,6 +67,7 @@ COSTS = {
     "env_step_ms": "env.step",
     "controller_ms": "controller",
     "bare_ms": "bare pymunk",
+    "neighbours_ms": "neighbours",
     "peak_rss_mb": "peak RSS",
 }
 
@@ -172,6 +176,7 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
     from agents import PotentialFieldPolicy
     from swarm_env import forest_v0, scaled_forest
     from swarm_env.actions import velocity_array
+    from swarm_env.sensing import nearest_neighbours
 
     out: dict = {"n_agents": n, "imports_s": time.perf_counter() - t0}
     t0 = time.perf_counter()
@@ -207,7 +212,8 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
 
     for _ in range(2):  # warm up
         obs, *_ = closed_loop_step(obs)
-    ctrl, env_t, bare = [], [], []
+    ctrl, env_t, bare, knn = [], [], [], []
+    k_neighbours = max(env.k_neighbours, 1)
     same, ended, info = True, False, None
     per_block = max(1, steps // blocks)
     for _ in range(blocks):
@@ -218,6 +224,9 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
             obs, A, c, e, ended, info = closed_loop_step(obs)
             ctrl.append(c)
             env_t.append(e)
+            t0 = time.perf_counter()
+            nearest_neighbours(env.world.positions, k_neighbours)
+            knn.append(time.perf_counter() - t0)
             block.append((velocity_array(A, n, max_speed), env.world.positions.copy()))
             if ended:
                 break
@@ -233,6 +242,7 @@ def measure(n: int, steps: int, blocks: int, threads: int, episode: bool) -> dic
         controller_ms=1e3 * statistics.median(ctrl),
         env_step_ms=1e3 * statistics.median(env_t),
         bare_ms=1e3 * statistics.median(bare),
+        neighbours_ms=1e3 * statistics.median(knn),
         bare_matches_env=same,
     )
     out["threaded"] = _threaded_probe(forest, env.world.positions.copy(), 10)
@@ -283,6 +293,9 @@ def summarise(rows: list[dict]) -> dict:
             str(r["n_agents"]): p / per_agent[0] for r, p in zip(rows, per_agent, strict=True)
         },
         "env_over_bare": {str(r["n_agents"]): r["env_step_ms"] / r["bare_ms"] for r in rows},
+        "neighbours_over_bare": {
+            str(r["n_agents"]): r["neighbours_ms"] / r["bare_ms"] for r in rows
+        },
         "reference_size": base["n_agents"],
     }
     if len(rows) >= 2:
@@ -294,7 +307,7 @@ def table(rows: list[dict], summary: dict) -> str:
     """The printed table."""
     head = (
         f"{'agents':>7} {'trees':>6} {'forest s':>9} {'reset s':>8} {'env.step ms':>12} "
-        f"{'ctrl ms':>8} {'bare ms':>8} {'env/bare':>9} {'per agent-step':>15} "
+        f"{'ctrl ms':>8} {'bare ms':>8} {'env/bare':>9} {'k-NN/bare':>10} {'per agent-step':>15} "
         f"{'2 threads':>10} {'RSS MB':>7}"
     )
     lines = [head, "-" * len(head)]
@@ -305,6 +318,7 @@ def table(rows: list[dict], summary: dict) -> str:
             f"{r['n_agents']:>7,} {r['n_trees']:>6,} {r['forest_s']:>9.2f} {r['reset_s']:>8.2f} "
             f"{r['env_step_ms']:>12.1f} {r['controller_ms']:>8.1f} {r['bare_ms']:>8.1f} "
             f"{summary['env_over_bare'][n]:>8.2f}x "
+            f"{summary['neighbours_over_bare'][n]:>9.2f}x "
             f"{summary['per_agent_step_ratio'][n]:>14.2f}x "
             f"{th['1'] / th['2']:>9.2f}x {r['peak_rss_mb']:>7.0f}"
         )
@@ -313,8 +327,8 @@ def table(rows: list[dict], summary: dict) -> str:
         lines.append(f"scaling exponents (cost ~ n^b): {fits}")
     lines.append(
         "per agent-step: (env.step + controller) / n relative to "
-        f"{summary['reference_size']} agents; 2 threads: bare pymunk's speed-up in a crowd "
-        "with physics_threads=2"
+        f"{summary['reference_size']} agents; k-NN: the observation's neighbour search alone "
+        "(cKDTree); 2 threads: bare pymunk's speed-up in a crowd with physics_threads=2"
     )
     for r in rows:
         th = r["threaded"]
