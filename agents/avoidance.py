@@ -141,12 +141,16 @@ def _nearest_fixed(
     trees: TreeIndex | None,
     others: list[Obstacle],
     walls: np.ndarray | None,
+    nearest_tree: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Surface:
-    """:func:`nearest_surface` with ``agents=False`` for checked points (trees, shapes, walls)."""
+    """:func:`nearest_surface` with ``agents=False`` for checked points (trees, shapes, walls).
+
+    ``nearest_tree``: ``trees.nearest(X)`` (gap (n,), away (n, 2)) if already known.
+    """
     n = X.shape[0]
     best = (np.full(n, np.inf), np.zeros((n, 2)), np.full(n, -1, dtype=np.int64))
     if trees is not None:
-        gap, away = trees.nearest(X)
+        gap, away = trees.nearest(X) if nearest_tree is None else nearest_tree
         best = _closer(best, gap - r, away, -1)
     h = 1e-5
     for ob in others:
@@ -165,20 +169,35 @@ def _nearest_fixed(
     return best
 
 
-def _nearest_agents(X: np.ndarray, r: float, fixed: Surface, reach: float = np.inf) -> Surface:
+def _nearest_agents(
+    X: np.ndarray,
+    r: float,
+    fixed: Surface,
+    reach: float = np.inf,
+    nearest: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Surface:
     """``fixed`` with the nearest other agent (a k-d tree) where that one is nearer.
 
     Agents farther than ``reach`` (surface to surface) are not looked for: the k-d tree
-    stops there, and such an agent keeps its ``fixed`` surface.
+    stops there, and such an agent keeps its ``fixed`` surface. ``nearest``: each agent's
+    nearest other agent, distance (n,) and index (n,), from an unbounded search made
+    elsewhere (``swarm_env.sensing.sense``); those beyond reach are dropped as the bounded
+    search drops them (its bound is strict), so the result is the same.
     """
     n = X.shape[0]
     if n < 2:
         return fixed
-    dist, idx = cKDTree(X).query(X, k=2, distance_upper_bound=reach + 2 * r)
-    # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
-    other = idx[:, 0] != np.arange(n)
-    d = np.where(other, dist[:, 0], dist[:, 1])
-    m = np.where(other, idx[:, 0], idx[:, 1])
+    bound = reach + 2 * r
+    if nearest is None:
+        dist, idx = cKDTree(X).query(X, k=2, distance_upper_bound=bound)
+        # the nearest other agent (column 0 is usually the agent itself, unless two coincide)
+        other = idx[:, 0] != np.arange(n)
+        d = np.where(other, dist[:, 0], dist[:, 1])
+        m = np.where(other, idx[:, 0], idx[:, 1])
+    else:
+        d, m = nearest
+        beyond = ~(d < bound)
+        d, m = np.where(beyond, np.inf, d), np.where(beyond, n, m)
     m = np.where(m < n, m, 0)  # none within reach: d is inf, any row will do
     unit = (X - X[m]) / np.maximum(d, 1e-12)[:, None]
     return _closer(fixed, d - 2 * r, unit, m)

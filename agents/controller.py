@@ -108,16 +108,25 @@ class PotentialFieldController:
         X = check_points(positions, "positions")
         return self._velocities(X, reference, self._surfaces(X))
 
-    def _surfaces(self, X: np.ndarray) -> tuple[tuple, tuple]:
+    def _surfaces(self, X: np.ndarray, sensed: Any = None) -> tuple[tuple, tuple]:
         """Nearest tree-or-wall surfaces, and nearest surfaces including other agents.
 
         Other agents are looked for within ρ_0 only: beyond it the repulsion (φ' = 0) and
         its step limit (cap 0) do not depend on which surface is nearest, so the commands
-        are those of the exact search.
+        are those of the exact search. ``sensed`` (see :meth:`commands`) replaces the
+        nearest-tree query and the k-d tree of the agents.
         """
         trees = self.trees if self._has_circles else None
-        fixed = _nearest_fixed(X, self.agent_radius, trees, self._others, self._walls)
-        return fixed, _nearest_agents(X, self.agent_radius, fixed, self.config.rho_0)
+        nearest_tree = nearest_agent = None
+        if sensed is not None:
+            if trees is not None:
+                dist = np.maximum(sensed.tree_distances[:, 0], 1e-12)[:, None]
+                nearest_tree = sensed.tree_gaps[:, 0], sensed.tree_away[:, 0] / dist
+            if X.shape[0] > 1:
+                nearest_agent = sensed.neighbour_distances[:, 0], sensed.neighbour_index[:, 0]
+        r = self.agent_radius
+        fixed = _nearest_fixed(X, r, trees, self._others, self._walls, nearest_tree)
+        return fixed, _nearest_agents(X, r, fixed, self.config.rho_0, nearest_agent)
 
     def _attraction_gradient(self, X: np.ndarray, reference: Any) -> np.ndarray:
         """∂U_Att/∂x_n (N, 2) on the cells near the agents (:func:`agents.kde_window`)."""
@@ -160,14 +169,19 @@ class PotentialFieldController:
                 v += c.feedforward_gain * (gamma @ mean_velocities)
         return v
 
-    def commands(self, positions: Any, reference: Any) -> np.ndarray:
+    def commands(self, positions: Any, reference: Any, sensed: Any = None) -> np.ndarray:
         """Actions in [-1, 1]^2, shape (N, 2) float32.
 
         The descent velocity is saturated at top speed keeping its direction, passed
         through :func:`safety_filter`, and divided by the top speed.
+
+        ``sensed``, optional: a :class:`swarm_env.sensing.Sensed` at ``positions`` on these
+        trees (``env.sensing()``, which an env forms for its observation anyway): its
+        nearest tree surface and nearest other agent (column 0) stand in for this
+        controller's own searches, with the same commands.
         """
         X = check_points(positions, "positions")
-        surfaces = self._surfaces(X)
+        surfaces = self._surfaces(X, sensed)
         v = self._velocities(X, reference, surfaces)
         v = saturate(v, self.max_speed) * self.max_speed
         v = safety_filter(

@@ -30,7 +30,10 @@ class PotentialFieldPolicy:
     ``env.t``; the forest's goal when the env has no reference), and at construction
     ``env.forest`` (``trees``, ``bounds``, ``occupancy``, ``goal``) and
     ``env.config.agent_radius``, ``max_speed``, ``control_period``; the observations only give
-    the live agents' names. All agents are computed together: no loop over agents.
+    the live agents' names. All agents are computed together: no loop over agents. An env
+    with ``sensing()`` (``swarm_env.ForestEnv``) has already found every agent's nearest
+    trees and neighbours for its observation; the controller uses them instead of searching
+    again (the same commands; on the forest it was built for only).
 
     Parameters
     ----------
@@ -54,6 +57,7 @@ class PotentialFieldPolicy:
             occupancy=forest.occupancy,
         )
         self.config = self.controller.config
+        self._forest = forest
         self._goal = PlannedMixture.from_mixture(forest.goal)
         self._index = {a: i for i, a in enumerate(env.possible_agents)}
 
@@ -93,7 +97,11 @@ class PotentialFieldPolicy:
                 f"observations must have one row per agent ({n}); got shape "
                 f"{np.shape(observations)}"
             )
-        return self.controller.commands(self.env.positions, self.reference())
+        # The env's nearest trees and neighbours of this step, if it is still on the forest
+        # the controller was built for (forest_v1 may draw a new one each reset).
+        sensing = getattr(self.env, "sensing", None)
+        sensed = sensing() if sensing is not None and self.env.forest is self._forest else None
+        return self.controller.commands(self.env.positions, self.reference(), sensed)
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """Actions for the agents in ``observations`` (the live agents), each shape (2,).

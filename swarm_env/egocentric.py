@@ -26,7 +26,7 @@ import numpy as np
 from planners import numerics
 from planners.validation import check_array, check_float, check_int
 from swarm_env.scenario import CONTACT_TOLERANCE
-from swarm_env.sensing import TreeIndex, nearest_neighbours
+from swarm_env.sensing import Sensed, TreeIndex, sense
 
 __all__ = [
     "OFFSET_SIGMAS",
@@ -217,6 +217,7 @@ class EgocentricObserver:
         components: PlannedComponents,
         pull: np.ndarray | None,
         progress: float,
+        sensed: Sensed | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations and this step's contacts.
 
@@ -234,6 +235,10 @@ class EgocentricObserver:
             The reference pull (zero without a reference).
         progress : float
             Plan progress in [0, 1].
+        sensed : Sensed, optional
+            :func:`~swarm_env.sensing.sense` at ``positions`` with ``trees``, at least
+            ``trees.k`` trees and ``k_neighbours`` (1 if 0) neighbours; sensed here if not
+            given.
 
         Returns
         -------
@@ -261,17 +266,16 @@ class EgocentricObserver:
         out[:, 6:8] = components.mean_velocities[responsible] / self.max_speed
         col = 8
 
+        if sensed is None:
+            sensed = sense(trees, P, trees.k, max(self.k_neighbours, 1))
         touching_tree = self._no_contacts[:n]
         k = self.k_trees
         present = min(k, trees.k)
         slots = np.zeros((n, k, 2))
-        if present:
-            gaps, offsets = trees.surface_points(P, present)  # nearest first
-            slots[:, :present] = clip_to_range(offsets, R)
-        elif trees.k:
-            gaps, _ = trees.query(P, 1)
+        if present:  # nearest first
+            slots[:, :present] = clip_to_range(sensed.tree_offsets(present), R)
         if trees.k:
-            touching_tree = gaps[:, 0] <= r + CONTACT_TOLERANCE
+            touching_tree = sensed.tree_gaps[:, 0] <= r + CONTACT_TOLERANCE
         _fill_absent(slots, present)
         out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)
         col += 2 * k
@@ -281,9 +285,9 @@ class EgocentricObserver:
         present = min(k, n - 1)
         slots = np.zeros((n, k, 2))
         if n > 1:
-            dist, idx = nearest_neighbours(P, max(present, 1))
-            touching_agent = dist[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
+            touching_agent = sensed.neighbour_distances[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
             if present:
+                idx = sensed.neighbour_index[:, :present]
                 slots[:, :present] = clip_to_range(P[idx] - P[:, None, :], R)
         _fill_absent(slots, present)
         out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)

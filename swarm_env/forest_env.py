@@ -43,7 +43,7 @@ from swarm_env.scenario import (
     reward,
     start_positions,
 )
-from swarm_env.sensing import TreeIndex
+from swarm_env.sensing import Sensed, TreeIndex, sense
 from swarm_env.world import SwarmWorld
 
 __all__ = [
@@ -73,6 +73,7 @@ class _Here:
     field: FieldAt | None  # None without a reference
     pull: np.ndarray | None = None
     target_distance: np.ndarray | None = None
+    sensed: Sensed | None = None
 
 
 class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
@@ -477,7 +478,9 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         weights = cfg.reward_weights
         near = None
         if weights.clearance:
-            near = closeness(after, self.trees, cfg.agent_radius, weights.clearance_margin)
+            near = closeness(
+                after, self.trees, cfg.agent_radius, weights.clearance_margin, self.sensing()
+            )
         rewards = reward(progress, touching_tree, touching_agent, success, weights, near)
         truncated = self.t >= cfg.max_steps and not success
         info = self._info_arrays(in_goal)
@@ -492,8 +495,27 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations (n, obs_dim) float32 and this step's tree / agent contacts (n,) bool."""
         return self._observer.observe(
-            self.world.positions, self.world.velocities, self._reference_pull(), self.t
+            self.world.positions,
+            self.world.velocities,
+            self._reference_pull(),
+            self.t,
+            self.sensing(),
         )
+
+    def sensing(self) -> Sensed:
+        """The nearest tree surfaces and other agents of every agent now.
+
+        :func:`swarm_env.sensing.sense` with ``trees.k`` trees and ``max(1, n_neighbour_obs)``
+        neighbours, formed once per step (and reset): the observation, the contacts, the
+        clearance term and a controller reading the env (``agents.PotentialFieldPolicy``)
+        share one tree query and one k-d tree of the agents.
+        """
+        self._require_reset()
+        here = self._here()
+        if here.sensed is None:
+            k_neighbours = max(1, self.config.n_neighbour_obs)
+            here.sensed = sense(self.trees, here.positions, self.trees.k, k_neighbours)
+        return here.sensed
 
     def _here(self) -> _Here:
         """The reference at the agents' positions now, formed once per step and reset."""

@@ -231,6 +231,7 @@ class ForestEnvV1(ForestEnv):
             bounds=self.forest.bounds,
             components=self._components(),
             pull=self._reference_pull(),
+            sensed=self.sensing(),
             progress=self.plan_progress(),
         )
 

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from swarm_env.config import V0_REWARD_WEIGHTS, EnvConfig, RewardWeights
 from swarm_env.forests import REGION_SIGMAS, Forest
-from swarm_env.sensing import TreeIndex, nearest_neighbours
+from swarm_env.sensing import Sensed, TreeIndex, sense
 
 __all__ = [
     "AGENT_CONTACT_PENALTY",
@@ -207,7 +207,12 @@ class Observer:
         )
 
     def observe(
-        self, positions: np.ndarray, velocities: np.ndarray, pull: np.ndarray | None, t: int
+        self,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        pull: np.ndarray | None,
+        t: int,
+        sensed: Sensed | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Observations and this step's contacts.
 
@@ -218,6 +223,10 @@ class Observer:
             The reference pull at each agent (zero without a reference).
         t : int
             Control periods since reset.
+        sensed : Sensed, optional
+            :func:`~swarm_env.sensing.sense` at ``positions`` with this observer's trees and
+            at least ``k_trees`` (1 if 0) trees and ``k_neighbours`` (1 if 0) neighbours;
+            sensed here if not given.
 
         Returns
         -------
@@ -235,22 +244,21 @@ class Observer:
         if pull is not None:
             out[:, 4:6] = pull
         col = 6
+        if sensed is None:
+            sensed = sense(self.trees, P, self.trees.k, max(self.k_neighbours, 1))
         touching_tree = self._no_contacts
         k = self.k_trees
-        if k:
-            gaps, offsets = self.trees._surface_points(P, k)  # (n, k), (n, k, 2) nearest first
-            out[:, col : col + 2 * k] = offsets.reshape(n, 2 * k)
+        if k:  # nearest first
+            out[:, col : col + 2 * k] = sensed.tree_offsets(k).reshape(n, 2 * k)
             col += 2 * k
-        elif self.trees.k:
-            gaps, _ = self.trees.query(P, 1)
         if self.trees.k:
-            touching_tree = gaps[:, 0] <= r + CONTACT_TOLERANCE
+            touching_tree = sensed.tree_gaps[:, 0] <= r + CONTACT_TOLERANCE
         touching_agent = self._no_contacts
         if n > 1:
-            dist, idx = nearest_neighbours(P, max(self.k_neighbours, 1))
-            touching_agent = dist[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
+            touching_agent = sensed.neighbour_distances[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
             k = self.k_neighbours
             if k:  # x and y of each neighbour's offset, interleaved
+                idx = sensed.neighbour_index[:, :k]
                 x, y = P[:, 0], P[:, 1]
                 out[:, col : col + 2 * k : 2] = x.take(idx) - x[:, None]
                 out[:, col + 1 : col + 2 * k : 2] = y.take(idx) - y[:, None]
@@ -259,23 +267,29 @@ class Observer:
 
 
 def closeness(
-    positions: np.ndarray, trees: TreeIndex, agent_radius: float, margin: float
+    positions: np.ndarray,
+    trees: TreeIndex,
+    agent_radius: float,
+    margin: float,
+    sensed: Sensed | None = None,
 ) -> np.ndarray:
     """How close each agent is to its nearest tree and its nearest neighbour, shape (n,).
 
     ``clip(1 - g_tree / margin, 0, 1) + clip(1 - g_agent / margin, 0, 1)`` with ``g_tree``
     the free distance from the agent's disc to the nearest tree surface and ``g_agent`` to
     the nearest other agent's disc (a term is 0 without trees or other agents): 0 with a
-    margin's room, 1 per neighbour touching.
+    margin's room, 1 per neighbour touching. ``sensed``: :func:`~swarm_env.sensing.sense`
+    at ``positions`` with ``trees`` (sensed here if not given).
     """
     n = positions.shape[0]
+    if sensed is None:
+        sensed = sense(trees, positions, 1, 1)
     out = np.zeros(n)
     if trees.k:
-        gaps, _ = trees.query(positions, 1)
-        out += np.clip(1.0 - (gaps[:, 0] - agent_radius) / margin, 0.0, 1.0)
+        out += np.clip(1.0 - (sensed.tree_gaps[:, 0] - agent_radius) / margin, 0.0, 1.0)
     if n > 1:
-        dist, _ = nearest_neighbours(positions, 1)
-        out += np.clip(1.0 - (dist[:, 0] - 2.0 * agent_radius) / margin, 0.0, 1.0)
+        dist = sensed.neighbour_distances[:, 0]
+        out += np.clip(1.0 - (dist - 2.0 * agent_radius) / margin, 0.0, 1.0)
     return out
 
 

@@ -15,14 +15,16 @@ distances to those candidates only: an (n, c) array with c a handful, instead of
 (n, n_trees). Points outside the grid (outside the workspace) are answered exactly from
 every tree.
 
-:func:`nearest_neighbours` finds the nearest other agents with ``scipy.spatial.cKDTree``.
+:func:`nearest_neighbours` finds the nearest other agents with ``scipy.spatial.cKDTree``;
+:func:`sense` asks both at once for a step's positions (:class:`Sensed`), which an env then
+shares between its observation, its rewards and a controller.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -30,7 +32,14 @@ from scipy.spatial import cKDTree
 from planners.obstacles import Circle
 from planners.validation import check_array, check_float, check_int, check_points
 
-__all__ = ["CELL", "TreeIndex", "nearest_neighbours"]
+__all__ = [
+    "CELL",
+    "Sensed",
+    "TreeIndex",
+    "nearest_neighbours",
+    "sense",
+    "surface_offsets",
+]
 
 #: Cell size (m) of the candidate grid.
 CELL = 0.5
@@ -260,9 +269,7 @@ class TreeIndex:
         if k == 0:
             return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, 2))
         gaps, _, away, dist = self._nearest_k(X, k)  # away = x - c_j, dist = |x - c_j|
-        rel = np.negative(away)  # c_j - x, (n, k, 2)
-        rel *= (gaps / np.maximum(dist, 1e-12))[..., None]
-        return gaps, rel
+        return gaps, surface_offsets(gaps, away, dist)
 
     def __repr__(self) -> str:
         return (
@@ -312,6 +319,59 @@ def _balls(
     query, found = np.concatenate(queries), np.concatenate(founds)
     order = np.lexsort((found, query))
     return query[order], found[order]
+
+
+def surface_offsets(gaps: np.ndarray, away: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Each tree's nearest surface point relative to x: ``(c_j - x) d_j / |c_j - x|``.
+
+    From the gaps d_j (n, k), ``away = x - c_j`` (n, k, 2) and ``dist = |x - c_j|`` (n, k)
+    of a query; returns (n, k, 2) (see :meth:`TreeIndex.surface_points`).
+    """
+    rel = np.negative(away)  # c_j - x, (n, k, 2)
+    rel *= (gaps / np.maximum(dist, 1e-12))[..., None]
+    return rel
+
+
+class Sensed(NamedTuple):
+    """The nearest tree surfaces and other agents of every agent at one set of positions.
+
+    What the observation's tree and neighbour columns, the contact test, the clearance term
+    and the paper's controller all start from (:func:`sense`); an env forms it once a step.
+    Columns are nearest first; ``kt`` and ``ka`` are the numbers asked for (0 without trees
+    or without other agents).
+    """
+
+    tree_gaps: np.ndarray  #: (n, kt) distances to the tree surfaces (negative inside one)
+    tree_away: np.ndarray  #: (n, kt, 2) x - c_j
+    tree_distances: np.ndarray  #: (n, kt) |x - c_j|
+    neighbour_distances: np.ndarray  #: (n, ka) to the other agents' centres
+    neighbour_index: np.ndarray  #: (n, ka) of int, never the agent itself
+
+    def tree_offsets(self, k: int) -> np.ndarray:
+        """The nearest points of the k nearest tree surfaces minus x, (n, k, 2)."""
+        return surface_offsets(
+            self.tree_gaps[:, :k], self.tree_away[:, :k], self.tree_distances[:, :k]
+        )
+
+
+def sense(trees: TreeIndex, X: np.ndarray, k_trees: int, k_neighbours: int) -> Sensed:
+    """:class:`Sensed` at checked points X (n, 2): one tree query and one k-d tree.
+
+    ``k_trees`` is clipped to ``trees.k`` and ``k_neighbours`` to ``n - 1``. The first k'
+    columns equal, bit for bit, a query for k' (the tree index sorts stably; the k-d tree
+    returns the nearest first), so users asking for fewer slice.
+    """
+    n = X.shape[0]
+    kt, ka = min(k_trees, trees.k), min(k_neighbours, n - 1)
+    if kt:
+        gaps, _, away, dist = trees._nearest_k(X, kt)
+    else:
+        gaps, away, dist = np.zeros((n, 0)), np.zeros((n, 0, 2)), np.zeros((n, 0))
+    if ka >= 1:
+        nd, ni = nearest_neighbours(X, ka)
+    else:
+        nd, ni = np.zeros((n, 0)), np.zeros((n, 0), dtype=np.intp)
+    return Sensed(gaps, away, dist, nd, ni)
 
 
 def nearest_neighbours(X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:

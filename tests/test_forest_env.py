@@ -517,3 +517,20 @@ def test_physics_threads_reach_the_world():
     env = small_env()
     env.reset(seed=0)
     assert env.world.threads == 1 and not env.world.space.threaded
+
+
+def test_sensing_is_formed_once_a_step_and_needs_a_reset():
+    from swarm_env.sensing import sense
+
+    env = forest_v0.parallel_env(n_agents=20, forest="forest-ii", max_steps=5)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.sensing()
+    env.reset(seed=0)
+    first = env.sensing()
+    assert env.sensing() is first  # the observation's, shared
+    env.step(dict.fromkeys(env.agents, np.array([1.0, 0.0])))
+    now = env.sensing()
+    assert now is not first
+    want = sense(env.trees, env.positions, env.trees.k, env.config.n_neighbour_obs)
+    for got, expect in zip(now, want, strict=True):
+        np.testing.assert_array_equal(got, expect)

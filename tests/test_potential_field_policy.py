@@ -117,6 +117,40 @@ def test_neighbours_beyond_rho_0_do_not_change_the_commands(monkeypatch):
     reference = policy.reference()
     bounded = [policy.controller.commands(X, reference) for X in crowds]
     exact = module._nearest_agents
-    monkeypatch.setattr(module, "_nearest_agents", lambda X, r, fixed, reach: exact(X, r, fixed))
+    monkeypatch.setattr(
+        module, "_nearest_agents", lambda X, r, fixed, reach, nearest=None: exact(X, r, fixed)
+    )
     for X, commands in zip(crowds, bounded, strict=True):
         np.testing.assert_array_equal(policy.controller.commands(X, reference), commands)
+
+
+def test_the_envs_sensing_gives_the_controllers_own_commands():
+    """The env's nearest trees and neighbours (one query a step, shared) stand in for the
+    controller's own tree query and bounded k-d tree: the same commands, bit for bit."""
+    from agents import PotentialFieldPolicy
+    from swarm_env.sensing import sense
+
+    env = _env(n_agents=10, forest="forest-ii", reference="snmm-di")
+    env.reset(seed=0)
+    policy = PotentialFieldPolicy(env)
+    rng = np.random.default_rng(5)
+    # Crowds (neighbours within and beyond rho_0), agents against trees and walls.
+    centers = np.array([t.center for t in env.forest.trees])
+    crowds = [rng.normal([15.0, 10.0], s, size=(300, 2)) for s in (0.2, 1.0, 6.0)]
+    crowds.append(centers[rng.integers(len(centers), size=200)] + rng.normal(0, 0.6, (200, 2)))
+    crowds = [np.clip(X, 0.06, [29.94, 19.94]) for X in crowds]
+    reference = policy.reference()
+    for X in crowds:
+        own = policy.controller.commands(X, reference)
+        shared = policy.controller.commands(X, reference, sense(env.trees, X, env.trees.k, 4))
+        np.testing.assert_array_equal(shared, own)
+    # In the closed loop the policy reads env.sensing(), formed by the env's own step.
+    twin = _env(n_agents=10, forest="forest-ii", reference="snmm-di")
+    obs, _ = env.reset_arrays(seed=1)
+    twin.reset_arrays(seed=1)
+    for _ in range(15):
+        A = policy.act_arrays(obs)
+        own = policy.controller.commands(twin.positions, policy.reference())
+        np.testing.assert_array_equal(A, own)
+        obs, *_ = env.step_arrays(A)
+        twin.step_arrays(own)

@@ -9,7 +9,7 @@ from surface_gaps import brute_tree_gaps
 
 from planners import Circle
 from swarm_env import forest_ii, random_forest
-from swarm_env.sensing import TreeIndex, nearest_neighbours
+from swarm_env.sensing import TreeIndex, nearest_neighbours, sense
 from swarm_env.world import COLLISION_SLOP, SwarmWorld
 
 BOUNDS = ((0.0, 0.0), (30.0, 20.0))
@@ -159,6 +159,35 @@ def test_nearest_neighbours_match_brute_force():
     np.fill_diagonal(D, np.inf)
     np.testing.assert_allclose(dist, np.sort(D, axis=1)[:, :4], atol=1e-12)
     assert not np.any(idx == np.arange(200)[:, None])
+
+
+def test_sense_matches_brute_force_and_its_first_columns_match_smaller_queries():
+    forest = random_forest(n_trees=40, radius=0.4, seed=2)
+    trees = TreeIndex.from_trees(forest.trees, forest.bounds, k=4)
+    rng = np.random.default_rng(6)
+    X = rng.uniform(forest.bounds[0], forest.bounds[1], size=(250, 2))
+    sensed = sense(trees, X, 4, 5)
+    gaps = brute_tree_gaps(X, forest.tree_centers, forest.tree_radii)
+    np.testing.assert_allclose(sensed.tree_gaps, np.sort(gaps, axis=1)[:, :4], atol=1e-12)
+    D = np.linalg.norm(X[:, None] - X[None], axis=2)
+    np.fill_diagonal(D, np.inf)
+    np.testing.assert_allclose(sensed.neighbour_distances, np.sort(D, axis=1)[:, :5], atol=1e-12)
+    # Users asking for fewer slice: the same numbers as a smaller query.
+    for k in (1, 2, 3):
+        g, offsets = trees.surface_points(X, k)
+        np.testing.assert_array_equal(sensed.tree_gaps[:, :k], g)
+        np.testing.assert_array_equal(sensed.tree_offsets(k), offsets)
+        d, i = nearest_neighbours(X, k)
+        np.testing.assert_array_equal(sensed.neighbour_distances[:, :k], d)
+        np.testing.assert_array_equal(sensed.neighbour_index[:, :k], i)
+    gap, away = trees.nearest(X)
+    np.testing.assert_array_equal(sensed.tree_gaps[:, 0], gap)
+    np.testing.assert_array_equal(
+        sensed.tree_away[:, 0] / np.maximum(sensed.tree_distances[:, 0], 1e-12)[:, None], away
+    )
+    lone = sense(trees, X[:1], 4, 5)  # one agent: no neighbours; no trees asked: none
+    assert lone.neighbour_distances.shape == (1, 0) and lone.tree_gaps.shape == (1, 4)
+    assert sense(trees, X, 0, 1).tree_gaps.shape == (250, 0)
 
 
 def _ram(world, centers, radii, steps, seed):
