@@ -168,14 +168,6 @@ def test_a_workspace_without_free_cells_is_an_error():
         brfsn.log_normalizers(occ.quadrature(0.1), MEANS, COVS)
 
 
-def _rss_mb() -> float:
-    """Resident memory of this process, MB (from /proc/self/statm)."""
-    import os
-
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-
-
 def _build_grid_constants() -> OccupancyMap:
     """A map whose grid (300 x 200 nodes) has its BRF-SN constants built."""
     occ = OccupancyMap([Circle((15.0, 10.0), 1.0)], bounds=((0.0, 0.0), (30.0, 20.0)))
@@ -203,6 +195,7 @@ def test_grid_constants_live_and_die_with_their_grid():
 
 def test_building_and_dropping_maps_keeps_memory_flat():
     import gc
+    import tracemalloc
 
     occ = _build_grid_constants()
     quad = occ.quadrature(0.1)
@@ -212,11 +205,18 @@ def test_building_and_dropping_maps_keeps_memory_flat():
     one = sum(a.nbytes for a in arrays if isinstance(a, np.ndarray)) / 2**20
     del occ, quad, arrays
     gc.collect()
-    before = _rss_mb()
-    for _ in range(30):
-        _build_grid_constants()
-    gc.collect()
-    grown = _rss_mb() - before
+    # Memory still allocated, as tracemalloc counts it (numpy reports its buffers to it): the
+    # process's RSS would also count what the allocator keeps for reuse after a free, which
+    # varies with the load and the order of the tests (this test once failed on RSS so).
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(30):
+            _build_grid_constants()
+        gc.collect()
+        grown = (tracemalloc.get_traced_memory()[0] - before) / 2**20
+    finally:
+        tracemalloc.stop()
     # 30 dead maps kept alive would take 30 times ``one`` (about 5 MB each).
     assert one > 2.0
     assert grown < 3.0 * one
