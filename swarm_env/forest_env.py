@@ -182,7 +182,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ``truncated`` one bool each (all agents end together), the info a dict of
     ``(n_agents,)`` arrays. ``step`` is ``step_arrays`` plus the conversion, bit for bit.
     :class:`swarm_env.vec_env.SwarmVecEnv` drives them for stable-baselines3. Subclasses
-    change the observation by overriding ``_observe`` (both steps and resets call it).
+    change the observation by overriding ``_observe`` (both steps and resets call it), reading
+    the step's ``sensing()`` and ``_reference_pull()``, which the rewards share.
 
     ## Arguments
 

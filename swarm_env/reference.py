@@ -5,7 +5,9 @@ forest's start mixture to its goal, re-times the result so that no component mov
 than the agents (``DensityTrajectory.retime``), and caches it by layout and parameters (the
 :data:`PLAN_CACHE_SIZE` most recently used) so that an environment's reset does not plan
 again. :class:`PullField` evaluates, for agents
-at given positions, the direction in which the planned density grows fastest.
+at given positions, the direction in which the planned density grows fastest;
+:meth:`PullField.at` (a :class:`FieldAt`) gives that pull and the distance outside the
+planned components' regions at one step's positions from one Mahalanobis pass.
 """
 
 from __future__ import annotations

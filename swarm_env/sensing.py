@@ -262,10 +262,7 @@ class TreeIndex:
         offsets : ndarray, shape (n, k, 2)
             Surface points minus x, metres, nearest first.
         """
-        return self._surface_points(*self._check(X, k))
-
-    def _surface_points(self, X: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`surface_points` of checked points X (n, 2) float64, 0 <= k <= self.k."""
+        X, k = self._check(X, k)
         if k == 0:
             return np.zeros((X.shape[0], 0)), np.zeros((X.shape[0], 0, 2))
         gaps, _, away, dist = self._nearest_k(X, k)  # away = x - c_j, dist = |x - c_j|
@@ -359,7 +356,8 @@ def sense(trees: TreeIndex, X: np.ndarray, k_trees: int, k_neighbours: int) -> S
 
     ``k_trees`` is clipped to ``trees.k`` and ``k_neighbours`` to ``n - 1``. The first k'
     columns equal, bit for bit, a query for k' (the tree index sorts stably; the k-d tree
-    returns the nearest first), so users asking for fewer slice.
+    returns the nearest first, exactly equal distances in either order), so users asking
+    for fewer slice.
     """
     n = X.shape[0]
     kt, ka = min(k_trees, trees.k), min(k_neighbours, n - 1)
