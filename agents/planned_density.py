@@ -34,8 +34,6 @@ __all__ = ["SUPPORT_SIGMAS", "Window", "planned_density_on_grid"]
 #: A component's direct normaliser sums the cells within this many marginal standard
 #: deviations of its mean; beyond lies less than e^(-SUPPORT_SIGMAS^2 / 2) of its mass.
 SUPPORT_SIGMAS = 10.0
-#: A component whose free mass on the grid is below e^this has none.
-_LOG_NO_MASS = -700.0
 
 #: A rectangle of grid cells: (rows, columns) of the (ny, nx) image, as slices.
 Window = tuple[slice, slice]
@@ -147,13 +145,7 @@ def _log_normalizers(planned: PlannedMixture, grid: Quadrature, L: np.ndarray) -
         log_c[k] = _direct_log_normalizer(
             planned.means[k], planned.covariances[k], L[k], cells, planned.skewed, grid.cell_area
         )
-    bad = ~np.isfinite(log_c) | (log_c < _LOG_NO_MASS)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise ValueError(
-            f"planned component {k} (mean {planned.means[k].tolist()}) has no free mass on the "
-            "quadrature grid: it lies inside obstacles or outside the workspace"
-        )
+    numerics.check_free_mass(log_c, planned.means, "planned component")
     return log_c
 
 

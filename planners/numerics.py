@@ -48,6 +48,7 @@ from planners.validation import check_array
 __all__ = [
     "GRID_CHUNK",
     "check_covariances",
+    "check_free_mass",
     "cholesky_to_covariance",
     "free_nodes",
     "grid_log_densities",
@@ -322,6 +323,32 @@ def responsibilities(joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- normalisers and densities on a quadrature grid ---------------------------------------
 
 
+def check_free_mass(log_c: np.ndarray, means: np.ndarray, name: str = "component") -> None:
+    """Refuse components with no free mass on a quadrature grid (c_k < 1e-304).
+
+    Parameters
+    ----------
+    log_c : ndarray, shape (K,)
+        Their log normalisers.
+    means : ndarray, shape (K, 2)
+        Their means, for the message.
+    name : str
+        What a component is called in the message.
+
+    Raises
+    ------
+    ValueError
+        Naming the first such component and its mean.
+    """
+    bad = ~np.isfinite(log_c) | (log_c < _LOG_NO_MASS)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{name} {k} (mean {np.asarray(means)[k].tolist()}) has no free mass on the "
+            "quadrature grid: it lies inside obstacles or outside the workspace"
+        )
+
+
 def free_nodes(quadrature: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The grid nodes where Q > 0 and log Q there.
 
@@ -550,13 +577,7 @@ def grid_log_densities(
         If a component has no free mass on the grid (c_k < 1e-304).
     """
     log_g, e, log_c = _grid_terms(points, log_q, cell_area, means, prec_chol)
-    bad = ~np.isfinite(log_c) | (log_c < _LOG_NO_MASS)
-    if bad.any():
-        k = int(np.flatnonzero(bad)[0])
-        raise ValueError(
-            f"{name} {k} (mean {means[k].tolist()}) has no free mass on the quadrature grid: "
-            "it lies inside obstacles or outside the workspace"
-        )
+    check_free_mass(log_c, means, name)
     f = np.divide(e, e.sum(axis=1, keepdims=True) * cell_area, out=e)
     log_g -= log_c[:, None]
     return log_g, f, log_c
