@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import import_module
 from pathlib import Path
@@ -77,6 +78,7 @@ __all__ = [
     "command",
     "curve_path",
     "env_kwargs",
+    "fit_and_report",
     "log_path",
     "make_vec_env",
     "read_curve",
@@ -330,6 +332,46 @@ def _resume_seed(seed: int, num_timesteps: int) -> int:
     return int(np.random.SeedSequence([seed, num_timesteps]).generate_state(1)[0])
 
 
+def fit_and_report(
+    fit: Callable[[], tuple[Any, list[tuple[int, float, float]], bool]],
+    *,
+    steps: Callable[[Any], int],
+    out: Path,
+    figure: Path,
+    curve_json: Path | None,
+    title: str,
+    quiet: bool,
+    detail: str = "",
+    hint: str = "",
+) -> Any:
+    """A training command's tail, for either engine: fit, then the curve's figure and JSON.
+
+    ``fit()`` trains and returns (result, curve, interrupted), having saved a final
+    checkpoint on a first Ctrl-C; a second Ctrl-C meanwhile exits 130 with ``out``'s last
+    checkpoint as it was. Then the figure (and ``curve_json``) are written, a line says how
+    many agent-steps (``steps(result)``) were trained, ``detail`` added, and ``hint`` how to
+    judge the policy; an interrupted run exits 130 after all that. Returns the result.
+    """
+    t0 = time.perf_counter()
+    try:
+        result, curve, interrupted = fit()
+    except KeyboardInterrupt:
+        print(f"\ninterrupted again: {out} holds the last checkpoint", flush=True)
+        raise SystemExit(INTERRUPTED) from None
+    write_figure(curve, Path(figure), title)
+    if curve_json is not None:
+        write_curve(curve, Path(curve_json))
+    if not quiet:
+        print(
+            f"{'stopped' if interrupted else 'trained'} at {steps(result)} agent-steps{detail}; "
+            f"saved {out} and {figure} in {time.perf_counter() - t0:.1f} s"
+        )
+        print(hint)
+    if interrupted:
+        raise SystemExit(INTERRUPTED)
+    return result
+
+
 def train(
     env: EnvSettings,
     ppo: PPOSettings,
@@ -506,9 +548,8 @@ def command(
         net_arch=tuple(net_arch),
     )
     ppo.batch(env_settings.n_slots)
-    t0 = time.perf_counter()
-    try:
-        model, curve, interrupted = train(
+    return fit_and_report(
+        lambda: train(
             env_settings,
             ppo,
             timesteps=timesteps,
@@ -520,21 +561,12 @@ def command(
             resume=resume,
             progress=not quiet,
             announce=not quiet,
-        )
-    except KeyboardInterrupt:
-        # The second Ctrl-C: the last checkpoint written stays as it was.
-        print(f"\ninterrupted again: {out} holds the last checkpoint", flush=True)
-        raise SystemExit(INTERRUPTED) from None
-    title = f"PPO on {env}, forest {forest}, {n_agents} agents x {n_envs}"
-    write_figure(curve, Path(figure), title)
-    if curve_json is not None:
-        write_curve(curve, Path(curve_json))
-    if not quiet:
-        print(
-            f"{'stopped' if interrupted else 'trained'} at {model.num_timesteps} agent-steps; "
-            f"saved {out} and {figure} in {time.perf_counter() - t0:.1f} s"
-        )
-        print(f"evaluate it: snmm-swarm evaluate --reference {reference} --policy {out}")
-    if interrupted:
-        raise SystemExit(INTERRUPTED)
-    return model
+        ),
+        steps=lambda model: model.num_timesteps,
+        out=out,
+        figure=figure,
+        curve_json=curve_json,
+        title=f"PPO on {env}, forest {forest}, {n_agents} agents x {n_envs}",
+        quiet=quiet,
+        hint=f"evaluate it: snmm-swarm evaluate --reference {reference} --policy {out}",
+    )

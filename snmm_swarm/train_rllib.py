@@ -55,14 +55,13 @@ from snmm_swarm.train import (
     DEFAULT_FIGURE,
     DEFAULT_OUT,
     DEFAULT_RLLIB_OUT,
-    INTERRUPTED,
     EnvSettings,
     PPOSettings,
     curve_path,
     env_kwargs,
+    fit_and_report,
     log_path,
     write_curve,
-    write_figure,
 )
 
 __all__ = [
@@ -407,9 +406,9 @@ def command(
         net_arch=tuple(net_arch),
     )
     ppo.batch(env_settings.n_slots * max(num_env_runners, 1))  # a --batch-size too large
-    t0 = time.perf_counter()
-    try:
-        steps, curve, interrupted = train_rllib(
+    e = env_settings
+    return fit_and_report(
+        lambda: train_rllib(
             env_settings,
             ppo,
             timesteps=timesteps,
@@ -421,22 +420,13 @@ def command(
             address=address,
             progress=not quiet,
             announce=not quiet,
-        )
-    except KeyboardInterrupt:
-        print(f"\ninterrupted again: {out} holds the last checkpoint", flush=True)
-        raise SystemExit(INTERRUPTED) from None
-    e = env_settings
-    title = f"RLlib PPO on {e.env}, forest {e.forest}, {e.n_agents} agents x {e.n_envs}"
-    write_figure(curve, Path(figure), title)
-    if curve_json is not None:
-        write_curve(curve, Path(curve_json))
-    if not quiet:
-        print(
-            f"{'stopped' if interrupted else 'trained'} at {steps} agent-steps with "
-            f"{num_env_runners} env runner(s); saved {out} and {figure} in "
-            f"{time.perf_counter() - t0:.1f} s"
-        )
-        print(f"benchmark it: snmm-swarm benchmark --policy {out}")
-    if interrupted:
-        raise SystemExit(INTERRUPTED)
-    return steps
+        ),
+        steps=lambda steps: steps,
+        out=out,
+        figure=figure,
+        curve_json=curve_json,
+        title=f"RLlib PPO on {e.env}, forest {e.forest}, {e.n_agents} agents x {e.n_envs}",
+        quiet=quiet,
+        detail=f" with {num_env_runners} env runner(s)",
+        hint=f"benchmark it: snmm-swarm benchmark --policy {out}",
+    )
