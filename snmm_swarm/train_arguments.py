@@ -21,10 +21,9 @@ from snmm_swarm.train import (
     ENGINES,
     ENVS,
     RANDOM_FOREST,
-    curve_path,
-    log_path,
     require_learning_extra,
 )
+from snmm_swarm.training_curve import curve_path, log_path
 from swarm_env.layouts import TRAINING_SEEDS
 
 __all__ = ["add_arguments", "check_arguments"]

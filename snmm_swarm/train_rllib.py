@@ -57,12 +57,9 @@ from snmm_swarm.train import (
     DEFAULT_RLLIB_OUT,
     EnvSettings,
     PPOSettings,
-    curve_path,
     env_kwargs,
-    fit_and_report,
-    log_path,
-    write_curve,
 )
+from snmm_swarm.training_curve import curve_path, fit_and_report, log_path, write_curve
 
 __all__ = [
     "DEFAULT_RLLIB_OUT",
