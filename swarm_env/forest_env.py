@@ -12,7 +12,6 @@ views (:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import gymnasium
@@ -28,7 +27,7 @@ from swarm_env.env_state import StateViews
 from swarm_env.forests import Forest, make_forest
 from swarm_env.learned_start import planning_forest
 from swarm_env.parallel_api import PerAgentDicts
-from swarm_env.reference import FieldAt, Regions
+from swarm_env.reference import Regions
 from swarm_env.render_support import RenderSupport
 from swarm_env.scenario import (
     AGENT_CONTACT_PENALTY,
@@ -43,7 +42,7 @@ from swarm_env.scenario import (
     reward,
     start_positions,
 )
-from swarm_env.sensing import Sensed, TreeIndex, sense
+from swarm_env.sensing import TreeIndex
 from swarm_env.world import SwarmWorld
 
 __all__ = [
@@ -58,22 +57,6 @@ __all__ = [
 ]
 
 _DEFAULT = EnvConfig()
-
-
-@dataclasses.dataclass
-class _Here:
-    """The reference at one step's positions, formed once.
-
-    The observation's pull and the reward's target distance share it, and the next step's
-    D_t(x_t) is this step's D_{t+1}(x_{t+1}).
-    """
-
-    positions: np.ndarray  # the world's (read-only) array of that step
-    t: int
-    field: FieldAt | None  # None without a reference
-    pull: np.ndarray | None = None
-    target_distance: np.ndarray | None = None
-    sensed: Sensed | None = None
 
 
 class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
@@ -334,7 +317,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self._seeded = False
         self.world: SwarmWorld | None = None
         self.t = 0
-        self._here_cache: _Here | None = None
+        self._here_cache = None  # StateViews' reference and sensing now
         self._renderer = None
 
     # -- checks, the plan's clock ---------------------------------------------------------
@@ -503,41 +486,6 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             self.sensing(),
         )
 
-    def sensing(self) -> Sensed:
-        """The nearest tree surfaces and other agents of every agent now.
-
-        :func:`swarm_env.sensing.sense` with ``trees.k`` trees and ``max(1, n_neighbour_obs)``
-        neighbours, formed once per step (and reset): the observation, the contacts, the
-        clearance term and a controller reading the env (``agents.PotentialFieldPolicy``)
-        share one tree query and one k-d tree of the agents.
-        """
-        self._require_reset()
-        here = self._here()
-        if here.sensed is None:
-            k_neighbours = max(1, self.config.n_neighbour_obs)
-            here.sensed = sense(self.trees, here.positions, self.trees.k, k_neighbours)
-        return here.sensed
-
-    def _here(self) -> _Here:
-        """The reference at the agents' positions now, formed once per step and reset."""
-        P = self.world.positions
-        here = self._here_cache
-        if here is None or here.positions is not P or here.t != self.t:
-            field = None
-            if self._pull_field is not None:
-                field = self._pull_field.at(P, self._reference_index(self.t))
-            here = self._here_cache = _Here(P, self.t, field)
-        return here
-
-    def _reference_pull(self) -> np.ndarray | None:
-        """The reference pull at the agents now, (n, 2), or None without a reference."""
-        here = self._here()
-        if here.field is None:
-            return None
-        if here.pull is None:
-            here.pull = here.field.pull()
-        return here.pull
-
     def _info_arrays(self, in_goal: np.ndarray) -> dict[str, np.ndarray]:
         return {
             "tree_contacts": self._tree_contacts.copy(),
@@ -545,13 +493,3 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             "path_length": self._path_length.copy(),
             "in_goal": in_goal,
         }
-
-    def _target_distance(self) -> np.ndarray:
-        """D_t(x_t): how far each agent lies outside the target's region now, shape (n,)."""
-        here = self._here()
-        if here.target_distance is None:
-            if here.field is None:
-                here.target_distance = self._goal_regions.outside_distance(here.positions)
-            else:
-                here.target_distance = here.field.outside_distance()
-        return here.target_distance
