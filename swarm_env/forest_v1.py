@@ -5,30 +5,26 @@ docstring is the manual: observations, actions, rewards, episode end, arguments)
 ``raw_env(**kwargs)`` is its AEC version as PettingZoo's ``parallel_to_aec_wrapper`` makes it,
 unwrapped, and ``env(**kwargs)`` adds PettingZoo's usual ``OrderEnforcingWrapper`` (no
 ``ClipOutOfBoundsWrapper``: the env clips commands to the action box itself, silently, as its
-manual says). An unknown argument is a ``ValueError`` naming it.
+manual says). All three build through the registry (``swarm_env.make("forest_v1", ...)``); an
+unknown argument is a ``ValueError`` naming it.
 """
 
 from __future__ import annotations
 
-import inspect
 from typing import Any
 
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_env.forest_env_v1 import ForestEnvV1
+from swarm_env.registry import make
 
 __all__ = ["ForestEnvV1", "env", "parallel_env", "raw_env"]
-
-_ARGUMENTS = tuple(inspect.signature(ForestEnvV1).parameters)
 
 
 def parallel_env(**kwargs: Any) -> ForestEnvV1:
     """The ParallelEnv; see :class:`~swarm_env.forest_env_v1.ForestEnvV1` for the arguments."""
-    unknown = sorted(set(kwargs) - set(_ARGUMENTS))
-    if unknown:
-        raise ValueError(f"unknown argument(s) {unknown}; expected some of {sorted(_ARGUMENTS)}")
-    return ForestEnvV1(**kwargs)
+    return make("forest_v1", **kwargs)
 
 
 def raw_env(**kwargs: Any) -> parallel_to_aec_wrapper:
