@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PIP) install --quiet --upgrade pip
 	# torch first: this pin takes the CPU build on disk, not a multi-GB CUDA build.
 	$(PIP) install --quiet $(TORCH)
-	$(PIP) install --quiet -e '.[learn,test]'
+	$(PIP) install --quiet -e '.[learn,test,orca]'
 	touch $@
 
 demo: $(VENV)/.installed
