@@ -18,7 +18,7 @@ from threadpoolctl import threadpool_limits
 
 from planners import PLANNERS
 from snmm_swarm import plan as plan_command
-from snmm_swarm.table_i import PAPER
+from snmm_swarm.experiments.table_i import PAPER
 from swarm_env import FORESTS, make_forest
 
 TARGETS_SECONDS = {"snmm-di": 1.0, "snmm-apf": 60.0}  # on Forest-I, this 2-core machine

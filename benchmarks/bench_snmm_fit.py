@@ -15,7 +15,7 @@ from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from planners import SkewNormalMixture
-from snmm_swarm import experiment_a
+from snmm_swarm.experiments import experiment_a
 
 
 def timed(fn, repeats):

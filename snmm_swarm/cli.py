@@ -7,13 +7,13 @@ subcommand                    what it runs
 ``evaluate``                  :func:`snmm_swarm.evaluate.command` over :mod:`agents.evaluation`
 ``benchmark``                 :func:`snmm_swarm.benchmark.command` over :mod:`agents.benchmark`
 ``train``                     :func:`snmm_swarm.train.command`: PPO, stable-baselines3 or RLlib
-``experiment-a``              :func:`snmm_swarm.experiment_a.command`: the paper's Experiment A
-``table-i``                   :func:`snmm_swarm.table_i.command`: the paper's Table I end to end
-``ablation``                  :func:`snmm_swarm.ablation.command`: the controller's terms
-``paper-controller-sweep``    :func:`snmm_swarm.paper_controller_sweep.command`: h, g_Att, speed
-``repulsion-sweep``           :func:`snmm_swarm.repulsion_sweep.command`: GMM-APF's weights
-``vlsr``                      :func:`snmm_swarm.vlsr.command`: 10,000 agents across a forest
-``demo``                      :func:`snmm_swarm.demo.command`: what ``make demo`` runs
+``experiment-a``              :func:`snmm_swarm.experiments.experiment_a.command`: the paper's Experiment A
+``table-i``                   :func:`snmm_swarm.experiments.table_i.command`: the paper's Table I end to end
+``ablation``                  :func:`snmm_swarm.experiments.ablation.command`: the controller's terms
+``paper-controller-sweep``    :func:`snmm_swarm.experiments.paper_controller_sweep.command`: h, g_Att, speed
+``repulsion-sweep``           :func:`snmm_swarm.experiments.repulsion_sweep.command`: GMM-APF's weights
+``vlsr``                      :func:`snmm_swarm.experiments.vlsr.command`: 10,000 agents across a forest
+``demo``                      :func:`snmm_swarm.experiments.demo.command`: what ``make demo`` runs
 ============================  ==================================================================
 
 Every error is one line on stderr naming the argument and the value, with exit status 2
@@ -48,13 +48,13 @@ SUBCOMMANDS = {
     "evaluate": "snmm_swarm.evaluate",
     "benchmark": "snmm_swarm.benchmark",
     "train": "snmm_swarm.train",
-    "experiment-a": "snmm_swarm.experiment_a",
-    "table-i": "snmm_swarm.table_i",
-    "ablation": "snmm_swarm.ablation",
-    "paper-controller-sweep": "snmm_swarm.paper_controller_sweep",
-    "repulsion-sweep": "snmm_swarm.repulsion_sweep",
-    "vlsr": "snmm_swarm.vlsr",
-    "demo": "snmm_swarm.demo",
+    "experiment-a": "snmm_swarm.experiments.experiment_a",
+    "table-i": "snmm_swarm.experiments.table_i",
+    "ablation": "snmm_swarm.experiments.ablation",
+    "paper-controller-sweep": "snmm_swarm.experiments.paper_controller_sweep",
+    "repulsion-sweep": "snmm_swarm.experiments.repulsion_sweep",
+    "vlsr": "snmm_swarm.experiments.vlsr",
+    "demo": "snmm_swarm.experiments.demo",
 }
 
 
@@ -218,7 +218,7 @@ def _add_ablation(p: argparse.ArgumentParser) -> None:
 
 
 def _add_paper_controller_sweep(p: argparse.ArgumentParser) -> None:
-    from snmm_swarm.paper_controller_sweep import BANDWIDTHS, GAINS, MAX_STEPS, SPEEDS
+    from snmm_swarm.experiments.paper_controller_sweep import BANDWIDTHS, GAINS, MAX_STEPS, SPEEDS
 
     p.add_argument("--forest", type=types.forest_name, default="forest-i")
     p.add_argument("--reference", choices=list(PLANNERS), default="snmm-di")
@@ -250,7 +250,7 @@ def _add_paper_controller_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _add_repulsion_sweep(p: argparse.ArgumentParser) -> None:
-    from snmm_swarm.repulsion_sweep import GAMMA_CS, GAMMA_REP, GAMMA_SN
+    from snmm_swarm.experiments.repulsion_sweep import GAMMA_CS, GAMMA_REP, GAMMA_SN
 
     p.add_argument("--forest", type=types.forest_name, default="forest-ii")
     weight = types.float_in(0.0)
@@ -310,7 +310,7 @@ def _check_train(args: argparse.Namespace) -> None:
 
 
 def _check_demo(args: argparse.Namespace) -> None:
-    from snmm_swarm.demo import outputs
+    from snmm_swarm.experiments.demo import outputs
 
     for key, path in outputs(args.results).items():
         check = check_output_dir if key.endswith("figures") else check_output_file

@@ -1,8 +1,8 @@
 import json
 
-from snmm_swarm.ablation import VARIANTS, Variant
+from snmm_swarm.experiments.ablation import VARIANTS, Variant
 from snmm_swarm.cli import main
-from snmm_swarm.paper_controller_sweep import SWEPT_SETTINGS
+from snmm_swarm.experiments.paper_controller_sweep import SWEPT_SETTINGS
 
 
 def test_ablation_separates_the_paper_terms_from_ours(tmp_path):

@@ -22,13 +22,16 @@ WORK = {
     "evaluate": [("snmm_swarm.evaluate", "evaluate")],
     "benchmark": [("snmm_swarm.benchmark", "run_suite"), ("snmm_swarm.benchmark", "check_policy")],
     "train": [("snmm_swarm.train", "train")],
-    "experiment-a": [("snmm_swarm.experiment_a", "run")],
-    "table-i": [("snmm_swarm.table_i", "run")],
-    "ablation": [("snmm_swarm.ablation", "run")],
-    "paper-controller-sweep": [("snmm_swarm.paper_controller_sweep", "run")],
-    "repulsion-sweep": [("snmm_swarm.repulsion_sweep", "run")],
-    "vlsr": [("snmm_swarm.vlsr", "run")],
-    "demo": [("snmm_swarm.experiment_a", "run"), ("snmm_swarm.table_i", "run")],
+    "experiment-a": [("snmm_swarm.experiments.experiment_a", "run")],
+    "table-i": [("snmm_swarm.experiments.table_i", "run")],
+    "ablation": [("snmm_swarm.experiments.ablation", "run")],
+    "paper-controller-sweep": [("snmm_swarm.experiments.paper_controller_sweep", "run")],
+    "repulsion-sweep": [("snmm_swarm.experiments.repulsion_sweep", "run")],
+    "vlsr": [("snmm_swarm.experiments.vlsr", "run")],
+    "demo": [
+        ("snmm_swarm.experiments.experiment_a", "run"),
+        ("snmm_swarm.experiments.table_i", "run"),
+    ],
 }
 
 as_root = os.geteuid() == 0 if hasattr(os, "geteuid") else False
@@ -180,7 +183,9 @@ def test_a_library_error_after_parsing_is_one_line(monkeypatch, capsys):
     def fails(*args, **kwargs):
         raise ValueError("could not do it:\nfor two reasons")
 
-    monkeypatch.setattr(importlib.import_module("snmm_swarm.experiment_a"), "run", fails)
+    monkeypatch.setattr(
+        importlib.import_module("snmm_swarm.experiments.experiment_a"), "run", fails
+    )
     assert main(["experiment-a", "--quiet"]) == 2
     assert capsys.readouterr().err == (
         "snmm-swarm experiment-a: error: could not do it: for two reasons\n"

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from snmm_swarm import experiment_a
+from snmm_swarm.experiments import experiment_a
 from snmm_swarm.cli import main
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planners import PLANNERS
-from snmm_swarm import table_i
+from snmm_swarm.experiments import table_i
 from snmm_swarm.cli import main
 from swarm_env import FORESTS
 

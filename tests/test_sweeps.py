@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from planners import APFSettings
-from snmm_swarm import paper_controller_sweep as pcs
-from snmm_swarm import repulsion_sweep
+from snmm_swarm.experiments import paper_controller_sweep as pcs
+from snmm_swarm.experiments import repulsion_sweep
 from snmm_swarm.cli import main
-from snmm_swarm.sweeps import grid, run_grid
+from snmm_swarm.experiments.sweeps import grid, run_grid
 
 
 def test_grid_spells_out_every_combination_last_axis_fastest():

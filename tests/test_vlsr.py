@@ -1,4 +1,4 @@
-"""snmm-swarm vlsr (snmm_swarm.vlsr): a scaled forest crossed on the array path."""
+"""snmm-swarm vlsr (snmm_swarm.experiments.vlsr): a scaled forest crossed on the array path."""
 
 import json
 import math
@@ -6,7 +6,7 @@ import math
 import pytest
 
 from snmm_swarm.cli import main
-from snmm_swarm.vlsr import default_max_steps
+from snmm_swarm.experiments.vlsr import default_max_steps
 
 
 def test_the_step_budget_grows_with_the_crossing():

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from snmm_swarm import experiment_a, table_i
+from snmm_swarm.experiments import experiment_a, table_i
 
 __all__ = ["DEFAULT_RESULTS", "command", "outputs"]
 

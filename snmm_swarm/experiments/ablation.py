@@ -16,7 +16,7 @@ distance to the goal. The figure shows where the swarm ends under each variant.
 The paper gives neither g_Att nor the KDE bandwidth h, and the defaults are tuned for the
 controller with our two terms. So the paper's terms appear twice: with those defaults, and
 with the best setting of ``snmm-swarm paper-controller-sweep`` (h, g_Att and the speed the
-plan is re-timed for: :data:`snmm_swarm.paper_controller_sweep.SWEPT_SETTINGS`, swept on
+plan is re-timed for: :data:`snmm_swarm.experiments.paper_controller_sweep.SWEPT_SETTINGS`, swept on
 Forest-I with SNMM-DI for the paper reproduction).
 """
 
@@ -30,7 +30,7 @@ from typing import Any
 from agents import PotentialFieldConfig, PotentialFieldPolicy
 from agents.evaluation import make_env, resolve_forest, resolve_reference, run_episode
 from snmm_swarm.output import save_figure, write_json
-from snmm_swarm.paper_controller_sweep import SWEPT_SETTINGS
+from snmm_swarm.experiments.paper_controller_sweep import SWEPT_SETTINGS
 from swarm_env.forest_env import GOAL_REGION_SIGMAS
 from swarm_env.reference import Regions
 
