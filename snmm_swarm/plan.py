@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from planners import APFSettings, DensityTrajectory, get_planner
-from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.experiments.table_i import PAPER
+from snmm_swarm.output import save_figure, write_json
 from swarm_env import Forest, make_forest
 
 __all__ = [

@@ -1,7 +1,7 @@
 import json
 
-from snmm_swarm.experiments.ablation import VARIANTS, Variant
 from snmm_swarm.cli import main
+from snmm_swarm.experiments.ablation import VARIANTS, Variant
 from snmm_swarm.experiments.paper_controller_sweep import SWEPT_SETTINGS
 
 

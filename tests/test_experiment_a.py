@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from snmm_swarm.experiments import experiment_a
 from snmm_swarm.cli import main
+from snmm_swarm.experiments import experiment_a
 
 
 def test_experiment_a_writes_json_and_figure(tmp_path):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from planners import PLANNERS
-from snmm_swarm.experiments import table_i
 from snmm_swarm.cli import main
+from snmm_swarm.experiments import table_i
 from swarm_env import FORESTS
 
 

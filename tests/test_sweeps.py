@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from planners import APFSettings
+from snmm_swarm.cli import main
 from snmm_swarm.experiments import paper_controller_sweep as pcs
 from snmm_swarm.experiments import repulsion_sweep
-from snmm_swarm.cli import main
 from snmm_swarm.experiments.sweeps import grid, run_grid
 
 

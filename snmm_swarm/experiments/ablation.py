@@ -29,8 +29,8 @@ from typing import Any
 
 from agents import PotentialFieldConfig, PotentialFieldPolicy
 from agents.evaluation import make_env, resolve_forest, resolve_reference, run_episode
-from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.experiments.paper_controller_sweep import SWEPT_SETTINGS
+from snmm_swarm.output import save_figure, write_json
 from swarm_env.forest_env import GOAL_REGION_SIGMAS
 from swarm_env.reference import Regions
 

@@ -37,8 +37,8 @@ from typing import Any
 from agents import PotentialFieldConfig, PotentialFieldPolicy
 from agents.evaluation import resolve_forest, run_episode
 from planners import PLANNERS
-from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.experiments.sweeps import grid, run_grid
+from snmm_swarm.output import save_figure, write_json
 
 __all__ = [
     "BANDWIDTHS",

@@ -44,8 +44,8 @@ import numpy as np
 
 from planners import APFSettings
 from planners.apf import PlannerDivergenceWarning
-from snmm_swarm.output import save_figure, write_json
 from snmm_swarm.experiments.sweeps import grid, run_grid
+from snmm_swarm.output import save_figure, write_json
 
 __all__ = [
     "DEFAULT_FIGURE",
