@@ -1,8 +1,9 @@
 """The evaluation harness: an env from names, one seeded episode, and the metrics of a row.
 
 What ``snmm-swarm evaluate`` (and Table I, the ablation, the PPO comparison) measure, as a
-library. :func:`make_env` builds ``forest_v0.parallel_env`` from the names a user types
-(:func:`resolve_forest`, :func:`resolve_reference`); :func:`make_policy` turns ``baseline``,
+library. :func:`make_env` builds a registered env (``swarm_env.make``; forest_v0 unless told
+another) from the names a user types (:func:`env_arguments`, :func:`resolve_forest`,
+:func:`resolve_reference`); :func:`make_policy` turns ``baseline``,
 ``random`` or a policy file into a callable ``policy(observations) -> actions``;
 :func:`run_episode` runs one seeded episode with it and returns one row:
 
@@ -29,10 +30,12 @@ import numpy as np
 from planners import PLANNERS, PlannedMixture
 
 __all__ = [
+    "DEFAULT_ENV",
     "NO_REFERENCE",
     "POLICIES",
     "REFERENCES",
     "ROW_KEYS",
+    "env_arguments",
     "make_env",
     "make_policy",
     "resolve_forest",
@@ -45,6 +48,8 @@ __all__ = [
 NO_REFERENCE = "none"
 #: Accepted reference names: the registered planners (``planners.PLANNERS``) and ``none``.
 REFERENCES: tuple[str, ...] = (*PLANNERS, NO_REFERENCE)
+#: The env :func:`make_env` builds unless told another: the paper's reproduction.
+DEFAULT_ENV = "forest_v0"
 #: Built-in policy names; anything else is the path of a trained policy file.
 POLICIES = ("baseline", "random")
 
@@ -66,15 +71,17 @@ ROW_KEYS = (
 )
 
 
-def resolve_forest(name: str) -> Any:
-    """The ``forest`` argument of ``forest_v0.parallel_env`` for a forest name.
+def resolve_forest(name: Any) -> Any:
+    """The ``forest`` argument of the env for a forest name.
 
     Parameters
     ----------
-    name : str
+    name : str or swarm_env.Forest
         Any name ``swarm_env.make_forest`` reads: a registered forest (``swarm_env.FORESTS``:
         ``forest-i``, ``forest-ii``), returned as is; ``random-SEED`` (a random forest of
         Forest-II's parameters from that seed) or the path of a forest ``.json``, built.
+        ``"random"`` (forest_v1's new layout per reset) and a ``Forest`` are returned as
+        they are: the env decides whether it takes them.
 
     Returns
     -------
@@ -85,8 +92,11 @@ def resolve_forest(name: str) -> Any:
     ValueError
         For anything else (naming the accepted forms), or a file that is not a forest.
     """
-    from swarm_env.forests import make_forest, parse_forest_name
+    from swarm_env.forest_env_v1 import RANDOM
+    from swarm_env.forests import Forest, make_forest, parse_forest_name
 
+    if isinstance(name, Forest) or name == RANDOM:
+        return name
     kind, _ = parse_forest_name(name)
     return name if kind == "registered" else make_forest(name)
 
@@ -104,18 +114,19 @@ def resolve_reference(name: str) -> str | None:
     return None if name == NO_REFERENCE else name
 
 
-def make_env(
-    forest: str,
+def env_arguments(
+    forest: Any,
     reference: str,
     n_agents: int = 300,
     max_steps: int | None = None,
     render: bool = False,
-) -> Any:
-    """``forest_v0.parallel_env`` from the names a user types.
+    **config: Any,
+) -> dict[str, Any]:
+    """The env's keyword arguments from the names a user types.
 
     Parameters
     ----------
-    forest : str
+    forest : str or swarm_env.Forest
         See :func:`resolve_forest`.
     reference : str
         See :func:`resolve_reference`.
@@ -124,14 +135,15 @@ def make_env(
         The episode limit (the env's default when None).
     render : bool
         ``render_mode="rgb_array"``.
+    **config
+        Any other argument of the env, passed on as it is (``start``, ``retime_speed``,
+        ``reward_weights``, ...).
 
     Raises
     ------
     ValueError
-        For an unknown name or a setting the env refuses.
+        For an unknown forest or planner name.
     """
-    from swarm_env import forest_v0
-
     kwargs: dict[str, Any] = {
         "n_agents": n_agents,
         "forest": resolve_forest(forest),
@@ -141,7 +153,36 @@ def make_env(
         kwargs["max_steps"] = max_steps
     if render:
         kwargs["render_mode"] = "rgb_array"
-    return forest_v0.parallel_env(**kwargs)
+    return {**kwargs, **config}
+
+
+def make_env(
+    forest: Any,
+    reference: str,
+    n_agents: int = 300,
+    max_steps: int | None = None,
+    render: bool = False,
+    *,
+    env_id: str = DEFAULT_ENV,
+    **config: Any,
+) -> Any:
+    """``swarm_env.make(env_id, ...)`` from the names a user types (:func:`env_arguments`).
+
+    Parameters
+    ----------
+    forest, reference, n_agents, max_steps, render, **config
+        See :func:`env_arguments`.
+    env_id : str, default :data:`DEFAULT_ENV`
+        A registered env id (``swarm_env.registered_envs()``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown env id, forest or planner name, or a setting the env refuses.
+    """
+    from swarm_env import make
+
+    return make(env_id, **env_arguments(forest, reference, n_agents, max_steps, render, **config))
 
 
 def make_policy(name: str, env: Any, seed: int | None = None) -> Any:

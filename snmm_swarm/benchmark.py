@@ -2,7 +2,7 @@
 
 Usage::
 
-    snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--n-agents N]
+    snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--trust-pickle] [--n-agents N]
         [--suite forest-suite-v1|forest-validation-v1] [--json PATH] [--workers N] [--quiet]
         [--ray [--address HOST:PORT]]
 
@@ -15,7 +15,9 @@ episodes), the interquartile range of the per-layout values and their minimum an
 (:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
 ``random``, ``pretrained`` (the policy shipped in the package), the path of a
 stable-baselines3 zip or of an RLlib checkpoint directory (``snmm-swarm train --engine
-rllib``). With ``--json PATH`` the suite, the settings, the summary and every row are
+rllib``); a foreign file that unpickles loads only with ``--trust-pickle``. The suite
+fixes its env (``forest-suite-v1`` is defined on forest_v1), so this command takes no
+``--env``. With ``--json PATH`` the suite, the settings, the summary and every row are
 written (atomically).
 
 ``--ray`` runs the episodes as Ray tasks instead of ``--workers`` processes, one CPU each,
@@ -29,6 +31,7 @@ held-out suite.
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 from typing import Any
@@ -45,7 +48,7 @@ from agents.benchmark import (
 )
 from snmm_swarm.output import write_json
 
-__all__ = ["command", "format_summary", "report"]
+__all__ = ["add_arguments", "command", "format_summary", "report", "run"]
 
 _LABELS = {
     "success_rate": "success rate",
@@ -104,6 +107,7 @@ def command(
     suite: str = SUITE.name,
     ray: bool = False,
     address: str | None = None,
+    trust_pickle: bool = False,
 ) -> dict[str, Any]:
     """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON.
 
@@ -115,7 +119,8 @@ def command(
     t0 = time.perf_counter()
     chosen = SUITES[suite]
     if policy not in ("baseline", "random"):
-        check_policy(policy, n_agents)  # a file that does not fit fails before the pool starts
+        # a file that does not fit fails before the pool starts
+        check_policy(policy, n_agents, trust_pickle=trust_pickle)
     rows = run_suite(
         policy,
         n_agents=n_agents,
@@ -124,6 +129,7 @@ def command(
         suite=chosen,
         ray=ray,
         address=address,
+        trust_pickle=trust_pickle,
     )
     summary = summarise(rows)
     print(f"{chosen.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
@@ -135,3 +141,43 @@ def command(
     if json_path is not None:
         write_json(json_path, document, indent=1)
     return document
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm benchmark`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_json, add_quiet, add_trust_pickle
+
+    p.add_argument(
+        "--policy",
+        type=types.policy_name,
+        default="baseline",
+        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
+    )
+    add_trust_pickle(p)
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument(
+        "--suite",
+        choices=SUITES,
+        default=SUITE.name,
+        help="the held-out suite (default) or the validation suite of training layouts",
+    )
+    add_json(p, "write the results")
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    p.add_argument(
+        "--ray", action="store_true", help="run the episodes as Ray tasks (the distributed extra)"
+    )
+    p.add_argument(
+        "--address",
+        type=types.ray_address,
+        default=None,
+        help="with --ray: the Ray cluster to join (default: RAY_ADDRESS, else a local Ray)",
+    )
+    add_quiet(p, "no progress bar")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """``snmm-swarm benchmark`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

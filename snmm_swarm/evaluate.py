@@ -3,13 +3,17 @@
 Usage::
 
     snmm-swarm evaluate --forest forest-i --reference snmm-di --policy baseline
-        [--episodes E] [--seed S] [--n-agents N] [--max-steps T] [--json PATH] [--gif PATH]
-        [--quiet]
+        [--env ID] [--trust-pickle] [--episodes E] [--seed S] [--n-agents N]
+        [--max-steps T] [--json PATH] [--gif PATH] [--quiet]
 
 ``--policy`` is ``baseline`` (the paper's potential-field controller,
-:class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`) or the path
-of a trained stable-baselines3 zip (:func:`agents.load_policy`, e.g. from
-``snmm-swarm train``). ``--forest`` is a registered forest (``forest-i``, ``forest-ii``),
+:class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`),
+``pretrained`` (the policy shipped in the package) or the path of a trained policy file or
+RLlib checkpoint (e.g. from ``snmm-swarm train``), resolved by :func:`agents.make_policy`.
+``--env`` is a registered env id; without it, the env the policy records
+(:func:`agents.policy_env_id`: ``pretrained`` and ``snmm-swarm train``'s output name
+theirs), else forest_v0. A policy file from elsewhere that unpickles loads only with
+``--trust-pickle``. ``--forest`` is a registered forest (``forest-i``, ``forest-ii``),
 ``random-SEED`` or the path of a forest JSON written by ``Forest.save``. ``--reference`` is
 a registered planner (``snmm-di``, ``snmm-apf``, ``gmm-apf``) or ``none`` (the agents then
 follow the goal density directly). See :mod:`agents.evaluation` for the columns.
@@ -21,14 +25,15 @@ with ``--gif PATH`` the first episode is drawn.
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import POLICIES, make_env, make_policy, run_episode
+from agents.evaluation import DEFAULT_ENV, POLICIES, make_env, make_policy, run_episode
 from snmm_swarm.output import write_atomic, write_json
 
-__all__ = ["command", "evaluate", "format_rows"]
+__all__ = ["add_arguments", "command", "evaluate", "format_rows", "run"]
 
 
 def evaluate(
@@ -42,6 +47,8 @@ def evaluate(
     max_steps: int | None = None,
     gif: Path | None = None,
     verbose: bool = True,
+    env: str | None = None,
+    trust_pickle: bool = False,
 ) -> list[dict[str, Any]]:
     """Run ``episodes`` seeded episodes of one policy and return their rows.
 
@@ -50,7 +57,8 @@ def evaluate(
     forest, reference : str
         Names for :func:`agents.evaluation.make_env`.
     policy : str
-        ``baseline``, ``random`` or a policy file (loaded once, reused by every episode).
+        ``baseline``, ``random``, ``pretrained`` or a policy file (loaded once, reused by
+        every episode).
     episodes : int
     seed : int
         Episode ``e`` is reset with ``seed + e``.
@@ -60,6 +68,10 @@ def evaluate(
         Where to write the first episode as a GIF (written as soon as it ends).
     verbose : bool
         Progress bars.
+    env : str, optional
+        A registered env id; None: :func:`env_for` the policy.
+    trust_pickle : bool
+        Let a foreign policy file unpickle (only for files you trust).
 
     Raises
     ------
@@ -68,8 +80,9 @@ def evaluate(
     """
     from swarm_env import write_gif
 
-    env = make_env(forest, reference, n_agents, max_steps, render=gif is not None)
-    ready = None if policy in POLICIES else make_policy(policy, env)
+    env_id = env_for(policy) if env is None else env
+    env = make_env(forest, reference, n_agents, max_steps, render=gif is not None, env_id=env_id)
+    ready = None if policy in POLICIES else make_policy(policy, env, trust_pickle=trust_pickle)
     rows = []
     for e in range(episodes):
         frames = [] if (gif is not None and e == 0) else None
@@ -87,6 +100,20 @@ def evaluate(
             write_atomic(gif, lambda tmp, frames=frames: write_gif(frames, tmp))
     env.close()
     return rows
+
+
+def env_for(policy: str) -> str:
+    """The env to evaluate ``policy`` in: the one it records, else :data:`DEFAULT_ENV`.
+
+    ``agents.policy_env_id`` reads a policy file's manifest (no weights, no unpickling):
+    ``pretrained`` and the output of ``snmm-swarm train`` name their env; ``baseline``,
+    ``random`` and files without a record name none.
+    """
+    import agents
+
+    recorded = getattr(agents, "policy_env_id", None)  # comes with the policy file format
+    env_id = None if recorded is None else recorded(policy)
+    return DEFAULT_ENV if env_id is None else env_id
 
 
 def format_rows(rows: list[dict[str, Any]]) -> str:
@@ -123,6 +150,8 @@ def command(
     json_path: Path | None = None,
     gif: Path | None = None,
     quiet: bool = False,
+    env: str | None = None,
+    trust_pickle: bool = False,
 ) -> list[dict[str, Any]]:
     """``snmm-swarm evaluate``: run the episodes, print the table, write the JSON rows."""
     t0 = time.perf_counter()
@@ -136,6 +165,8 @@ def command(
         max_steps=max_steps,
         gif=gif,
         verbose=not quiet,
+        env=env,
+        trust_pickle=trust_pickle,
     )
     print(format_rows(rows))
     if not quiet:
@@ -143,3 +174,39 @@ def command(
     if json_path is not None:
         write_json(json_path, rows, indent=1)
     return rows
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm evaluate`` options."""
+    from agents.evaluation import REFERENCES
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_env, add_forest, add_json, add_quiet, add_trust_pickle
+
+    add_env(
+        p,
+        None,
+        "the env (default: the one the policy was trained on, else forest_v0)",
+    )
+    add_forest(p, "forest-i")
+    p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
+    p.add_argument(
+        "--policy",
+        type=types.policy_name,
+        default="baseline",
+        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
+    )
+    add_trust_pickle(p)
+    p.add_argument("--episodes", type=types.int_at_least(1), default=1)
+    p.add_argument("--seed", type=types.seed, default=0, help="seed of the first episode")
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
+    add_json(p, "write the rows")
+    p.add_argument("--gif", type=types.gif_file, help="draw the first episode into this .gif")
+    add_quiet(p)
+
+
+def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """``snmm-swarm evaluate`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

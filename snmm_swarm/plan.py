@@ -20,6 +20,7 @@ Usage::
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -30,10 +31,12 @@ from snmm_swarm.output import save_figure, write_json
 from swarm_env import Forest, make_forest
 
 __all__ = [
+    "add_arguments",
     "command",
     "default_figure",
     "plan",
     "plot",
+    "run",
     "snapshot_steps",
     "summary",
 ]
@@ -173,3 +176,42 @@ def command(
             print(f"  paper (MATLAB)  Step {paper[0]}, Time {paper[1]} min")
         print(f"figure: {figure}" + (f", json: {json_path}" if json_path else ""))
     return record
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm plan`` options."""
+    from planners import PLANNERS
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_forest, add_json, add_quiet
+
+    add_forest(p, "forest-i")
+    p.add_argument("--planner", choices=list(PLANNERS), default="snmm-di")
+    add_json(p, "write the summary")
+    p.add_argument(
+        "--figure",
+        type=types.figure_file,
+        default=None,
+        help="snapshot figure (default results/plan_FOREST_PLANNER.png)",
+    )
+    p.add_argument("--dpi", type=types.int_at_least(1), default=100, help="figure resolution")
+    p.add_argument(
+        "--resolution",
+        type=types.float_in(0.0, low_open=True),
+        default=None,
+        help="grid cell size, m (default: the forest's)",
+    )
+    p.add_argument(
+        "--max-steps", type=types.int_at_least(1), default=None, help="APF step budget (3000)"
+    )
+    add_quiet(p, "print nothing, no progress bar")
+
+
+def run(args: argparse.Namespace) -> dict:
+    """``snmm-swarm plan`` from its parsed arguments (the default figure checked first)."""
+    from snmm_swarm.options import checked_path, options
+    from snmm_swarm.output import check_output_file
+
+    if args.figure is None:
+        path = default_figure(args.forest, args.planner)
+        args.figure = checked_path(check_output_file, path, "--figure")
+    return command(**options(args))

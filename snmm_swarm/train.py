@@ -55,13 +55,25 @@ The reward is the env's own (``help(swarm_env.ForestEnv)``). Needs the ``learn``
 
 from __future__ import annotations
 
+import argparse
 import json
-from dataclasses import dataclass
-from importlib import import_module
 from pathlib import Path
 from typing import Any
 
-from planners.validation import check_bool, check_choice, check_float, check_int
+from planners.validation import check_choice, check_int
+from snmm_swarm.train_arguments import add_arguments, check_arguments
+from snmm_swarm.train_settings import (
+    DEFAULT_ENV,
+    DEFAULT_FIGURE,
+    DEFAULT_OUT,
+    ENGINES,
+    RANDOM_FOREST,
+    EnvSettings,
+    PPOSettings,
+    env_kwargs,
+    require_learning_extra,
+    settings_from,
+)
 from snmm_swarm.training_curve import (
     curve_path,
     fit_and_report,
@@ -70,166 +82,7 @@ from snmm_swarm.training_curve import (
     write_curve,
 )
 
-__all__ = [
-    "DEFAULT_FIGURE",
-    "DEFAULT_OUT",
-    "DEFAULT_RLLIB_OUT",
-    "ENGINES",
-    "ENVS",
-    "RANDOM_FOREST",
-    "EnvSettings",
-    "PPOSettings",
-    "command",
-    "env_kwargs",
-    "make_vec_env",
-    "require_learning_extra",
-    "train",
-]
-
-DEFAULT_OUT = Path("results") / "ppo_forest.zip"
-#: The default checkpoint directory of ``--engine rllib`` (:mod:`snmm_swarm.train_rllib`).
-DEFAULT_RLLIB_OUT = Path("results") / "ppo_forest_rllib"
-#: Training engines: stable-baselines3 in this process, or RLlib on Ray.
-ENGINES = ("sb3", "rllib")
-DEFAULT_FIGURE = Path("results") / "train_ppo.png"
-#: The envs ``snmm-swarm train`` can train on.
-ENVS = ("forest_v1", "forest_v0")
-#: ``--forest`` value for a new training layout at every reset (forest_v1 only).
-RANDOM_FOREST = "random"
-
-
-def require_learning_extra() -> None:
-    """A ValueError naming the missing package unless stable-baselines3 and torch import."""
-    for module in ("stable_baselines3", "torch"):
-        try:
-            __import__(module)
-        except ImportError as exc:
-            raise ValueError(
-                f"training needs {module} ({exc}); install the learn extra: "
-                "pip install 'snmm-swarm[learn]'"
-            ) from None
-
-
-@dataclass(frozen=True)
-class EnvSettings:
-    """What the policy trains on; validated on construction.
-
-    ``env`` is a name in :data:`ENVS`; ``forest`` :data:`RANDOM_FOREST` (forest_v1 only) or
-    a name ``swarm_env.make_forest`` reads; ``reference`` a planner name or ``"none"``;
-    ``n_envs`` copies of ``n_agents`` agents, episodes of at most ``max_steps`` control
-    periods; ``normalize`` wraps the VecEnv in ``VecNormalize`` (observations and rewards).
-    """
-
-    env: str = "forest_v1"
-    forest: str = RANDOM_FOREST
-    reference: str = "snmm-di"
-    n_agents: int = 20
-    max_steps: int = 400
-    n_envs: int = 1
-    normalize: bool = False
-    tree_contact_penalty: float = 0.5
-    agent_contact_penalty: float = 0.1
-    clearance_penalty: float = 0.0
-    clearance_margin: float = 0.1
-
-    def __post_init__(self) -> None:
-        from agents.evaluation import REFERENCES
-        from swarm_env.forests import parse_forest_name
-
-        check_choice(self.env, "env", ENVS)
-        if self.forest == RANDOM_FOREST:
-            if self.env == "forest_v0":
-                raise ValueError("forest 'random' (a layout per reset) needs env forest_v1")
-        else:
-            parse_forest_name(self.forest)
-        check_choice(self.reference, "reference", REFERENCES)
-        check_int(self.n_agents, "n_agents", low=1)
-        check_int(self.max_steps, "max_steps", low=1)
-        check_int(self.n_envs, "n_envs", low=1)
-        check_bool(self.normalize, "normalize")
-        self.reward_weights()  # checks the penalties
-
-    def reward_weights(self) -> Any:
-        """The env's :class:`swarm_env.RewardWeights`: these penalties, v0's success bonus."""
-        from swarm_env import RewardWeights
-
-        return RewardWeights(
-            tree_contact=self.tree_contact_penalty,
-            agent_contact=self.agent_contact_penalty,
-            clearance=self.clearance_penalty,
-            clearance_margin=self.clearance_margin,
-        )
-
-    @property
-    def n_slots(self) -> int:
-        """Agents over all copies: the VecEnv's ``num_envs``."""
-        return self.n_agents * self.n_envs
-
-
-@dataclass(frozen=True)
-class PPOSettings:
-    """PPO's settings; validated on construction.
-
-    ``n_steps`` is the rollout length per slot (a rollout holds ``n_steps * n_slots``
-    agent-steps), split into minibatches of ``batch_size`` (None: a quarter of the rollout
-    when it divides by 4, else all of it) for ``n_epochs`` passes. ``net_arch`` are the
-    hidden layer widths of both the policy and the value network.
-    """
-
-    n_steps: int = 128
-    batch_size: int | None = None
-    n_epochs: int = 4
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    ent_coef: float = 0.0
-    net_arch: tuple[int, ...] = (64, 64)
-
-    def __post_init__(self) -> None:
-        check_int(self.n_steps, "n_steps", low=1)
-        if self.batch_size is not None:
-            check_int(self.batch_size, "batch_size", low=1)
-        check_int(self.n_epochs, "n_epochs", low=1)
-        check_float(self.learning_rate, "learning_rate", low=0.0, low_open=True)
-        check_float(self.gamma, "gamma", low=0.0, high=1.0, low_open=True)
-        check_float(self.gae_lambda, "gae_lambda", low=0.0, high=1.0)
-        check_float(self.ent_coef, "ent_coef", low=0.0)
-        if not isinstance(self.net_arch, tuple) or not self.net_arch:
-            raise ValueError(f"net_arch must be a non-empty tuple of widths; got {self.net_arch!r}")
-        for width in self.net_arch:
-            check_int(width, "net_arch width", low=1)
-
-    def batch(self, n_slots: int) -> int:
-        """The minibatch size for ``n_slots`` slots.
-
-        Raises
-        ------
-        ValueError
-            If ``batch_size`` exceeds a rollout.
-        """
-        rollout = self.n_steps * n_slots
-        if self.batch_size is None:
-            return rollout // 4 if rollout % 4 == 0 else rollout
-        if self.batch_size > rollout:
-            raise ValueError(
-                f"--batch-size {self.batch_size} exceeds a rollout of --n-steps x --n-agents "
-                f"x --n-envs = {rollout} agent-steps"
-            )
-        return self.batch_size
-
-    def kwargs(self, n_slots: int) -> dict[str, Any]:
-        """Keyword arguments of ``stable_baselines3.PPO``."""
-        arch = list(self.net_arch)
-        return {
-            "n_steps": self.n_steps,
-            "batch_size": self.batch(n_slots),
-            "n_epochs": self.n_epochs,
-            "learning_rate": self.learning_rate,
-            "gamma": self.gamma,
-            "gae_lambda": self.gae_lambda,
-            "ent_coef": self.ent_coef,
-            "policy_kwargs": {"net_arch": {"pi": arch, "vf": list(arch)}},
-        }
+__all__ = ["add_arguments", "command", "make_vec_env", "run", "train"]
 
 
 def make_vec_env(settings: EnvSettings) -> Any:
@@ -238,27 +91,9 @@ def make_vec_env(settings: EnvSettings) -> Any:
     Seeding is the VecEnv's (``vec.seed(s)``, as ``PPO(seed=s)`` calls it): copy j resets
     with ``s + j``. With ``normalize``, the caller wraps it in ``VecNormalize``.
     """
-    from swarm_env.vec_env import SwarmVecEnv
+    from swarm_env.vec_env import make_vec_env as stack
 
-    module = import_module(f"swarm_env.{settings.env}")
-    kwargs = env_kwargs(settings)
-    return SwarmVecEnv([module.parallel_env(**kwargs) for _ in range(settings.n_envs)])
-
-
-def env_kwargs(settings: EnvSettings) -> dict[str, Any]:
-    """The ``parallel_env`` keyword arguments of one env copy (both engines build from these)."""
-    from agents.evaluation import resolve_forest, resolve_reference
-
-    forest = (
-        settings.forest if settings.forest == RANDOM_FOREST else resolve_forest(settings.forest)
-    )
-    return {
-        "n_agents": settings.n_agents,
-        "forest": forest,
-        "reference": resolve_reference(settings.reference),
-        "max_steps": settings.max_steps,
-        "reward_weights": settings.reward_weights(),
-    }
+    return stack(settings.env, settings.n_envs, **env_kwargs(settings))
 
 
 def _last_log_line(path: Path) -> dict[str, Any]:
@@ -294,10 +129,17 @@ def train(
     checkpoint_every: int = 10,
     tensorboard: Path | None = None,
     resume: Path | None = None,
+    trust_pickle: bool = False,
+    command_line: list[str] | None = None,
     progress: bool = True,
     announce: bool = True,
 ) -> tuple[Any, list[tuple[int, float, float]], bool]:
     """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
+
+    The checkpoint's manifest records the env id, :meth:`EnvSettings.env_config` and
+    ``command_line`` (the training command). ``trust_pickle`` lets ``resume`` be a foreign
+    stable-baselines3 zip (or its ``.vecnormalize.pkl``), which unpickles: only for files
+    you trust.
 
     Returns
     -------
@@ -326,7 +168,13 @@ def train(
     vec = make_vec_env(env)
     try:
         if resume is not None:
-            model, venv = load_checkpoint(resume, vec, normalize=env.normalize, tensorboard_log=tb)
+            model, venv = load_checkpoint(
+                resume,
+                vec,
+                normalize=env.normalize,
+                tensorboard_log=tb,
+                trust_pickle=trust_pickle,
+            )
             done = int(model.num_timesteps)
             if done >= timesteps:
                 raise ValueError(
@@ -375,16 +223,41 @@ def train(
                 reset_num_timesteps=resume is None,
                 tb_log_name="ppo",
             )
-            save_checkpoint(model, Path(out), normalizer)
+            manifest = {
+                "env_id": env.env,
+                "env_config": env.env_config(),
+                "command": list(command_line or []),
+            }
+            save_checkpoint(model, Path(out), normalizer, manifest=manifest)
             on_checkpoint(Path(out))
     finally:
         vec.close()
     return model, curve, monitor.interrupted
 
 
+def command_line(options: dict[str, Any]) -> list[str]:
+    """The ``snmm-swarm train`` command line of the options a run was given (its record).
+
+    ``--name value`` for every option that is set (a flag alone when True, widths as
+    ``64,64``), in the order of ``options``; options at None or False are left out.
+    """
+    argv = ["snmm-swarm", "train"]
+    for name, value in options.items():
+        if value is None or value is False:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if value is True:
+            argv.append(flag)
+        elif isinstance(value, (tuple, list)):
+            argv += [flag, ",".join(str(v) for v in value)]
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
 def command(
     *,
-    env: str = "forest_v1",
+    env: str = DEFAULT_ENV,
     forest: str = RANDOM_FOREST,
     reference: str = "snmm-di",
     n_agents: int = 20,
@@ -412,6 +285,7 @@ def command(
     tensorboard: Path | None = None,
     checkpoint_every: int = 10,
     resume: Path | None = None,
+    trust_pickle: bool = False,
     quiet: bool = False,
     engine: str = "sb3",
     num_env_runners: int = 0,
@@ -428,36 +302,16 @@ def command(
     ValueError
         If the learn extra is missing, a setting is refused, or ``resume`` is unusable.
     """
+    options = dict(locals())  # the parameters
     check_choice(engine, "engine", ENGINES)
     if engine == "rllib":
-        options = {k: v for k, v in locals().items() if k != "engine"}  # the parameters
         from snmm_swarm.train_rllib import command as rllib_command
 
+        options.pop("engine")
         return rllib_command(**options)
     require_learning_extra()
-    env_settings = EnvSettings(
-        env=env,
-        forest=forest,
-        reference=reference,
-        n_agents=n_agents,
-        max_steps=max_steps,
-        n_envs=n_envs,
-        normalize=normalize,
-        tree_contact_penalty=tree_contact_penalty,
-        agent_contact_penalty=agent_contact_penalty,
-        clearance_penalty=clearance_penalty,
-        clearance_margin=clearance_margin,
-    )
-    ppo = PPOSettings(
-        n_steps=n_steps,
-        batch_size=batch_size,
-        n_epochs=n_epochs,
-        learning_rate=learning_rate,
-        gamma=gamma,
-        gae_lambda=gae_lambda,
-        ent_coef=ent_coef,
-        net_arch=tuple(net_arch),
-    )
+    env_settings = settings_from(EnvSettings, options)
+    ppo = settings_from(PPOSettings, options)
     ppo.batch(env_settings.n_slots)
     return fit_and_report(
         lambda: train(
@@ -470,6 +324,8 @@ def command(
             checkpoint_every=checkpoint_every,
             tensorboard=tensorboard,
             resume=resume,
+            trust_pickle=trust_pickle,
+            command_line=command_line({k: v for k, v in options.items() if k != "quiet"}),
             progress=not quiet,
             announce=not quiet,
         ),
@@ -481,3 +337,9 @@ def command(
         quiet=quiet,
         hint=f"evaluate it: snmm-swarm evaluate --reference {reference} --policy {out}",
     )
+
+
+def run(args: argparse.Namespace) -> Any:
+    """``snmm-swarm train`` from its parsed arguments (:func:`add_arguments`)."""
+    check_arguments(args)
+    return command(**{k: v for k, v in vars(args).items() if k != "command"})

@@ -1,6 +1,6 @@
 """The ``snmm-swarm train`` options: parsed by type, then checked together before any work.
 
-:func:`add_arguments` fills the subcommand's parser (:mod:`snmm_swarm.cli` calls it);
+:func:`add_arguments` fills the subcommand's parser (``snmm_swarm.train.add_arguments``);
 :func:`check_arguments` checks what spans options (the paths derived from ``--out``, that
 ``--resume`` exists, the learn extra, TensorBoard) so that every problem is one line with
 exit status 2 before an env is built. The options themselves: :mod:`snmm_swarm.train`.
@@ -10,17 +10,18 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 from snmm_swarm.checkpoints import normalization_path
+from snmm_swarm.options import add_env, add_trust_pickle, checked_path
 from snmm_swarm.output import check_output_file
-from snmm_swarm.train import (
+from snmm_swarm.train_settings import (
+    DEFAULT_ENV,
     DEFAULT_FIGURE,
     DEFAULT_OUT,
     DEFAULT_RLLIB_OUT,
     ENGINES,
-    ENVS,
     RANDOM_FOREST,
+    require_distributed_extra,
     require_learning_extra,
 )
 from snmm_swarm.training_curve import curve_path, log_path
@@ -51,7 +52,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from agents.evaluation import REFERENCES
     from snmm_swarm import arguments as types
 
-    p.add_argument("--env", choices=ENVS, default="forest_v1")
+    add_env(p, DEFAULT_ENV)
     p.add_argument(
         "--forest",
         type=_train_forest,
@@ -131,6 +132,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="save --out every this many rollouts (0: only at the end)",
     )
     p.add_argument("--resume", metavar="CHECKPOINT", type=Path, default=None, help="continue a run")
+    add_trust_pickle(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
     p.add_argument(
         "--engine",
@@ -158,6 +160,7 @@ def _check_rllib(args: argparse.Namespace) -> None:
         ("--normalize", args.normalize),
         ("--tensorboard", args.tensorboard is not None),
         ("--resume", args.resume is not None),
+        ("--trust-pickle", args.trust_pickle),
     ):
         if value:
             raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")
@@ -171,13 +174,6 @@ def check_arguments(args: argparse.Namespace) -> None:
     ValueError
         One line naming the argument.
     """
-
-    def checked(check: Any, path: Path, argument: str) -> Path:
-        try:
-            return check(path)
-        except ValueError as exc:
-            raise ValueError(f"argument {argument}: {exc}") from None
-
     if args.engine == "rllib":
         _check_rllib(args)
     elif args.num_env_runners or args.address is not None:
@@ -189,16 +185,16 @@ def check_arguments(args: argparse.Namespace) -> None:
             args.out = DEFAULT_RLLIB_OUT
     out = Path(args.out)
     if args.engine == "sb3":
-        checked(check_output_file, out, "--out")
+        checked_path(check_output_file, out, "--out")
     else:
         from snmm_swarm.rllib_checkpoints import check_checkpoint_target
 
-        checked(check_checkpoint_target, out, "--out")
-    checked(check_output_file, curve_path(out), "--out")
+        checked_path(check_checkpoint_target, out, "--out")
+    checked_path(check_output_file, curve_path(out), "--out")
     if args.normalize:
-        checked(check_output_file, normalization_path(out), "--out")
+        checked_path(check_output_file, normalization_path(out), "--out")
     if args.log is None:
-        args.log = checked(check_output_file, log_path(out), "--out")
+        args.log = checked_path(check_output_file, log_path(out), "--out")
     if args.resume is not None and not Path(args.resume).is_file():
         raise ValueError(f"argument --resume: checkpoint {str(args.resume)!r} does not exist")
     copies = args.n_envs  # env copy j resets with seed + j
@@ -211,8 +207,6 @@ def check_arguments(args: argparse.Namespace) -> None:
             f"outside the training seeds {TRAINING_SEEDS} (the held-out suite's seeds lie above)"
         )
     if args.engine == "rllib":
-        from snmm_swarm.train_rllib import require_distributed_extra
-
         require_distributed_extra()
     else:
         require_learning_extra()

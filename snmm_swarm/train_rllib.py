@@ -51,36 +51,24 @@ from pathlib import Path
 from typing import Any
 
 from planners.validation import check_int
-from snmm_swarm.train import (
+from snmm_swarm.train_settings import (
     DEFAULT_FIGURE,
     DEFAULT_OUT,
     DEFAULT_RLLIB_OUT,
     EnvSettings,
     PPOSettings,
     env_kwargs,
+    require_distributed_extra,
+    settings_from,
 )
 from snmm_swarm.training_curve import curve_path, fit_and_report, log_path, write_curve
 
 __all__ = [
-    "DEFAULT_RLLIB_OUT",
     "build_config",
     "command",
     "env_config",
-    "require_distributed_extra",
     "train_rllib",
 ]
-
-
-def require_distributed_extra() -> None:
-    """A ValueError naming the missing package unless ray[rllib] and torch import."""
-    for module in ("ray.rllib", "torch"):
-        try:
-            __import__(module)
-        except ImportError as exc:
-            raise ValueError(
-                f"--engine rllib needs {module} ({exc}); install the distributed extra: "
-                "pip install 'snmm-swarm[distributed]'"
-            ) from None
 
 
 def _callbacks() -> type:
@@ -359,6 +347,7 @@ def command(
     quiet: bool = False,
     tensorboard: Path | None = None,
     resume: Path | None = None,
+    trust_pickle: bool = False,
     **env_options: Any,
 ) -> int:
     """``snmm-swarm train --engine rllib``: train, checkpoint, write the curve and figure.
@@ -368,8 +357,8 @@ def command(
 
     ``env_options`` are the fields of :class:`snmm_swarm.train.EnvSettings` (``env``,
     ``forest``, ``n_agents``, the reward weights, ...), as the stable-baselines3 engine takes
-    them; ``normalize``, ``tensorboard`` and ``resume`` (that engine's) must keep their
-    defaults.
+    them; ``normalize``, ``tensorboard``, ``resume`` and ``trust_pickle`` (that engine's)
+    must keep their defaults.
 
     Raises
     ------
@@ -380,6 +369,7 @@ def command(
         "normalize": env_options.get("normalize", False),
         "tensorboard": tensorboard,
         "resume": resume,
+        "trust_pickle": trust_pickle,
     }
     for name, value in sb3_only.items():
         if value not in (False, None):
@@ -392,16 +382,7 @@ def command(
     if Path(out) == DEFAULT_OUT:  # train.command's default, a zip name: use the directory's
         out = DEFAULT_RLLIB_OUT
     env_settings = EnvSettings(**env_options)
-    ppo = PPOSettings(
-        n_steps=n_steps,
-        batch_size=batch_size,
-        n_epochs=n_epochs,
-        learning_rate=learning_rate,
-        gamma=gamma,
-        gae_lambda=gae_lambda,
-        ent_coef=ent_coef,
-        net_arch=tuple(net_arch),
-    )
+    ppo = settings_from(PPOSettings, locals())
     ppo.batch(env_settings.n_slots * max(num_env_runners, 1))  # a --batch-size too large
     e = env_settings
     return fit_and_report(

@@ -1,4 +1,4 @@
-"""forest_v1 (or v0) as an RLlib multi-agent env: the registration RLlib's env runners build.
+"""A registered env as an RLlib multi-agent env: the registration RLlib's env runners build.
 
 RLlib's new API stack samples from a ``MultiAgentEnv``; PettingZoo's ParallelEnv reaches it
 through RLlib's own ``ParallelPettingZooEnv`` wrapper. :class:`ForestMultiAgentEnv` is that
@@ -24,7 +24,6 @@ the creator to its env runners. This module imports Ray; nothing else in ``swarm
 
 from __future__ import annotations
 
-from importlib import import_module
 from typing import Any
 
 import gymnasium
@@ -35,11 +34,11 @@ __all__ = ["COPIES_KEY", "ENV_KEY", "ENV_NAME", "ForestMultiAgentEnv", "make_env
 
 #: The name :func:`register_env` registers the creator under (``config.environment(ENV_NAME)``).
 ENV_NAME = "snmm_swarm_forest"
-#: ``env_config`` key: the env module in ``swarm_env`` (default ``forest_v1``).
-ENV_KEY = "env_module"
+#: ``env_config`` key: the registered env id (``swarm_env.registered_envs()``; default
+#: ``forest_v1``).
+ENV_KEY = "env_id"
 #: ``env_config`` key: env copies per env runner (``num_envs_per_env_runner``; default 1).
 COPIES_KEY = "copies_per_env_runner"
-_MODULES = ("forest_v1", "forest_v0")
 
 
 class ForestMultiAgentEnv(ParallelPettingZooEnv):
@@ -92,23 +91,22 @@ def make_env(config: Any) -> ForestMultiAgentEnv:
     Parameters
     ----------
     config : dict or ray.rllib.env.EnvContext
-        ``parallel_env`` keyword arguments of the env module, plus :data:`ENV_KEY` and
-        :data:`COPIES_KEY` (both optional). An ``EnvContext`` also carries the runner's
+        The env's keyword arguments (``swarm_env.make(id, **config)``), plus :data:`ENV_KEY`
+        and :data:`COPIES_KEY` (both optional). An ``EnvContext`` also carries the runner's
         ``worker_index`` (0 for the local runner).
 
     Raises
     ------
     ValueError
-        For an unknown env module, or an argument the env refuses.
+        For an unknown env id (naming the registered ones), or an argument the env refuses.
     """
+    from swarm_env.registry import make
+
     kwargs = dict(config)
-    module_name = kwargs.pop(ENV_KEY, "forest_v1")
+    env_id = kwargs.pop(ENV_KEY, "forest_v1")
     copies = int(kwargs.pop(COPIES_KEY, 1))
-    if module_name not in _MODULES:
-        raise ValueError(f"{ENV_KEY} must be one of {list(_MODULES)}; got {module_name!r}")
-    module = import_module(f"swarm_env.{module_name}")
     worker = int(getattr(config, "worker_index", 0) or 0)
-    return ForestMultiAgentEnv(module.parallel_env(**kwargs), seed_offset=worker * (copies - 1))
+    return ForestMultiAgentEnv(make(env_id, **kwargs), seed_offset=worker * (copies - 1))
 
 
 def register_env(name: str = ENV_NAME) -> str:

@@ -29,6 +29,9 @@ seeds for the next :meth:`~SwarmVecEnv.reset`, where copy j resets with ``s + j`
 automatic resets pass no seed and continue each copy's ``np_random`` stream, so the same
 seed gives the same rollout bit for bit. ``set_options`` likewise reaches the next reset.
 
+:func:`make_vec_env` builds the copies of a registered env by id (``swarm_env.make``) and
+stacks them: ``make_vec_env("forest_v1", n_envs=4, n_agents=20)``.
+
 Importing this module needs stable-baselines3 (the ``learn`` extra); ``import swarm_env``
 does not import it.
 """
@@ -48,7 +51,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-__all__ = ["SwarmVecEnv"]
+__all__ = ["SwarmVecEnv", "make_vec_env"]
 
 
 class SwarmVecEnv(VecEnv):
@@ -275,6 +278,25 @@ class SwarmVecEnv(VecEnv):
         if self.render_mode != "rgb_array":
             return [None for _ in self.envs]
         return [env.render() for env in self.envs]
+
+
+def make_vec_env(env_id: str, n_envs: int = 1, **config: Any) -> SwarmVecEnv:
+    """``n_envs`` copies of ``swarm_env.make(env_id, **config)`` as one :class:`SwarmVecEnv`.
+
+    Not yet seeded: ``vec.seed(s)`` (as ``PPO(seed=s)`` calls it) makes copy j reset with
+    ``s + j``. For SB3: ``PPO("MlpPolicy", make_vec_env("forest_v0", 2, n_agents=20))``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown env id (naming the registered ones), ``n_envs < 1``, or an argument
+        the env refuses.
+    """
+    from planners.validation import check_int
+    from swarm_env.registry import make
+
+    check_int(n_envs, "n_envs", low=1)
+    return SwarmVecEnv([make(env_id, **config) for _ in range(n_envs)])
 
 
 def _concat(infos: Iterable[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

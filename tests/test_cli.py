@@ -22,15 +22,15 @@ WORK = {
     "evaluate": [("snmm_swarm.evaluate", "evaluate")],
     "benchmark": [("snmm_swarm.benchmark", "run_suite"), ("snmm_swarm.benchmark", "check_policy")],
     "train": [("snmm_swarm.train", "train")],
-    "experiment-a": [("snmm_swarm.experiments.experiment_a", "run")],
-    "table-i": [("snmm_swarm.experiments.table_i", "run")],
-    "ablation": [("snmm_swarm.experiments.ablation", "run")],
-    "paper-controller-sweep": [("snmm_swarm.experiments.paper_controller_sweep", "run")],
-    "repulsion-sweep": [("snmm_swarm.experiments.repulsion_sweep", "run")],
-    "vlsr": [("snmm_swarm.experiments.vlsr", "run")],
+    "experiment-a": [("snmm_swarm.experiments.experiment_a", "run_experiment")],
+    "table-i": [("snmm_swarm.experiments.table_i", "run_cell")],
+    "ablation": [("snmm_swarm.experiments.ablation", "run_variants")],
+    "paper-controller-sweep": [("snmm_swarm.experiments.paper_controller_sweep", "run_sweep")],
+    "repulsion-sweep": [("snmm_swarm.experiments.repulsion_sweep", "run_sweep")],
+    "vlsr": [("snmm_swarm.experiments.vlsr", "run_swarm")],
     "demo": [
-        ("snmm_swarm.experiments.experiment_a", "run"),
-        ("snmm_swarm.experiments.table_i", "run"),
+        ("snmm_swarm.experiments.experiment_a", "run_experiment"),
+        ("snmm_swarm.experiments.table_i", "run_cell"),
     ],
 }
 
@@ -184,7 +184,7 @@ def test_a_library_error_after_parsing_is_one_line(monkeypatch, capsys):
         raise ValueError("could not do it:\nfor two reasons")
 
     monkeypatch.setattr(
-        importlib.import_module("snmm_swarm.experiments.experiment_a"), "run", fails
+        importlib.import_module("snmm_swarm.experiments.experiment_a"), "run_experiment", fails
     )
     assert main(["experiment-a", "--quiet"]) == 2
     assert capsys.readouterr().err == (

@@ -54,7 +54,7 @@ def test_ground_truth_cuts_both_components():
 
 @pytest.mark.slow
 def test_default_solver_is_no_worse_than_algorithm_1_on_the_full_experiment():
-    result = experiment_a.run(seed=0, max_components=5, algorithm_1=True, verbose=False)
+    result = experiment_a.run_experiment(seed=0, max_components=5, algorithm_1=True, verbose=False)
     nll = result["nll"]
     for k, lbfgs, em in zip(result["n_components"], nll["snmm"], nll["snmm_em"], strict=True):
         assert lbfgs <= em + 1e-6, f"N_C={k}: L-BFGS {lbfgs:.4f} > Algorithm 1 {em:.4f}"

@@ -101,7 +101,7 @@ def test_success_requires_the_plan_to_converge(monkeypatch):
     reference.clear_cache()
     monkeypatch.setattr(reference, "get_planner", unconverged)
     try:
-        row = table_i.run("forest-i", "snmm-di", 0, None, False, n_agents=40)
+        row = table_i.run_cell("forest-i", "snmm-di", 0, None, False, n_agents=40)
     finally:
         reference.clear_cache()
     assert row["swarm_success"] is True

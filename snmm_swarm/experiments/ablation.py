@@ -22,13 +22,14 @@ Forest-I with SNMM-DI for the paper reproduction).
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from agents import PotentialFieldConfig, PotentialFieldPolicy
-from agents.evaluation import make_env, resolve_forest, resolve_reference, run_episode
+from agents.evaluation import DEFAULT_ENV, make_env, resolve_reference, run_episode
 from snmm_swarm.experiments.paper_controller_sweep import SWEPT_SETTINGS
 from snmm_swarm.output import save_figure, write_json
 from swarm_env.forest_env import GOAL_REGION_SIGMAS
@@ -38,11 +39,13 @@ __all__ = [
     "DEFAULT_FIGURE",
     "VARIANTS",
     "Variant",
+    "add_arguments",
     "command",
     "config_for",
     "format_table",
     "plot",
     "run",
+    "run_variants",
 ]
 
 
@@ -95,26 +98,34 @@ def config_for(flow_gain: float | None, feedforward_gain: float | None) -> Poten
     return Variant("", flow_gain=flow_gain, feedforward_gain=feedforward_gain).config()
 
 
-def run(
+def run_variants(
     forest: str = "forest-i",
     reference: str = "snmm-di",
     seed: int = 0,
     n_agents: int = 300,
     max_steps: int | None = None,
     verbose: bool = True,
+    env_id: str = DEFAULT_ENV,
 ) -> tuple[list[dict], object]:
-    """Run one episode per variant.
+    """Run one episode per variant, in the registered env ``env_id``.
 
     Returns the evaluate harness's rows plus ``variant``, ``in_goal``, the variant's
     settings (``controller``, ``retime_speed``) and ``final`` (positions, shape
     (n_agents, 2)), and the forest.
     """
-    env = make_env(forest, reference, n_agents=n_agents, max_steps=max_steps)
+    env = make_env(forest, reference, n_agents, max_steps, env_id=env_id)
     rows = []
     for variant in VARIANTS:
         run_env = env
         if variant.retime_speed is not None and resolve_reference(reference) is not None:
-            run_env = _env_retimed(forest, reference, n_agents, max_steps, variant.retime_speed)
+            run_env = make_env(
+                forest,
+                reference,
+                n_agents,
+                max_steps,
+                env_id=env_id,
+                retime_speed=variant.retime_speed,
+            )
         run_env.reset(seed=seed)
         config = variant.config()
         policy = PotentialFieldPolicy(run_env, config)
@@ -138,22 +149,6 @@ def run(
         if run_env is not env:
             run_env.close()
     return rows, env.forest
-
-
-def _env_retimed(
-    forest: str, reference: str, n_agents: int, max_steps: int | None, retime_speed: float
-) -> Any:
-    """:func:`agents.evaluation.make_env`'s env with the plan re-timed for ``retime_speed``."""
-    from swarm_env import forest_v0
-
-    kwargs: dict[str, Any] = {"max_steps": max_steps} if max_steps is not None else {}
-    return forest_v0.parallel_env(
-        n_agents=n_agents,
-        forest=resolve_forest(forest),
-        reference=resolve_reference(reference),
-        retime_speed=retime_speed,
-        **kwargs,
-    )
 
 
 def format_table(rows: list[dict]) -> str:
@@ -205,6 +200,7 @@ def command(
     max_steps: int | None = None,
     json_path: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
+    env: str = DEFAULT_ENV,
     quiet: bool = False,
 ) -> list[dict[str, Any]]:
     """``snmm-swarm ablation``: every variant run, the table printed, figure and JSON written.
@@ -214,10 +210,34 @@ def command(
     ValueError
         For an unknown name or an episode that cannot start.
     """
-    rows, layout = run(forest, reference, seed, n_agents, max_steps, not quiet)
+    rows, layout = run_variants(forest, reference, seed, n_agents, max_steps, not quiet, env)
     print(format_table(rows))
     plot(rows, layout, figure)
     print(f"figure: {figure}")
     if json_path is not None:
         write_json(json_path, [{k: v for k, v in r.items() if k != "final"} for r in rows])
     return rows
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm ablation`` options."""
+    from agents.evaluation import REFERENCES
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_env, add_json, add_quiet
+
+    p.add_argument("--forest", type=types.forest_name, default="forest-i")
+    p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
+    p.add_argument("--seed", type=types.seed, default=0)
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
+    add_json(p, "write the rows")
+    p.add_argument("--figure", type=types.figure_file, default="results/ablation.png")
+    add_env(p, DEFAULT_ENV, "the env the agents run in (the paper's: forest_v0)")
+    add_quiet(p)
+
+
+def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """``snmm-swarm ablation`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

@@ -13,11 +13,12 @@ lines and bars (the tables are printed either way).
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from snmm_swarm.experiments import experiment_a, table_i
 
-__all__ = ["DEFAULT_RESULTS", "command", "outputs"]
+__all__ = ["DEFAULT_RESULTS", "add_arguments", "command", "outputs", "run"]
 
 DEFAULT_RESULTS = Path("results")
 
@@ -46,3 +47,26 @@ def command(*, results: Path = DEFAULT_RESULTS, quick: bool = False, quiet: bool
         quiet=quiet,
     )
     print(f"\nresults and figures written under {results.resolve()}/")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm demo`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_quiet
+
+    p.add_argument(
+        "--results", type=types.output_dir, default="results", help="where everything goes"
+    )
+    p.add_argument("--quick", action="store_true", help="only Forest-I SNMM-DI of Table I")
+    add_quiet(p)
+
+
+def run(args: argparse.Namespace) -> None:
+    """``snmm-swarm demo`` from its parsed arguments (every output under --results checked)."""
+    from snmm_swarm.options import checked_path, options
+    from snmm_swarm.output import check_output_dir, check_output_file
+
+    for key, path in outputs(args.results).items():
+        check = check_output_dir if key.endswith("figures") else check_output_file
+        checked_path(check, path, "--results")
+    command(**options(args))

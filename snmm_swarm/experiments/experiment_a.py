@@ -22,9 +22,11 @@ Usage::
 
 from __future__ import annotations
 
+import argparse
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sklearn.mixture import GaussianMixture
@@ -42,12 +44,14 @@ __all__ = [
     "TRUE_MEANS",
     "TRUE_WEIGHTS",
     "WORKSPACE_BOUNDS",
+    "add_arguments",
     "command",
     "format_table",
     "ground_truth",
     "occupancy_map",
     "plot",
     "run",
+    "run_experiment",
 ]
 
 #: The paper's ground-truth BRF-SNMM.
@@ -84,7 +88,7 @@ def ground_truth(occupancy: OccupancyMap) -> SkewNormalMixture:
     )
 
 
-def run(
+def run_experiment(
     seed: int = 0, max_components: int = 5, algorithm_1: bool = True, verbose: bool = True
 ) -> dict:
     """Draw the samples, fit every model for N_C = 1..max_components and collect NLLs.
@@ -237,9 +241,9 @@ def command(
     Returns
     -------
     dict
-        What :func:`run` returns.
+        What :func:`run_experiment` returns.
     """
-    result = run(seed, max_components, algorithm_1, verbose=not quiet)
+    result = run_experiment(seed, max_components, algorithm_1, verbose=not quiet)
     if not quiet:
         print(format_table(result))
         for note in result["notes"]:
@@ -254,3 +258,31 @@ def command(
     if not quiet:
         print(f"figure: {figure}" + (f", json: {json_path}" if json_path else ""))
     return result
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm experiment-a`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_json, add_quiet
+
+    p.add_argument("--seed", type=types.seed, default=0, help="seed of the samples and fits")
+    add_json(p, "write the results")
+    p.add_argument("--figure", type=types.figure_file, default="results/experiment_a.png")
+    p.add_argument("--dpi", type=types.int_at_least(1), default=100, help="figure resolution")
+    p.add_argument(
+        "--max-components", type=types.int_at_least(1), default=5, help="fit N_C = 1..this"
+    )
+    p.add_argument(
+        "--no-em",
+        dest="algorithm_1",
+        action="store_false",
+        help="skip the paper's Algorithm 1",
+    )
+    add_quiet(p, "print nothing")
+
+
+def run(args: argparse.Namespace) -> Any:
+    """``snmm-swarm experiment-a`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

@@ -30,12 +30,13 @@ controller with its default settings, not these.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 from pathlib import Path
 from typing import Any
 
 from agents import PotentialFieldConfig, PotentialFieldPolicy
-from agents.evaluation import resolve_forest, run_episode
+from agents.evaluation import DEFAULT_ENV, make_env, resolve_forest, run_episode
 from planners import PLANNERS
 from snmm_swarm.experiments.sweeps import grid, run_grid
 from snmm_swarm.output import save_figure, write_json
@@ -47,6 +48,7 @@ __all__ = [
     "MAX_STEPS",
     "SPEEDS",
     "SWEPT_SETTINGS",
+    "add_arguments",
     "best",
     "command",
     "episode",
@@ -54,6 +56,7 @@ __all__ = [
     "paper_config",
     "plot",
     "run",
+    "run_sweep",
 ]
 
 #: The default grid: KDE bandwidths h (m), attraction gains g_Att, re-timing speeds v (m/s).
@@ -91,8 +94,9 @@ def episode(
     seed: int = 0,
     n_agents: int = 300,
     max_steps: int = MAX_STEPS,
+    env_id: str = DEFAULT_ENV,
 ) -> dict[str, Any]:
-    """One seeded episode of the paper-only controller with one setting.
+    """One seeded episode of the paper-only controller with one setting, in ``env_id``.
 
     Parameters
     ----------
@@ -109,13 +113,12 @@ def episode(
         ``episode_steps``, ``length_mean``, ``length_std``, ``tree_contacts``,
         ``max_tree_penetration`` (m), ``final_distance`` (W2 to the goal, m).
     """
-    from swarm_env import forest_v0
-
-    env = forest_v0.parallel_env(
-        n_agents=n_agents,
-        forest=resolve_forest(forest),
-        reference=reference,
-        max_steps=max_steps,
+    env = make_env(
+        forest,
+        reference,
+        n_agents,
+        max_steps,
+        env_id=env_id,
         retime_speed=setting["retime_speed"],
     )
     try:
@@ -170,7 +173,7 @@ def best(results: list[dict[str, Any]]) -> dict[str, Any]:
     return max(results, key=_score)
 
 
-def run(
+def run_sweep(
     *,
     forest: str = "forest-i",
     reference: str = "snmm-di",
@@ -182,6 +185,7 @@ def run(
     speeds: tuple[float, ...] = SPEEDS,
     workers: int = 2,
     progress: bool = True,
+    env_id: str = DEFAULT_ENV,
 ) -> list[dict[str, Any]]:
     """Every setting of the grid, one episode each (see :func:`episode`), in grid order.
 
@@ -200,7 +204,12 @@ def run(
     for s in settings:  # a bad value fails here, not in a worker
         paper_config(s["bandwidth"], s["attraction_gain"])
     job = _Episode(
-        forest=forest, reference=reference, seed=seed, n_agents=n_agents, max_steps=max_steps
+        forest=forest,
+        reference=reference,
+        seed=seed,
+        n_agents=n_agents,
+        max_steps=max_steps,
+        env_id=env_id,
     )
     return run_grid(job, settings, workers=workers, progress=progress, desc="paper controller")
 
@@ -283,6 +292,7 @@ def command(
     workers: int = 2,
     json_path: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
+    env: str = DEFAULT_ENV,
     quiet: bool = False,
 ) -> dict[str, Any]:
     """``snmm-swarm paper-controller-sweep``: the grid run, printed, drawn and written.
@@ -295,14 +305,14 @@ def command(
     Raises
     ------
     ValueError
-        As :func:`run`.
+        As :func:`run_sweep`.
     """
     axes = {
         "bandwidth": tuple(BANDWIDTHS if bandwidths is None else bandwidths),
         "attraction_gain": tuple(GAINS if gains is None else gains),
         "retime_speed": tuple(SPEEDS if speeds is None else speeds),
     }
-    results = run(
+    results = run_sweep(
         forest=forest,
         reference=reference,
         seed=seed,
@@ -313,6 +323,7 @@ def command(
         speeds=axes["retime_speed"],
         workers=workers,
         progress=not quiet,
+        env_id=env,
     )
     top = best(results)
     print(format_table(results))
@@ -342,3 +353,45 @@ def command(
     if json_path is not None:
         write_json(json_path, document, indent=1)
     return document
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm paper-controller-sweep`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_env, add_json, add_quiet
+
+    p.add_argument("--forest", type=types.forest_name, default="forest-i")
+    p.add_argument("--reference", choices=list(PLANNERS), default="snmm-di")
+    p.add_argument("--seed", type=types.seed, default=0)
+    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=MAX_STEPS)
+    positive = types.float_in(0.0, low_open=True)
+    p.add_argument(
+        "--bandwidths",
+        type=positive,
+        nargs="+",
+        metavar="H",
+        help=f"KDE bandwidths, m {BANDWIDTHS}",
+    )
+    p.add_argument(
+        "--gains", type=types.float_in(0.0), nargs="+", metavar="G", help=f"g_Att {GAINS}"
+    )
+    p.add_argument(
+        "--speeds",
+        type=types.float_in(0.0, 1.0, low_open=True),
+        nargs="+",
+        metavar="V",
+        help=f"re-timing speeds, m/s, at most the agents' 1 m/s {SPEEDS}",
+    )
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    add_json(p, "write the grid and every result")
+    p.add_argument("--figure", type=types.figure_file, default="results/paper_controller_sweep.png")
+    add_env(p, DEFAULT_ENV, "the env the agents run in (the paper's: forest_v0)")
+    add_quiet(p, "no progress bar")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """``snmm-swarm paper-controller-sweep`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

@@ -36,6 +36,7 @@ steps and how the plan ended) and one of the largest obstacle mass, a row per γ
 
 from __future__ import annotations
 
+import argparse
 import warnings
 from pathlib import Path
 from typing import Any
@@ -52,12 +53,14 @@ __all__ = [
     "GAMMA_CS",
     "GAMMA_REP",
     "GAMMA_SN",
+    "add_arguments",
     "command",
     "format_table",
     "plan",
     "plot",
     "repulsion_share",
     "run",
+    "run_sweep",
 ]
 
 #: The default grid: γ_Rep (the paper's 1, and 0 as the control), γ_SN and γ_CS; η = 5%.
@@ -160,7 +163,7 @@ class _Plan:
         return plan(setting, **self.kwargs)
 
 
-def run(
+def run_sweep(
     *,
     forest: str = "forest-ii",
     gamma_sn: tuple[float, ...] = GAMMA_SN,
@@ -281,7 +284,7 @@ def command(
         "gamma_sn": tuple(GAMMA_SN if gamma_sn is None else gamma_sn),
         "gamma_cs": tuple(GAMMA_CS if gamma_cs is None else gamma_cs),
     }
-    results = run(
+    results = run_sweep(
         forest=forest,
         gamma_sn=axes["gamma_sn"],
         gamma_cs=axes["gamma_cs"],
@@ -315,3 +318,34 @@ def command(
     if json_path is not None:
         write_json(json_path, document, indent=1)
     return document
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm repulsion-sweep`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_json, add_quiet
+
+    p.add_argument("--forest", type=types.forest_name, default="forest-ii")
+    weight = types.float_in(0.0)
+    p.add_argument("--gamma-sn", type=weight, nargs="+", metavar="G", help=f"{GAMMA_SN}")
+    p.add_argument("--gamma-cs", type=weight, nargs="+", metavar="G", help=f"{GAMMA_CS}")
+    p.add_argument(
+        "--gamma-rep",
+        type=weight,
+        nargs="+",
+        metavar="G",
+        help=f"the paper's 1; 0 a control {GAMMA_REP}",
+    )
+    p.add_argument("--eta", type=types.float_in(0.0, 1.0), default=0.05, help="the paper's 0.05")
+    p.add_argument("--max-steps", type=types.int_at_least(1), default=3000, help="the paper's 3000")
+    p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    add_json(p, "write the grid and every result")
+    p.add_argument("--figure", type=types.figure_file, default="results/repulsion_sweep.png")
+    add_quiet(p, "no progress bar")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """``snmm-swarm repulsion-sweep`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

@@ -34,26 +34,29 @@ compare ratios between planners, not absolute values.
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from agents.evaluation import resolve_forest, run_episode
+from agents.evaluation import DEFAULT_ENV, make_env, run_episode
 from planners import PLANNERS
 from snmm_swarm.output import save_figure, write_json
-from swarm_env import FORESTS, forest_v0
+from swarm_env import FORESTS
 
 __all__ = [
     "DEFAULT_FIGURES",
     "N_AGENTS",
     "PAPER",
     "PLANNER_KWARGS",
+    "add_arguments",
     "cells",
     "command",
     "format_table",
     "run",
+    "run_cell",
     "snapshot_figure",
 ]
 
@@ -114,7 +117,7 @@ def snapshot_figure(
     plt.close(fig)
 
 
-def run(
+def run_cell(
     forest: str,
     planner: str,
     seed: int,
@@ -122,17 +125,20 @@ def run(
     verbose: bool,
     n_agents: int = N_AGENTS,
     start: str = "learned",
+    env_id: str = DEFAULT_ENV,
 ) -> dict[str, Any]:
     """One Table I cell: plan, drive the agents, measure, draw the snapshots.
 
     The row is :func:`agents.evaluation.run_episode`'s with ``swarm_success`` (the env's
     test), ``plan_converged`` (the planner reached the goal) and ``success`` = both, plus
     ``start``, ``reset_seconds``, ``episode_seconds``, ``reference_steps`` and ``paper``.
+    ``env_id`` is the registered env the agents run in (the paper's: forest_v0).
     """
-    env = forest_v0.parallel_env(
-        n_agents=n_agents,
-        forest=resolve_forest(forest),
-        reference=planner,
+    env = make_env(
+        forest,
+        planner,
+        n_agents,
+        env_id=env_id,
         planner_kwargs=PLANNER_KWARGS.get(planner),
         start=start,
     )
@@ -217,11 +223,13 @@ def command(
     seed: int = 0,
     n_agents: int = N_AGENTS,
     nominal_start: bool = False,
+    env: str = DEFAULT_ENV,
     quiet: bool = False,
 ) -> list[dict[str, Any]]:
     """``snmm-swarm table-i``: every cell, the table printed, figures and JSON written.
 
-    ``nominal_start`` plans from the forest's start mixture instead of the learned one.
+    ``nominal_start`` plans from the forest's start mixture instead of the learned one;
+    ``env`` is the registered env the agents run in.
 
     Raises
     ------
@@ -234,10 +242,12 @@ def command(
     for forest, planner in cells(quick):
         if not quiet:
             print(f"{forest} / {planner} ...", flush=True)
-        rows.append(run(forest, planner, seed, figures, not quiet, n_agents, start))
+        rows.append(run_cell(forest, planner, seed, figures, not quiet, n_agents, start, env))
     wall = time.perf_counter() - t0
     print(format_table(rows))
-    print(f"{start} start; wall time {wall:.1f} s for {len(rows)} run(s); figures in {figures}/")
+    print(
+        f"{start} start; wall time {wall:.1f} s for {len(rows)} run_cell(s); figures in {figures}/"
+    )
     if json_path is not None:
         out = {
             "rows": rows,
@@ -254,3 +264,34 @@ def _jsonable(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm table-i`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_env, add_json, add_quiet
+
+    add_json(p, "write the rows")
+    p.add_argument(
+        "--figures",
+        type=types.output_dir,
+        default="results/experiment_b",
+        help="directory of the snapshot figures",
+    )
+    p.add_argument("--quick", action="store_true", help="only Forest-I with SNMM-DI")
+    p.add_argument("--seed", type=types.seed, default=0)
+    p.add_argument("--n-agents", type=types.int_at_least(2), default=300, help="300 in the paper")
+    p.add_argument(
+        "--nominal-start",
+        action="store_true",
+        help="plan from the forest's start mixture, not the one fitted to the agents",
+    )
+    add_env(p, DEFAULT_ENV, "the env the agents run in (the paper's: forest_v0)")
+    add_quiet(p)
+
+
+def run(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """``snmm-swarm table-i`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))

@@ -26,6 +26,7 @@ timings.
 
 from __future__ import annotations
 
+import argparse
 import math
 import resource
 import time
@@ -34,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.evaluation import DEFAULT_ENV
 from snmm_swarm.output import save_figure, write_atomic, write_json
 
 __all__ = [
@@ -41,11 +43,13 @@ __all__ = [
     "DEFAULT_GIF",
     "DEFAULT_JSON",
     "DEFAULT_N_AGENTS",
+    "add_arguments",
     "command",
     "default_max_steps",
     "format_summary",
     "plot_snapshots",
     "run",
+    "run_swarm",
 ]
 
 DEFAULT_N_AGENTS = 10_000
@@ -88,7 +92,7 @@ def _even(items: list, count: int) -> list:
     return [items[i] for i in picks]
 
 
-def run(
+def run_swarm(
     n_agents: int = DEFAULT_N_AGENTS,
     *,
     seed: int = 0,
@@ -96,6 +100,7 @@ def run(
     max_steps: int | None = None,
     frames: int = 40,
     verbose: bool = True,
+    env_id: str = DEFAULT_ENV,
 ) -> tuple[dict[str, Any], list[np.ndarray]]:
     """One episode of ``n_agents`` agents through ``swarm_env.scaled_forest``, measured.
 
@@ -112,6 +117,8 @@ def run(
         The most frames kept (the reset's, evenly spaced ones, and the last).
     verbose : bool
         Progress lines and a bar over the control periods.
+    env_id : str
+        The registered env the swarm runs in (the paper's forest_v0).
 
     Returns
     -------
@@ -129,9 +136,9 @@ def run(
     from tqdm.auto import tqdm
 
     from agents import PotentialFieldPolicy
-    from agents.evaluation import swarm_goal_distance
+    from agents.evaluation import make_env, swarm_goal_distance
     from planners.validation import check_int
-    from swarm_env import forest_v0, scaled_forest
+    from swarm_env import scaled_forest
 
     n = check_int(n_agents, "n_agents", low=2)
     frames = check_int(frames, "frames", low=1)
@@ -148,13 +155,7 @@ def run(
     (x0, y0), (x1, y1) = forest.bounds
     size = f"{x1 - x0:.0f} m x {y1 - y0:.0f} m"
     say(f"  {len(forest.trees)} trees on {size} in {forest_seconds:.1f} s")
-    env = forest_v0.parallel_env(
-        n_agents=n,
-        forest=forest,
-        reference="snmm-di",
-        max_steps=budget,
-        render_mode="rgb_array",
-    )
+    env = make_env(forest, "snmm-di", n, budget, render=True, env_id=env_id)
     say("planning with SNMM-DI and placing the agents ...")
     t0 = time.perf_counter()
     observations, info = env.reset_arrays(seed=seed)
@@ -279,6 +280,7 @@ def command(
     figure: Path = DEFAULT_FIGURE,
     gif: Path = DEFAULT_GIF,
     json_path: Path = DEFAULT_JSON,
+    env: str = DEFAULT_ENV,
     quiet: bool = False,
 ) -> dict[str, Any]:
     """``snmm-swarm vlsr``: run, print the summary, write the figure, the GIF and the JSON.
@@ -290,13 +292,14 @@ def command(
     """
     from swarm_env import write_gif
 
-    summary, kept = run(
+    summary, kept = run_swarm(
         n_agents,
         seed=seed,
         forest_seed=forest_seed,
         max_steps=max_steps,
         frames=frames,
         verbose=not quiet,
+        env_id=env,
     )
     print(format_summary(summary))
     verdict = "success" if summary["success"] else "no success"
@@ -307,3 +310,32 @@ def command(
     write_json(json_path, summary)
     print(f"figure: {figure}\ngif: {gif}\njson: {json_path}")
     return summary
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``snmm-swarm vlsr`` options."""
+    from snmm_swarm import arguments as types
+    from snmm_swarm.options import add_env, add_quiet
+
+    p.add_argument("--n-agents", type=types.int_at_least(2), default=10_000)
+    p.add_argument("--seed", type=types.seed, default=0, help="the episode's seed")
+    p.add_argument("--forest-seed", type=types.seed, default=0, help="the layout's seed")
+    p.add_argument(
+        "--max-steps",
+        type=types.int_at_least(1),
+        default=None,
+        help="step budget (default 600 sqrt(n / 300))",
+    )
+    p.add_argument("--frames", type=types.int_at_least(1), default=40, help="GIF frames at most")
+    p.add_argument("--figure", type=types.figure_file, default="results/vlsr.png")
+    p.add_argument("--gif", type=types.gif_file, default="results/vlsr.gif")
+    p.add_argument("--json", dest="json_path", type=types.output_file, default="results/vlsr.json")
+    add_env(p, DEFAULT_ENV, "the env the swarm runs in (the paper's: forest_v0)")
+    add_quiet(p)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """``snmm-swarm vlsr`` from its parsed arguments."""
+    from snmm_swarm.options import options
+
+    return command(**options(args))
