@@ -46,7 +46,7 @@ N_EPOCHS = 4
 
 
 def _settings(n_agents):
-    from snmm_swarm.train import EnvSettings, PPOSettings
+    from snmm_swarm.train_settings import EnvSettings, PPOSettings
 
     env = EnvSettings(env="forest_v1", forest="random", n_agents=n_agents, max_steps=MAX_STEPS)
     return env, PPOSettings(n_steps=N_STEPS, n_epochs=N_EPOCHS, net_arch=(64, 64))

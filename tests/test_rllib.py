@@ -101,10 +101,10 @@ def test_engine_options_are_checked_before_any_work(
     (tmp_path / "WORK" / "notes.txt").write_text("mine")
     (tmp_path / "FILE").write_text("x")
     if names is None:  # the largest seed fits: only the missing work stops it
-        from snmm_swarm import train_rllib
+        from snmm_swarm import train_arguments, train_rllib
 
         monkeypatch.setattr(train_rllib, "command", lambda **kw: kw)
-        monkeypatch.setattr(train_rllib, "require_distributed_extra", lambda: None)
+        monkeypatch.setattr(train_arguments, "require_distributed_extra", lambda: None)
         assert main(["train", *arguments, "--quiet"]) == 0
         return
     assert main(["train", *arguments, "--quiet"]) == 2
@@ -113,6 +113,16 @@ def test_engine_options_are_checked_before_any_work(
 
 
 # -- the env RLlib samples from (needs Ray, no cluster) --------------------------------------
+
+
+def test_the_env_creator_builds_by_registered_id_and_names_them_for_another():
+    pytest.importorskip("ray.rllib", reason=NEEDS_RAY)
+    from swarm_env.rllib_env import ENV_KEY, make_env
+
+    env = make_env({ENV_KEY: "forest_v0", "n_agents": 3, "forest": "forest-i"})
+    assert env.par_env.metadata["name"] == "forest_v0"
+    with pytest.raises(ValueError, match=r"unknown env id 'forest_v7'; registered: \['forest_v0'"):
+        make_env({ENV_KEY: "forest_v7", "n_agents": 3})
 
 
 def test_the_registered_env_is_forest_v1_with_distinct_first_seeds():

@@ -16,7 +16,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
 from snmm_swarm.cli import main
-from snmm_swarm.train import EnvSettings, make_vec_env
+from snmm_swarm.train import make_vec_env
+from snmm_swarm.train_settings import EnvSettings
 
 #: forest_v0 on Forest-I without a reference: the quickest env to train on. 4 agents x 16
 #: steps = 64 agent-steps per rollout.

@@ -11,7 +11,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from swarm_env.forest_env import ForestEnv
-from swarm_env.vec_env import SwarmVecEnv
+from swarm_env.vec_env import SwarmVecEnv, make_vec_env
 
 N = 5  # agents per copy: every copy then has the same observation space
 
@@ -168,7 +168,7 @@ def test_ep_info_buffer_without_vec_monitor():
 ROLLOUT = """
 import hashlib, numpy as np
 from swarm_env.forest_env import ForestEnv
-from swarm_env.vec_env import SwarmVecEnv
+from swarm_env.vec_env import SwarmVecEnv, make_vec_env
 vec = SwarmVecEnv([lambda: ForestEnv(n_agents=5, max_steps=3) for _ in range(2)])
 vec.seed(7)
 h = hashlib.sha256(vec.reset().tobytes())
@@ -267,3 +267,35 @@ def test_render_gives_one_frame_per_copy_tiled():
     H, W, _ = frames[0].shape
     assert tiled.shape == (2 * H, W, 3)
     vec.close()
+
+
+# -- make_vec_env: the copies of a registered env, by id -------------------------------------
+
+
+def test_make_vec_env_stacks_the_registered_envs_copies():
+    from swarm_env.forest_env_v1 import ForestEnvV1
+
+    vec = make_vec_env("forest_v1", 2, n_agents=N, forest="forest-ii", max_steps=4)
+    by_hand = SwarmVecEnv(
+        [ForestEnvV1(n_agents=N, forest="forest-ii", max_steps=4) for _ in range(2)]
+    )
+    assert all(type(env) is ForestEnvV1 for env in vec.envs)
+    assert vec.num_envs == 2 * N
+    vec.seed(11)
+    by_hand.seed(11)
+    np.testing.assert_array_equal(vec.reset(), by_hand.reset())
+    vec.close()
+    by_hand.close()
+
+
+@pytest.mark.parametrize(
+    ("env_id", "n_envs", "message"),
+    [
+        ("forest_v9", 1, "unknown env id 'forest_v9'; registered: ['forest_v0', 'forest_v1']"),
+        ("forest_v0", 0, "n_envs"),
+    ],
+)
+def test_make_vec_env_refuses_in_one_line(env_id, n_envs, message):
+    with pytest.raises(ValueError) as caught:
+        make_vec_env(env_id, n_envs, n_agents=N)
+    assert message in str(caught.value) and "\n" not in str(caught.value)
