@@ -44,7 +44,8 @@ def test_every_subcommand_module_owns_its_arguments_and_cli_only_dispatches():
         assert callable(module.add_arguments) and callable(module.run), module_name
         assert {"add_arguments", "run"} <= set(module.__all__), module_name
     source = (ROOT / "snmm_swarm" / "cli.py").read_text()
-    assert "add_argument(" not in source  # no option is written in the dispatcher
+    # no subcommand's option is written in the dispatcher, only the program's --version
+    assert re.findall(r"add_argument\((\"[^\"]+\")", source) == ['"--version"']
 
 
 @pytest.mark.parametrize("subcommand", ENV_COMMANDS)
