@@ -146,15 +146,9 @@ def command(
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``snmm-swarm benchmark`` options."""
     from snmm_swarm import arguments as types
-    from snmm_swarm.options import add_json, add_quiet, add_trust_pickle
+    from snmm_swarm.options import add_json, add_policy, add_quiet
 
-    p.add_argument(
-        "--policy",
-        type=types.policy_name,
-        default="baseline",
-        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
-    )
-    add_trust_pickle(p)
+    add_policy(p)
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument(
         "--suite",

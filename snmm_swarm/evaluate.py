@@ -180,7 +180,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``snmm-swarm evaluate`` options."""
     from agents.evaluation import REFERENCES
     from snmm_swarm import arguments as types
-    from snmm_swarm.options import add_env, add_forest, add_json, add_quiet, add_trust_pickle
+    from snmm_swarm.options import add_env, add_forest, add_json, add_policy, add_quiet
 
     add_env(
         p,
@@ -189,13 +189,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_forest(p, "forest-i")
     p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
-    p.add_argument(
-        "--policy",
-        type=types.policy_name,
-        default="baseline",
-        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
-    )
-    add_trust_pickle(p)
+    add_policy(p)
     p.add_argument("--episodes", type=types.int_at_least(1), default=1)
     p.add_argument("--seed", type=types.seed, default=0, help="seed of the first episode")
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)

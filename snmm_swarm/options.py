@@ -2,8 +2,8 @@
 
 A subcommand module's ``add_arguments(parser)`` calls these for the options it has in
 common with others, so that their names, types, defaults and help read alike everywhere:
-``--env`` (a registered env id), ``--trust-pickle`` (the consent to unpickle a foreign
-policy file), ``--forest``, ``--json`` and ``--quiet``.
+``--env`` (a registered env id), ``--policy`` with ``--trust-pickle`` (the consent to
+unpickle a foreign policy file), ``--forest``, ``--json`` and ``--quiet``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ __all__ = [
     "add_env",
     "add_forest",
     "add_json",
+    "add_policy",
     "add_quiet",
     "add_trust_pickle",
     "checked_path",
@@ -44,6 +45,17 @@ def add_trust_pickle(p: argparse.ArgumentParser) -> None:
         help="load a foreign stable-baselines3 zip, VecNormalize pickle or RLlib checkpoint: "
         "unpickling runs code from the file, so only for files you trust",
     )
+
+
+def add_policy(p: argparse.ArgumentParser) -> None:
+    """``--policy NAME`` (any name ``agents.make_policy`` resolves) and ``--trust-pickle``."""
+    p.add_argument(
+        "--policy",
+        type=types.policy_name,
+        default="baseline",
+        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
+    )
+    add_trust_pickle(p)
 
 
 def add_forest(p: argparse.ArgumentParser, default: str, what: str | None = FOREST_HELP) -> None:
