@@ -1,4 +1,4 @@
-"""Evaluate a controller on forest_v0: the paper's Table I columns and more, per episode.
+"""Evaluate a controller in a registered env: the paper's Table I columns and more, per episode.
 
 Usage::
 

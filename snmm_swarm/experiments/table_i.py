@@ -245,9 +245,7 @@ def command(
         rows.append(run_cell(forest, planner, seed, figures, not quiet, n_agents, start, env))
     wall = time.perf_counter() - t0
     print(format_table(rows))
-    print(
-        f"{start} start; wall time {wall:.1f} s for {len(rows)} run_cell(s); figures in {figures}/"
-    )
+    print(f"{start} start; wall time {wall:.1f} s for {len(rows)} run(s); figures in {figures}/")
     if json_path is not None:
         out = {
             "rows": rows,
