@@ -1,4 +1,4 @@
-"""Evaluate a controller on forest_v0.
+"""Evaluate a controller in the env its policy records (else forest_v0; --env to choose).
 
 The same as ``snmm-swarm evaluate ARGS``; ``--help`` lists the options.
 """

@@ -1,4 +1,4 @@
-"""Train a shared PPO policy on forest_v0.
+"""Train a shared PPO policy on a registered env (forest_v1 unless --env names another).
 
 The same as ``snmm-swarm train ARGS``; ``--help`` lists the options.
 """
