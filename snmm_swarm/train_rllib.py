@@ -382,7 +382,7 @@ def command(
     if Path(out) == DEFAULT_OUT:  # train.command's default, a zip name: use the directory's
         out = DEFAULT_RLLIB_OUT
     env_settings = EnvSettings(**env_options)
-    ppo = settings_from(PPOSettings, locals())
+    ppo = settings_from(PPOSettings, locals())  # from the parameters n_steps .. net_arch
     ppo.batch(env_settings.n_slots * max(num_env_runners, 1))  # a --batch-size too large
     e = env_settings
     return fit_and_report(
