@@ -27,6 +27,7 @@ __all__ = [
     "policy_name",
     "ray_address",
     "seed",
+    "suite_policy",
 ]
 
 
@@ -146,11 +147,21 @@ def forest_name(text: str) -> str:
 
 
 def policy_name(text: str) -> str:
-    """A ``type=`` for ``--policy``: a name every command takes, or an existing path.
+    """A ``type=`` for a policy: ``baseline``, ``random`` or an existing policy file."""
+    from agents.evaluation import POLICIES
 
-    ``baseline``, ``random``, ``pretrained`` (refused when the installation ships no
-    policy), or the path of a policy file or an RLlib checkpoint directory (read later, by
-    ``agents.make_policy``; here it must exist).
+    if text in POLICIES or Path(text).is_file() or Path(text).is_dir():
+        return text
+    raise argparse.ArgumentTypeError(
+        f"policy file {text!r} does not exist (use {' or '.join(POLICIES)} or the path of a "
+        "trained policy .zip or RLlib checkpoint)"
+    )
+
+
+def suite_policy(text: str) -> str:
+    """A ``type=`` for ``benchmark --policy``: :func:`policy_name` or ``pretrained``.
+
+    ``pretrained`` is refused when the installation ships no policy.
     """
     from agents.evaluation import POLICIES
     from agents.loading import NO_PRETRAINED, PRETRAINED, pretrained_resource

@@ -48,10 +48,14 @@ def add_trust_pickle(p: argparse.ArgumentParser) -> None:
 
 
 def add_policy(p: argparse.ArgumentParser) -> None:
-    """``--policy NAME`` (any name ``agents.make_policy`` resolves) and ``--trust-pickle``."""
+    """``--policy NAME`` (any name ``agents.make_policy`` resolves) and ``--trust-pickle``.
+
+    ``types.suite_policy`` checks the name: ``baseline``, ``random``, ``pretrained`` or an
+    existing path.
+    """
     p.add_argument(
         "--policy",
-        type=types.policy_name,
+        type=types.suite_policy,
         default="baseline",
         help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
     )

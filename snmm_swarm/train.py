@@ -129,17 +129,14 @@ def train(
     checkpoint_every: int = 10,
     tensorboard: Path | None = None,
     resume: Path | None = None,
-    trust_pickle: bool = False,
-    command_line: list[str] | None = None,
     progress: bool = True,
     announce: bool = True,
+    trust_pickle: bool = False,
 ) -> tuple[Any, list[tuple[int, float, float]], bool]:
     """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
 
-    The checkpoint's manifest records the env id, :meth:`EnvSettings.env_config` and
-    ``command_line`` (the training command). ``trust_pickle`` lets ``resume`` be a foreign
-    stable-baselines3 zip (or its ``.vecnormalize.pkl``), which unpickles: only for files
-    you trust.
+    ``trust_pickle`` lets ``resume`` be a foreign stable-baselines3 zip (or its
+    ``.vecnormalize.pkl``), which unpickles: only for files you trust.
 
     Returns
     -------
@@ -169,11 +166,7 @@ def train(
     try:
         if resume is not None:
             model, venv = load_checkpoint(
-                resume,
-                vec,
-                normalize=env.normalize,
-                tensorboard_log=tb,
-                trust_pickle=trust_pickle,
+                resume, vec, normalize=env.normalize, tensorboard_log=tb, trust_pickle=trust_pickle
             )
             done = int(model.num_timesteps)
             if done >= timesteps:
@@ -223,36 +216,11 @@ def train(
                 reset_num_timesteps=resume is None,
                 tb_log_name="ppo",
             )
-            manifest = {
-                "env_id": env.env,
-                "env_config": env.env_config(),
-                "command": list(command_line or []),
-            }
-            save_checkpoint(model, Path(out), normalizer, manifest=manifest)
+            save_checkpoint(model, Path(out), normalizer)
             on_checkpoint(Path(out))
     finally:
         vec.close()
     return model, curve, monitor.interrupted
-
-
-def command_line(options: dict[str, Any]) -> list[str]:
-    """The ``snmm-swarm train`` command line of the options a run was given (its record).
-
-    ``--name value`` for every option that is set (a flag alone when True, widths as
-    ``64,64``), in the order of ``options``; options at None or False are left out.
-    """
-    argv = ["snmm-swarm", "train"]
-    for name, value in options.items():
-        if value is None or value is False:
-            continue
-        flag = "--" + name.replace("_", "-")
-        if value is True:
-            argv.append(flag)
-        elif isinstance(value, (tuple, list)):
-            argv += [flag, ",".join(str(v) for v in value)]
-        else:
-            argv += [flag, str(value)]
-    return argv
 
 
 def command(
@@ -285,11 +253,11 @@ def command(
     tensorboard: Path | None = None,
     checkpoint_every: int = 10,
     resume: Path | None = None,
-    trust_pickle: bool = False,
     quiet: bool = False,
     engine: str = "sb3",
     num_env_runners: int = 0,
     address: str | None = None,
+    trust_pickle: bool = False,
 ) -> Any:
     """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
 
@@ -324,10 +292,9 @@ def command(
             checkpoint_every=checkpoint_every,
             tensorboard=tensorboard,
             resume=resume,
-            trust_pickle=trust_pickle,
-            command_line=command_line({k: v for k, v in options.items() if k != "quiet"}),
             progress=not quiet,
             announce=not quiet,
+            trust_pickle=trust_pickle,
         ),
         steps=lambda model: model.num_timesteps,
         out=out,

@@ -200,26 +200,6 @@ def test_env_config_is_json_and_builds_the_env_the_options_name():
     assert np.array_equal(a, b)
 
 
-def test_the_training_command_line_is_recorded_in_order():
-    from snmm_swarm.train import command_line
-
-    argv = command_line(
-        {"env": "forest_v0", "n_agents": 4, "net_arch": (8, 8), "normalize": True, "log": None}
-    )
-    assert argv == [
-        "snmm-swarm",
-        "train",
-        "--env",
-        "forest_v0",
-        "--n-agents",
-        "4",
-        "--net-arch",
-        "8,8",
-        "--normalize",
-    ]
-    assert cli.build_parser().parse_args(argv[1:]).net_arch == (8, 8)
-
-
 # -- train, then evaluate its output (needs the policy file format of helper policyfile) --
 
 
