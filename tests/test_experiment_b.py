@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from planners import PLANNERS
-from snmm_swarm import table_i
 from snmm_swarm.cli import main
+from snmm_swarm.experiments import table_i
 from swarm_env import FORESTS
 
 
@@ -101,7 +101,7 @@ def test_success_requires_the_plan_to_converge(monkeypatch):
     reference.clear_cache()
     monkeypatch.setattr(reference, "get_planner", unconverged)
     try:
-        row = table_i.run("forest-i", "snmm-di", 0, None, False, n_agents=40)
+        row = table_i.run_cell("forest-i", "snmm-di", 0, None, False, n_agents=40)
     finally:
         reference.clear_cache()
     assert row["swarm_success"] is True
