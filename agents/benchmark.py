@@ -52,6 +52,7 @@ __all__ = [
     "check_policy",
     "run_suite",
     "summarise",
+    "worker_policy",
 ]
 
 #: The suite's random layouts: (tree count, radius m, layout seed in HELD_OUT_SEEDS).
@@ -213,6 +214,38 @@ def _make_env(forest: Forest, n_agents: int, max_steps: int | None) -> Any:
     return module.parallel_env(**kwargs)
 
 
+#: This process's loaded policy: ((name, trust_pickle, file stat), policy). A worker process
+#: loads a file once and reuses it for every episode it runs (a Ray worker too).
+_LOADED: list[tuple[tuple[Any, ...], Any]] = []
+
+
+def _stat(name: str) -> tuple[int, int] | None:
+    from pathlib import Path
+
+    try:
+        info = Path(name).stat()
+    except (OSError, ValueError):
+        return None
+    return info.st_mtime_ns, info.st_size
+
+
+def worker_policy(policy: str, env: Any, trust_pickle: bool = False) -> Any:
+    """The policy ``policy`` for this process, loaded on first use and then reused.
+
+    Returns None for a policy built afresh every episode (``baseline``, ``random``:
+    :func:`agents.policies.reusable`). A file is reloaded only if it changed on disk.
+    """
+    from agents.policies import make_policy, reusable
+
+    if not reusable(policy):
+        return None
+    key = (policy, bool(trust_pickle), _stat(policy))
+    if not _LOADED or _LOADED[0][0] != key:
+        _LOADED.clear()
+        _LOADED.append((key, make_policy(policy, env, trust_pickle=trust_pickle)))
+    return _LOADED[0][1]
+
+
 def _episode(
     suite: BenchmarkSuite,
     index: int,
@@ -220,6 +253,7 @@ def _episode(
     policy: str,
     n_agents: int,
     max_steps: int | None,
+    trust_pickle: bool = False,
 ) -> dict[str, Any]:
     """One suite episode in a fresh env; its row (no timings, so reruns are equal)."""
     from agents.evaluation import run_episode
@@ -227,27 +261,28 @@ def _episode(
     layout = suite.layouts[index]
     env = _make_env(layout.build(), n_agents, max_steps)
     try:
-        row, _ = run_episode(env, policy, seed, verbose=False)
+        ready = worker_policy(policy, env, trust_pickle)
+        row, _ = run_episode(env, policy, seed, policy=ready, verbose=False)
     finally:
         env.close()
     row.pop("planning_seconds")
     return {"suite": suite.name, "env": SUITE_ENV, "layout": index, **row}
 
 
-def check_policy(policy: str, n_agents: int = 300) -> None:
+def check_policy(policy: str, n_agents: int = 300, *, trust_pickle: bool = False) -> None:
     """Fail fast: build ``policy`` for the suite's first layout (a file must fit the env).
 
     Raises
     ------
     ValueError
-        For a missing or misfitting policy file, or no pretrained policy.
+        For a missing, refused or misfitting policy file, or no pretrained policy.
     """
     from agents.evaluation import make_policy
 
     env = _make_env(SUITE.layouts[0].build(), n_agents, None)
     try:
         env.reset(seed=0)
-        make_policy(policy, env, 0)
+        make_policy(policy, env, 0, trust_pickle=trust_pickle)
     finally:
         env.close()
 
@@ -262,14 +297,16 @@ def run_suite(
     max_steps: int | None = None,
     ray: bool = False,
     address: str | None = None,
+    trust_pickle: bool = False,
 ) -> list[dict[str, Any]]:
     """Run every episode of ``suite`` with one policy, in worker processes or as Ray tasks.
 
     Parameters
     ----------
     policy : str
-        ``baseline``, ``random``, ``pretrained`` or the path of a stable-baselines3 zip
-        (:func:`agents.evaluation.make_policy`), built afresh for every episode.
+        ``baseline``, ``random``, ``pretrained`` or the path of a saved policy
+        (:func:`agents.policies.make_policy`). A file is loaded once per worker process
+        (:func:`worker_policy`); ``baseline`` and ``random`` are built for every episode.
     n_agents : int, >= 1
     workers : int, >= 1
         Worker processes (spawned); 1 runs the episodes in this process.
@@ -286,6 +323,9 @@ def run_suite(
         (``ray.wait``). Needs the ``distributed`` extra.
     address : str, optional
         The Ray cluster to join (only with ``ray``).
+    trust_pickle : bool
+        Allow a pickle-based policy (an SB3 zip, an RLlib checkpoint): unpickling runs any
+        code hidden in the file. Without it such a file is refused, unread, in one line.
 
     Returns
     -------
@@ -310,12 +350,13 @@ def run_suite(
     if not isinstance(suite, BenchmarkSuite):
         raise ValueError(f"suite must be a BenchmarkSuite; got {suite!r}")
     ray = check_bool(ray, "ray")
+    trust_pickle = check_bool(trust_pickle, "trust_pickle")
     if address is not None and not ray:
         raise ValueError(f"address is only used with ray=True; got address={address!r}")
     episodes = suite.episodes()
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     bar = tqdm(total=len(episodes), disable=not progress, desc=suite.name, unit="episode")
-    args = (policy, n_agents, max_steps)
+    args = (policy, n_agents, max_steps, trust_pickle)
     if ray:
         rows = _on_ray(suite, episodes, args, address, bar, quiet=not progress)
     elif workers == 1:

@@ -144,30 +144,22 @@ def make_env(
     return forest_v0.parallel_env(**kwargs)
 
 
-def make_policy(name: str, env: Any, seed: int | None = None) -> Any:
+def make_policy(name: str, env: Any, seed: int | None = None, *, trust_pickle: bool = False) -> Any:
     """A callable ``policy(observations) -> actions`` for a policy name.
 
-    Parameters
-    ----------
-    name : str
-        ``baseline`` (:class:`agents.PotentialFieldPolicy`, the paper's controller),
-        ``random`` (:class:`agents.RandomPolicy` seeded with ``seed``) or the path of a
-        trained stable-baselines3 zip (:func:`agents.load_policy`).
-    env : ForestEnv
-    seed : int, optional
+    The policy registry's (:func:`agents.policies.make_policy`): ``baseline``
+    (:class:`agents.PotentialFieldPolicy`, the paper's controller), ``random``
+    (:class:`agents.RandomPolicy` seeded with ``seed``), ``pretrained`` or the path of a saved
+    policy (:func:`agents.load_policy`; pickle-based kinds only with ``trust_pickle``).
 
     Raises
     ------
     ValueError
-        For a missing or misfitting policy file.
+        For a missing, refused or misfitting policy file.
     """
-    from agents import PotentialFieldPolicy, RandomPolicy, load_policy
+    from agents.policies import make_policy as registry_make_policy
 
-    if name == "baseline":
-        return PotentialFieldPolicy(env)
-    if name == "random":
-        return RandomPolicy(env, seed)
-    return load_policy(name, env)
+    return registry_make_policy(name, env, seed, trust_pickle=trust_pickle)
 
 
 def swarm_goal_distance(positions: np.ndarray, goal: Any) -> float:
@@ -205,6 +197,7 @@ def run_episode(
     verbose: bool = True,
     forest_label: str | None = None,
     reference_label: str | None = None,
+    trust_pickle: bool = False,
 ) -> tuple[dict[str, Any], list[tuple[int, np.ndarray, PlannedMixture | None]]]:
     """Run one seeded episode and measure it.
 
@@ -212,7 +205,7 @@ def run_episode(
     ----------
     env : ForestEnv
     policy_name : str
-        ``baseline``, ``random`` or a path (used to build the policy with
+        A policy name or path (used to build the policy with
         :func:`make_policy` unless ``policy`` is given; recorded in the row).
     seed : int
         ``env.reset(seed=seed)``; also the random policy's seed.
@@ -228,6 +221,8 @@ def run_episode(
         A tqdm bar over the episode's steps.
     forest_label, reference_label : str, optional
         The row's ``forest`` / ``reference`` (default: the env's forest name and reference).
+    trust_pickle : bool
+        Passed to :func:`make_policy` when it builds the policy.
 
     Returns
     -------
@@ -239,7 +234,7 @@ def run_episode(
 
     observations, infos = env.reset(seed=seed)
     if policy is None:
-        policy = make_policy(policy_name, env, seed)
+        policy = make_policy(policy_name, env, seed, trust_pickle=trust_pickle)
     forest = env.forest
     radius = env.config.agent_radius
     wanted = set(int(s) for s in snapshot_steps)

@@ -3,21 +3,26 @@
 :func:`load_policy` turns a saved policy into a callable with the same interface as the
 baseline controller, ``actions = policy(observations)``. A shared policy acts for every
 agent: the live agents' observations are stacked into one batch of shape
-(n_agents, obs_dim) and predicted at once. Two kinds of file load:
+(n_agents, obs_dim) and predicted at once. Three kinds of file load:
 
-- a stable-baselines3 zip (``snmm-swarm train``): the algorithm is read from the zip itself
-  (:func:`sb3_kind`: the policy class stored in its ``data`` and the settings only that
-  algorithm saves), the model is loaded with that algorithm's class, and a zip of a kind
-  this package cannot run (another library's policy class) is refused naming it;
-- an RLlib checkpoint directory (``snmm-swarm train --engine rllib``):
-  :func:`agents.rllib_policy.load_rllib_policy`, which needs the ``distributed`` extra.
+- the package's policy file (:mod:`agents.policy_file`; ``snmm-swarm train`` writes it):
+  weights and a JSON manifest, read with no unpickling at all, so it is safe to take from
+  anyone. The manifest's env id and observation length must be the env's;
+- a stable-baselines3 zip from elsewhere (``model.save``): its ``data`` holds pickles, and
+  unpickling runs whatever code the file's maker put there, so it loads only with
+  ``trust_pickle=True`` (``--trust-pickle``); the algorithm is read from the zip itself
+  (:func:`sb3_kind`) and a zip of a kind this package cannot run is refused naming it.
+  ``snmm-swarm convert-policy --trust-pickle IN OUT`` turns a PPO/A2C one into a policy file;
+- an RLlib checkpoint directory (``snmm-swarm train --engine rllib``): RLlib's own format is
+  pickles too, so only with ``trust_pickle=True``
+  (:func:`agents.rllib_policy.load_rllib_policy`, which needs the ``distributed`` extra).
 
-To add another kind of learned controller, add a loader and a branch in :func:`load_policy`;
-the evaluation harness needs nothing else.
+Without the opt-in a pickle-based file is refused in one line that says why and how to
+convert it (:func:`untrusted`), before any byte of it is unpickled.
 
 The name ``pretrained`` (:data:`PRETRAINED`) means the policy shipped in the package,
-:data:`PRETRAINED_FILE` in ``agents/pretrained/`` (package data, read with
-``importlib.resources``).
+:data:`PRETRAINED_FILE` in ``agents/pretrained/`` (a policy file; package data, read with
+``importlib.resources``). :mod:`agents.policies` resolves every policy name in one place.
 """
 
 from __future__ import annotations
@@ -30,6 +35,15 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
+from agents.policy_file import (
+    FilePolicy,
+    build_policy,
+    check_fits,
+    check_spaces,
+    is_policy_file,
+    read_policy_file,
+    untrusted,
+)
 from planners.validation import check_bool, check_choice
 
 __all__ = [
@@ -42,6 +56,7 @@ __all__ = [
     "load_policy",
     "pretrained_resource",
     "sb3_kind",
+    "untrusted",
 ]
 
 #: Algorithms a policy may come from: stable-baselines3's (a zip) and RLlib's PPO (a
@@ -94,72 +109,86 @@ class SB3Policy:
         return dict(zip(agents, actions, strict=True))
 
 
-def check_spaces(observation_space: Any, action_space: Any, env: Any, what: str) -> None:
-    """Refuse a policy whose per-agent spaces differ from ``env``'s (type and shape).
-
-    Raises
-    ------
-    ValueError
-        Naming ``what`` (the file), the space that differs, and both spaces.
-    """
-    agent = env.possible_agents[0]
-    pairs = (
-        ("observation", observation_space, env.observation_space(agent)),
-        ("action", action_space, env.action_space(agent)),
-    )
-    for name, theirs, ours in pairs:
-        if type(theirs) is not type(ours) or getattr(theirs, "shape", None) != ours.shape:
-            raise ValueError(
-                f"{what} does not fit this environment: its {name} space "
-                f"is {type(theirs).__name__}{getattr(theirs, 'shape', '')}, the environment's "
-                f"is {type(ours).__name__}{ours.shape} (train it with the same env and "
-                "observation settings: n_tree_obs, n_neighbour_obs, and n_agents > "
-                "n_neighbour_obs)"
-            )
+def _check_name(path: Any) -> None:
+    if isinstance(path, str) and path.strip() == "":
+        raise ValueError(f"policy {path!r} is empty: give a policy name or a file")
+    if not isinstance(path, (str, Path)):
+        raise ValueError(f"policy must be a name or a path; got {path!r}")
 
 
-def load_policy(path: str | Path, env: Any, algorithm: str | None = None) -> Any:
-    """Load a trained shared policy for ``env``: a stable-baselines3 zip or an RLlib checkpoint.
+def load_policy(
+    path: str | Path, env: Any, algorithm: str | None = None, *, trust_pickle: bool = False
+) -> Any:
+    """Load a trained shared policy for ``env``: a policy file, an SB3 zip or an RLlib checkpoint.
 
     Parameters
     ----------
     path : str or Path
-        A ``.zip`` written by stable-baselines3's ``model.save(...)``; a directory written by
-        ``snmm-swarm train --engine rllib`` (:mod:`agents.rllib_policy`); or ``"pretrained"``
-        (:data:`PRETRAINED`): the PPO policy shipped in the package
-        (:func:`pretrained_resource`).
+        A policy file (:mod:`agents.policy_file`, written by ``snmm-swarm train``);
+        ``"pretrained"`` (:data:`PRETRAINED`): the policy file shipped in the package
+        (:func:`pretrained_resource`); with ``trust_pickle``, a ``.zip`` written by
+        stable-baselines3's ``model.save(...)`` or an RLlib checkpoint directory
+        (:mod:`agents.rllib_policy`).
     env : ParallelEnv
-        The environment it will act in; its per-agent spaces must match the policy's.
+        The environment it will act in; a policy file's env id and observation length must
+        be its own (:func:`agents.policy_file.check_fits`), another file's spaces must fit.
     algorithm : str, optional
         One of :data:`ALGORITHMS`: the algorithm the file must hold (an error if it holds
-        another). None (default) loads whatever the file holds (:func:`sb3_kind`).
+        another). None (default) loads whatever the file holds.
+    trust_pickle : bool, default False
+        Allow the pickle-based kinds (an SB3 zip, an RLlib checkpoint): unpickling a file runs
+        any code hidden in it. Without it they are refused (:func:`untrusted`), unread.
 
     Returns
     -------
-    SB3Policy or agents.rllib_policy.RLlibPolicy
+    FilePolicy, SB3Policy or agents.rllib_policy.RLlibPolicy
         ``policy(observations) -> actions``.
 
     Raises
     ------
     ValueError
-        If the file does not exist (for ``pretrained``: :data:`NO_PRETRAINED`), is neither a
-        stable-baselines3 zip nor an RLlib checkpoint, holds a policy of another kind than
-        ``algorithm`` or one this package cannot run, or its spaces do not fit the env's.
+        In one line: the file does not exist (for ``pretrained``: :data:`NO_PRETRAINED`), is
+        no kind above, is pickle-based without ``trust_pickle``, fails its checksum, holds
+        another ``algorithm`` or one this package cannot run, or does not fit the env.
     """
+    _check_name(path)
     if algorithm is not None:
         check_choice(algorithm, "algorithm", ALGORITHMS)
+    trust_pickle = check_bool(trust_pickle, "trust_pickle")
     if isinstance(path, str) and path == PRETRAINED:
         resource = pretrained_resource()
         if not resource.is_file():
             raise ValueError(NO_PRETRAINED)
         with resources.as_file(resource) as file:  # a real file even from a zipped package
-            return _load_file(file, env, algorithm)
+            return _load_policy_file(file, env, algorithm)
     path = Path(path)
     if path.is_dir():
         from agents.rllib_policy import load_rllib_policy
 
-        return load_rllib_policy(path, env, algorithm=algorithm)
-    return _load_file(path, env, algorithm)
+        return load_rllib_policy(path, env, algorithm=algorithm, trust_pickle=trust_pickle)
+    if not path.is_file():
+        raise ValueError(f"policy file {str(path)!r} does not exist")
+    if is_policy_file(path):
+        return _load_policy_file(path, env, algorithm)
+    if not zipfile.is_zipfile(path):
+        raise ValueError(
+            f"policy file {str(path)!r} is not a policy file (nor a stable-baselines3 zip or "
+            "an RLlib checkpoint directory)"
+        )
+    if not trust_pickle:
+        raise untrusted(path, "a stable-baselines3 zip")
+    return _load_sb3_zip(path, env, algorithm)
+
+
+def _load_policy_file(path: Path, env: Any, algorithm: str | None) -> FilePolicy:
+    what = f"policy file {str(path)!r}"
+    file = read_policy_file(path)
+    kind = file.manifest["algorithm"]
+    if algorithm is not None and kind != algorithm:
+        raise ValueError(f"{what} holds a {kind.upper()} policy, not {algorithm.upper()}")
+    check_fits(file.manifest, env, what)
+    _sb3()
+    return FilePolicy(build_policy(file), file.manifest)
 
 
 def _sb3() -> Any:
@@ -172,7 +201,7 @@ def _sb3() -> Any:
     return stable_baselines3
 
 
-def sb3_kind(path: str | Path) -> str:
+def sb3_kind(path: str | Path, *, trust_pickle: bool = False) -> str:
     """The algorithm a stable-baselines3 zip holds, read from the zip (a name in ALGORITHMS).
 
     A zip stores no algorithm name, but its ``data`` (read with stable-baselines3's
@@ -182,13 +211,18 @@ def sb3_kind(path: str | Path) -> str:
     them saves decide the rest: PPO saves ``clip_range``, A2C does not; DDPG is TD3 with
     ``policy_delay`` 1 and ``target_noise_clip`` 0.
 
+    Reading ``data`` unpickles it: only with ``trust_pickle``.
+
     Raises
     ------
     ValueError
-        If the zip cannot be read, or its policy class is not stable-baselines3's own (e.g.
-        sb3-contrib's RecurrentPPO or TQC), naming the class.
+        Without ``trust_pickle`` (:func:`untrusted`); if the zip cannot be read, or its policy
+        class is not stable-baselines3's own (e.g. sb3-contrib's RecurrentPPO or TQC), naming
+        the class.
     """
     path = Path(path)
+    if not check_bool(trust_pickle, "trust_pickle"):
+        raise untrusted(path, "a stable-baselines3 zip")
     _sb3()
     from stable_baselines3.common.save_util import load_from_zip_file
 
@@ -227,15 +261,9 @@ def sb3_kind(path: str | Path) -> str:
     return kinds[0]
 
 
-def _load_file(path: Path, env: Any, algorithm: str | None) -> SB3Policy:
-    if not path.is_file():
-        raise ValueError(f"policy file {str(path)!r} does not exist")
-    if not zipfile.is_zipfile(path):
-        raise ValueError(
-            f"policy file {str(path)!r} is not a stable-baselines3 zip (nor an RLlib "
-            "checkpoint directory)"
-        )
-    kind = sb3_kind(path)
+def _load_sb3_zip(path: Path, env: Any, algorithm: str | None) -> SB3Policy:
+    """A foreign stable-baselines3 zip (the caller has the user's trust to unpickle it)."""
+    kind = sb3_kind(path, trust_pickle=True)
     if algorithm is not None and kind != algorithm:
         raise ValueError(
             f"policy file {str(path)!r} holds a stable-baselines3 {kind.upper()} model, "
@@ -245,9 +273,10 @@ def _load_file(path: Path, env: Any, algorithm: str | None) -> SB3Policy:
     try:
         model = cls.load(path, device="cpu")
     except Exception as exc:  # SB3 raises many kinds on a foreign or damaged file
+        reason = " ".join(str(exc).split()) or type(exc).__name__
         raise ValueError(
             f"policy file {str(path)!r} could not be loaded as a stable-baselines3 "
-            f"{kind.upper()} model: {type(exc).__name__}: {exc}"
-        ) from exc
+            f"{kind.upper()} model: {type(exc).__name__}: {reason}"
+        ) from None
     check_spaces(model.observation_space, model.action_space, env, f"policy file {str(path)!r}")
     return SB3Policy(model)

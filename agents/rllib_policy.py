@@ -17,6 +17,12 @@ normalised actions (RLlib's default), or its ``clip_action`` when it clipped the
 A checkpoint without :data:`MARKER` (written by another RLlib script) loads too when it
 holds exactly one module, with RLlib's default action post-processing. Needs the
 ``distributed`` extra (``pip install 'snmm-swarm[distributed]'``).
+
+RLlib's checkpoint is pickles (``class_and_ctor_args.pkl`` and the module state): loading one
+runs any code hidden in it, so :func:`load_rllib_policy` refuses it, before reading anything
+but the JSON files, unless the caller passes ``trust_pickle=True`` (``--trust-pickle``). The
+directory is resolved to an absolute path first: RLlib reads it through pyarrow's file
+system, which takes a relative path for a URI without a scheme (``ArrowInvalid``).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
+from agents.policy_file import check_spaces, untrusted
 
 __all__ = [
     "MARKER",
@@ -152,7 +159,9 @@ class RLlibPolicy:
         return dict(zip(agents, actions, strict=True))
 
 
-def load_rllib_policy(path: str | Path, env: Any, algorithm: str | None = None) -> RLlibPolicy:
+def load_rllib_policy(
+    path: str | Path, env: Any, algorithm: str | None = None, *, trust_pickle: bool = False
+) -> RLlibPolicy:
     """Load the shared policy of an RLlib checkpoint directory for ``env``.
 
     Parameters
@@ -164,6 +173,8 @@ def load_rllib_policy(path: str | Path, env: Any, algorithm: str | None = None) 
         The environment it will act in; its per-agent spaces must match the module's.
     algorithm : str, optional
         The algorithm the checkpoint must hold (its marker's, ``ppo``); None: any.
+    trust_pickle : bool, default False
+        The user trusts the checkpoint's maker (RLlib unpickles it); without it, a refusal.
 
     Returns
     -------
@@ -172,17 +183,18 @@ def load_rllib_policy(path: str | Path, env: Any, algorithm: str | None = None) 
     Raises
     ------
     ValueError
-        If ``path`` is no RLlib checkpoint, Ray is not installed, the module cannot be
-        rebuilt, it is of another algorithm, or its spaces do not fit the env's.
+        If ``path`` is no RLlib checkpoint, ``trust_pickle`` is not given, Ray is not
+        installed, the module cannot be rebuilt, it is of another algorithm, or its spaces do
+        not fit the env's.
     """
-    from agents.loading import check_spaces
-
     path = Path(path)
     where = f"RLlib checkpoint {str(path)!r}"
     if not is_rllib_checkpoint(path):
         raise ValueError(
             f"policy {str(path)!r} is a directory but not an RLlib checkpoint (no {_RLLIB_FILE})"
         )
+    if not trust_pickle:
+        raise untrusted(path, "an RLlib checkpoint")
     try:
         from ray.rllib.core.rl_module.rl_module import RLModule
     except ImportError as exc:
@@ -193,7 +205,7 @@ def load_rllib_policy(path: str | Path, env: Any, algorithm: str | None = None) 
     kind = str(marker.get("algorithm", "ppo"))
     if algorithm is not None and kind != algorithm:
         raise ValueError(f"{where} holds an RLlib {kind.upper()} policy, not {algorithm.upper()}")
-    directory = module_path(path, marker.get("module_id"))
+    directory = module_path(path.resolve(), marker.get("module_id"))  # absolute: see above
     try:
         module = RLModule.from_checkpoint(directory)
     except Exception as exc:  # RLlib raises many kinds on a damaged or foreign checkpoint

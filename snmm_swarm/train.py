@@ -296,6 +296,7 @@ def train(
     resume: Path | None = None,
     progress: bool = True,
     announce: bool = True,
+    trust_pickle: bool = False,
 ) -> tuple[Any, list[tuple[int, float, float]], bool]:
     """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
 
@@ -317,16 +318,19 @@ def train(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint
+    from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint, training_manifest
     from snmm_swarm.training_monitor import TrainingMonitor, stop_on_sigint
 
     check_int(timesteps, "timesteps", low=1)
     log = log_path(out) if log is None else Path(log)
     tb = None if tensorboard is None else str(tensorboard)
     vec = make_vec_env(env)
+    manifest = training_manifest(env, ppo, timesteps=timesteps, seed=seed)
     try:
         if resume is not None:
-            model, venv = load_checkpoint(resume, vec, normalize=env.normalize, tensorboard_log=tb)
+            model, venv = load_checkpoint(
+                resume, vec, normalize=env.normalize, tensorboard_log=tb, trust_pickle=trust_pickle
+            )
             done = int(model.num_timesteps)
             if done >= timesteps:
                 raise ValueError(
@@ -368,6 +372,7 @@ def train(
                 first_rollout=int(last.get("rollout", 0)),
                 stop=stop,
                 on_checkpoint=on_checkpoint,
+                manifest=manifest,
             )
             model.learn(
                 total_timesteps=timesteps - done,
@@ -375,7 +380,7 @@ def train(
                 reset_num_timesteps=resume is None,
                 tb_log_name="ppo",
             )
-            save_checkpoint(model, Path(out), normalizer)
+            save_checkpoint(model, Path(out), normalizer, manifest=manifest)
             on_checkpoint(Path(out))
     finally:
         vec.close()
@@ -416,6 +421,7 @@ def command(
     engine: str = "sb3",
     num_env_runners: int = 0,
     address: str | None = None,
+    trust_pickle: bool = False,
 ) -> Any:
     """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
 
@@ -430,7 +436,8 @@ def command(
     """
     check_choice(engine, "engine", ENGINES)
     if engine == "rllib":
-        options = {k: v for k, v in locals().items() if k != "engine"}  # the parameters
+        drop = ("engine", "trust_pickle")  # RLlib resumes nothing: no file to trust
+        options = {k: v for k, v in locals().items() if k not in drop}  # the parameters
         from snmm_swarm.train_rllib import command as rllib_command
 
         return rllib_command(**options)
@@ -472,6 +479,7 @@ def command(
             resume=resume,
             progress=not quiet,
             announce=not quiet,
+            trust_pickle=trust_pickle,
         ),
         steps=lambda model: model.num_timesteps,
         out=out,

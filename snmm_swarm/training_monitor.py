@@ -97,6 +97,9 @@ class TrainingMonitor(BaseCallback):
         Called with the path after every checkpoint (the curve beside it).
     first_rollout : int
         Rollouts logged before this process (a resume): the log's numbering continues.
+    manifest : dict, optional
+        The run's env id, env settings and command, recorded in every checkpoint
+        (:func:`snmm_swarm.checkpoints.training_manifest`).
     """
 
     def __init__(
@@ -113,6 +116,7 @@ class TrainingMonitor(BaseCallback):
         stop: Any = None,
         on_checkpoint: Any = None,
         first_rollout: int = 0,
+        manifest: dict[str, Any] | None = None,
     ) -> None:
         super().__init__(verbose=0)
         self.total_timesteps = total_timesteps
@@ -127,6 +131,7 @@ class TrainingMonitor(BaseCallback):
         self.on_checkpoint = on_checkpoint
         self.rollouts = 0
         self.first_rollout = first_rollout
+        self.manifest = manifest
         self.interrupted = False
         self._bar: Any = None
         self._returns: list[float] = []
@@ -165,7 +170,7 @@ class TrainingMonitor(BaseCallback):
         """Write the checkpoint (and the statistics, and the curve through the hook) now."""
         if self.checkpoint is None:
             return
-        save_checkpoint(self.model, self.checkpoint, self.normalizer)
+        save_checkpoint(self.model, self.checkpoint, self.normalizer, manifest=self.manifest)
         if self.on_checkpoint is not None:
             self.on_checkpoint(self.checkpoint)
 
