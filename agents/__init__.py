@@ -1,7 +1,9 @@
 """Controllers that act in swarm_env.
 
 The paper's potential-field controller, a random floor, and trained policies loaded from a
-file (a stable-baselines3 zip or an RLlib checkpoint). All three follow one protocol
+file (the package's policy file, which holds no code; with ``trust_pickle=True`` a
+stable-baselines3 zip or an RLlib checkpoint). One registry (:mod:`agents.policies`) resolves
+every policy name: ``make_policy(name, env)``. All three follow one protocol
 (:class:`agents.protocol.Policy`):
 ``actions = policy(observations)``, a dict of agent to observation in, a dict of agent to
 action of shape (2,) out, for exactly the live agents given; each is built for one env
@@ -26,6 +28,8 @@ from agents.evaluation import (
 )
 from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
+from agents.policies import PolicySpec, policy_env_id, register_policy, registered_policies
+from agents.policy_file import FilePolicy
 from agents.planned_density import planned_density_on_grid
 from agents.potential_field_policy import PotentialFieldPolicy
 from agents.protocol import Policy
@@ -37,7 +41,9 @@ __all__ = [
     "ROW_KEYS",
     "SUITE",
     "BenchmarkSuite",
+    "FilePolicy",
     "Policy",
+    "PolicySpec",
     "PotentialFieldConfig",
     "PotentialFieldController",
     "PotentialFieldPolicy",
@@ -57,6 +63,9 @@ __all__ = [
     "mean_flow",
     "nearest_surface",
     "planned_density_on_grid",
+    "policy_env_id",
+    "register_policy",
+    "registered_policies",
     "resolve_forest",
     "resolve_reference",
     "responsibilities",

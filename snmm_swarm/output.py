@@ -5,13 +5,17 @@ Every command checks its output paths when it parses its arguments
 written is refused before a long run starts rather than after it ends. Every result file is
 then written atomically (:func:`write_atomic`): into a temporary file in the same directory,
 then moved over the target with ``os.replace``, so an interrupted write never leaves half a
-file where a previous result was.
+file where a previous result was. A process killed mid-write leaves its temporary file
+(``.NAME.XXXXXXXX.SUFFIX`` beside the target); :func:`remove_stale_temporaries` removes
+those of a target, and :func:`write_atomic` calls it before every write (``snmm-swarm train``
+also when it starts), so the debris of a killed run goes with the next one.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -20,6 +24,7 @@ from typing import Any
 __all__ = [
     "check_output_dir",
     "check_output_file",
+    "remove_stale_temporaries",
     "save_figure",
     "write_atomic",
     "write_json",
@@ -101,12 +106,49 @@ def check_output_dir(path: str | os.PathLike) -> Path:
     return path
 
 
+def _temporary_prefix(path: Path) -> str:
+    return f".{path.stem}."
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files a killed :func:`write_atomic` of ``path`` left behind.
+
+    They are the regular files beside ``path`` named ``.STEM.XXXXXXXX.SUFFIX`` (``STEM`` and
+    ``SUFFIX`` the target's, ``XXXXXXXX`` the 8 characters ``tempfile.mkstemp`` draws); no
+    other file is touched. A file that vanishes meanwhile is skipped.
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    path = Path(path)
+    pattern = re.compile(
+        re.escape(_temporary_prefix(path)) + r"[a-z0-9_]{8}" + re.escape(path.suffix) + r"\Z"
+    )
+    removed = []
+    try:
+        candidates = list(path.parent.iterdir())
+    except OSError:  # no directory yet, or not readable: nothing of ours there
+        return removed
+    for candidate in candidates:
+        if pattern.match(candidate.name) and candidate.is_file() and not candidate.is_symlink():
+            try:
+                candidate.unlink()
+            except FileNotFoundError:
+                continue
+            removed.append(candidate)
+    return removed
+
+
 def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     """Write a file atomically: ``write(tmp)`` fills a temporary file, which replaces ``path``.
 
     The temporary file lies in the target's directory (created if missing) and keeps its
     suffix, so writers that read the format from the name (matplotlib, Pillow) work. It is
-    removed if ``write`` fails; the target is untouched until ``write`` has returned. The
+    removed if ``write`` fails; the target is untouched until ``write`` has returned. Stale
+    temporaries of the same target (a killed earlier write) are removed first
+    (:func:`remove_stale_temporaries`). The
     file gets the permissions of a newly created file (``0o666`` minus the umask).
 
     Parameters
@@ -124,7 +166,8 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     path = Path(path)
     directory = path.parent
     directory.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=directory, prefix=f".{path.stem}.", suffix=path.suffix)
+    remove_stale_temporaries(path)
+    fd, name = tempfile.mkstemp(dir=directory, prefix=_temporary_prefix(path), suffix=path.suffix)
     os.close(fd)
     tmp = Path(name)
     try:

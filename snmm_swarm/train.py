@@ -319,11 +319,13 @@ def train(
     from stable_baselines3.common.vec_env import VecNormalize
 
     from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint, training_manifest
+    from snmm_swarm.output import remove_stale_temporaries
     from snmm_swarm.training_monitor import TrainingMonitor, stop_on_sigint
 
     check_int(timesteps, "timesteps", low=1)
     log = log_path(out) if log is None else Path(log)
     tb = None if tensorboard is None else str(tensorboard)
+    remove_stale_temporaries(out)  # a killed run's half-written checkpoint
     vec = make_vec_env(env)
     manifest = training_manifest(env, ppo, timesteps=timesteps, seed=seed)
     try:
