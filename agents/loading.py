@@ -170,7 +170,7 @@ def load_policy(
         raise ValueError(f"policy file {str(path)!r} does not exist")
     if is_policy_file(path):
         return _load_policy_file(path, env, algorithm)
-    if not zipfile.is_zipfile(path):
+    if not _is_sb3_zip(path):
         raise ValueError(
             f"policy file {str(path)!r} is not a policy file (nor a stable-baselines3 zip or "
             "an RLlib checkpoint directory)"
@@ -178,6 +178,15 @@ def load_policy(
     if not trust_pickle:
         raise untrusted(path, "a stable-baselines3 zip")
     return _load_sb3_zip(path, env, algorithm)
+
+
+def _is_sb3_zip(path: Path) -> bool:
+    """Whether ``path`` is a zip with stable-baselines3's ``data`` member (names only read)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return "data" in zf.namelist()
+    except (OSError, zipfile.BadZipFile):
+        return False
 
 
 def _load_policy_file(path: Path, env: Any, algorithm: str | None) -> FilePolicy:

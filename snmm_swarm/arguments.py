@@ -147,10 +147,11 @@ def forest_name(text: str) -> str:
 
 
 def policy_name(text: str) -> str:
-    """A ``type=`` for a policy: ``baseline``, ``random`` or an existing policy file."""
+    """A ``type=`` for a policy: a registered name (``agents.policies``) or an existing file."""
     from agents.evaluation import POLICIES
+    from agents.policies import registered_policies
 
-    if text in POLICIES or Path(text).is_file() or Path(text).is_dir():
+    if text in registered_policies() or Path(text).is_file() or Path(text).is_dir():
         return text
     raise argparse.ArgumentTypeError(
         f"policy file {text!r} does not exist (use {' or '.join(POLICIES)} or the path of a "

@@ -9,6 +9,7 @@ import pytest
 from agents import RandomPolicy, SB3Policy, load_policy
 from agents.loading import sb3_kind
 from snmm_swarm.cli import main
+from snmm_swarm.convert_policy import convert_policy
 from swarm_env import forest_v0
 
 SMALL = {"n_agents": 6, "forest": "forest-i", "reference": None, "max_steps": 10}
@@ -57,7 +58,7 @@ def env():
 def test_loaded_policy_acts_for_every_agent(env, tmp_path):
     agent = env.possible_agents[0]
     path = _save_ppo(tmp_path / "fits.zip", env.observation_space(agent), env.action_space(agent))
-    policy = load_policy(path, env)
+    policy = load_policy(path, env, trust_pickle=True)  # a foreign zip: by consent only
     assert isinstance(policy, SB3Policy)
     obs, _ = env.reset(seed=1)
     actions = policy(obs)
@@ -67,7 +68,9 @@ def test_loaded_policy_acts_for_every_agent(env, tmp_path):
     again = policy(obs)
     assert all(np.array_equal(actions[a], again[a]) for a in actions)  # deterministic
     env.step(actions)  # the env accepts them
-    # and the harness runs it end to end
+    # and the harness runs it end to end, converted into a policy file
+    converted = tmp_path / "fits.policy.zip"
+    convert_policy(path, converted, trust_pickle=True, env_id="forest_v0")
     rc = main(
         [
             "evaluate",
@@ -80,7 +83,7 @@ def test_loaded_policy_acts_for_every_agent(env, tmp_path):
             "--max-steps",
             "5",
             "--policy",
-            str(path),
+            str(converted),
             "--quiet",
         ]
     )
@@ -94,7 +97,7 @@ def test_policy_with_other_spaces_is_refused(env, tmp_path):
         gymnasium.spaces.Box(-1, 1, (2,), np.float32),
     )
     with pytest.raises(ValueError, match="does not fit this environment"):
-        load_policy(path, env)
+        load_policy(path, env, trust_pickle=True)
 
 
 def test_missing_or_foreign_files_are_refused(env, tmp_path):
@@ -102,15 +105,16 @@ def test_missing_or_foreign_files_are_refused(env, tmp_path):
         load_policy(tmp_path / "missing.zip", env)
     text = tmp_path / "notes.zip"
     text.write_text("not a zip")
-    with pytest.raises(ValueError, match="not a stable-baselines3 zip"):
+    with pytest.raises(ValueError, match="is not a policy file"):
         load_policy(text, env)
     import zipfile
 
     foreign = tmp_path / "foreign.zip"
     with zipfile.ZipFile(foreign, "w") as z:
         z.writestr("hello.txt", "hi")
-    with pytest.raises(ValueError, match="could not be loaded"):
-        load_policy(foreign, env)
+    for trust in (False, True):  # names only are read: no data member, no SB3 zip
+        with pytest.raises(ValueError, match="is not a policy file"):
+            load_policy(foreign, env, trust_pickle=trust)
     with pytest.raises(ValueError, match="algorithm"):
         load_policy(foreign, env, algorithm="dqn-ish")
     folder = tmp_path / "folder"
@@ -133,36 +137,37 @@ def test_a_zip_loads_as_the_algorithm_it_holds(env, tmp_path, kind):
 
     path = tmp_path / f"{kind}.zip"
     model = _save(kind, path, *_spaces(env))
-    assert sb3_kind(path) == kind.lower()
-    policy = load_policy(path, env)
+    assert sb3_kind(path, trust_pickle=True) == kind.lower()
+    policy = load_policy(path, env, trust_pickle=True)
     assert type(policy.model) is getattr(stable_baselines3, kind)  # not PPO
     obs, _ = env.reset(seed=2)
     actions = policy(obs)
     batch = np.stack([obs[a] for a in env.agents]).astype(np.float32)
     expected, _ = model.predict(batch, deterministic=True)  # the saved model's own prediction
     assert np.allclose(np.stack([actions[a] for a in env.agents]), expected, atol=1e-6)
-    assert load_policy(path, env, algorithm=kind.lower()).model.__class__.__name__ == kind
+    again = load_policy(path, env, algorithm=kind.lower(), trust_pickle=True)
+    assert again.model.__class__.__name__ == kind
 
 
 def test_ppo_zip_is_still_ppo_and_a_wrong_algorithm_is_named(env, tmp_path):
     ppo = _save_ppo(tmp_path / "ppo.zip", *_spaces(env))
     a2c = tmp_path / "a2c.zip"
     _save("A2C", a2c, *_spaces(env))
-    assert sb3_kind(ppo) == "ppo"
-    assert type(load_policy(ppo, env, algorithm="ppo").model).__name__ == "PPO"
+    assert sb3_kind(ppo, trust_pickle=True) == "ppo"
+    assert type(load_policy(ppo, env, algorithm="ppo", trust_pickle=True).model).__name__ == "PPO"
     with pytest.raises(ValueError, match=r"holds a stable-baselines3 A2C model, not PPO"):
-        load_policy(a2c, env, algorithm="ppo")
+        load_policy(a2c, env, algorithm="ppo", trust_pickle=True)
     with pytest.raises(ValueError, match=r"holds a stable-baselines3 PPO model, not SAC"):
-        load_policy(ppo, env, algorithm="sac")
+        load_policy(ppo, env, algorithm="sac", trust_pickle=True)
 
 
 def test_a_dqn_zip_is_named_and_refused_for_its_discrete_actions(env, tmp_path):
     obs_space, _ = _spaces(env)
     path = tmp_path / "dqn.zip"
     _save("DQN", path, obs_space, gymnasium.spaces.Discrete(4), learning_starts=0)
-    assert sb3_kind(path) == "dqn"
+    assert sb3_kind(path, trust_pickle=True) == "dqn"
     with pytest.raises(ValueError, match=r"its action space is Discrete"):
-        load_policy(path, env)
+        load_policy(path, env, trust_pickle=True)
 
 
 def test_another_librarys_policy_class_is_refused_naming_it(env, tmp_path, monkeypatch):
@@ -181,21 +186,22 @@ def test_another_librarys_policy_class_is_refused_naming_it(env, tmp_path, monke
     path = tmp_path / "other.zip"
     _save("PPO", path, *_spaces(env), policy=RecurrentPolicy, batch_size=8)
     with pytest.raises(ValueError, match=r"other_rl_library\.RecurrentPolicy policy"):
-        load_policy(path, env)
+        load_policy(path, env, trust_pickle=True)
     # ... and when that package is not installed, the error names it too.
     monkeypatch.delitem(sys.modules, module.__name__)
     with pytest.raises(ValueError, match=r"cannot load.*other_rl_library"):
-        load_policy(path, env)
+        load_policy(path, env, trust_pickle=True)
     with zipfile.ZipFile(path) as z:
         assert "other_rl_library" in z.read("data").decode()
 
 
 def test_bad_file_through_the_harness_is_a_message(tmp_path, capsys):
-    path = _save_ppo(
+    foreign = _save_ppo(
         tmp_path / "other.zip",
         gymnasium.spaces.Box(-1, 1, (5,), np.float32),
         gymnasium.spaces.Box(-1, 1, (2,), np.float32),
     )
+    path = convert_policy(foreign, tmp_path / "other.policy.zip", trust_pickle=True)
     rc = main(
         [
             "evaluate",
@@ -212,7 +218,8 @@ def test_bad_file_through_the_harness_is_a_message(tmp_path, capsys):
     )
     assert rc == 2
     err = capsys.readouterr().err
-    assert "does not fit" in err and "Traceback" not in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "was trained on an unnamed env (5 observations) and cannot act in forest_v0" in err
 
 
 def test_random_policy_is_seeded_and_in_the_box(env):
