@@ -337,16 +337,24 @@ def test_pretrained_is_a_one_line_error_when_none_is_shipped(monkeypatch, tmp_pa
     )
 
 
-def test_pretrained_loads_the_shipped_zip(monkeypatch, tmp_path):
+def test_pretrained_loads_the_shipped_policy_file(monkeypatch, tmp_path):
+    from snmm_swarm.checkpoints import save_checkpoint
+
     env = forest_v1.parallel_env(n_agents=3, forest="forest-i")
-    model = _tiny_zip(env, tmp_path / "forest_v1_ppo.zip")
-    monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "forest_v1_ppo.zip")
+    model = _tiny_zip(env, tmp_path / "sb3.zip")
+    shipped = tmp_path / "forest_v1_ppo.zip"
+    save_checkpoint(model, shipped, manifest={"env_id": "forest_v1"})
+    monkeypatch.setattr(loading, "pretrained_resource", lambda: shipped)
     policy = loading.load_policy("pretrained", env)
     observations, _ = env.reset(seed=0)
     actions = policy(observations)
     batch = np.stack([observations[a] for a in env.agents]).astype(np.float32)
     expected, _ = model.predict(batch, deterministic=True)
-    assert np.allclose(np.stack([actions[a] for a in env.agents]), expected)
+    assert np.array_equal(np.stack([actions[a] for a in env.agents]), expected)
+    # A stable-baselines3 zip in its place is not a policy file: refused, never unpickled.
+    monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "sb3.zip")
+    with pytest.raises(ValueError, match=r"has no manifest\.json$"):
+        loading.load_policy("pretrained", env)
 
 
 def test_the_package_names_the_shipped_file():

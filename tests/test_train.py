@@ -13,8 +13,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecNormalize
 
+from agents.policy_file import read_policy_file
+from snmm_swarm.checkpoints import save_checkpoint
 from snmm_swarm.cli import main
 from snmm_swarm.train import EnvSettings, make_vec_env
 
@@ -30,7 +31,7 @@ def _rows(path):
 
 
 def _steps(path):
-    return PPO.load(path, device="cpu").num_timesteps
+    return read_policy_file(path).manifest["num_timesteps"]
 
 
 #: Runs ``snmm-swarm ARGV`` with the checkpoint writer patched so that its second model
@@ -100,12 +101,17 @@ def test_a_kill_during_a_checkpoint_write_leaves_the_previous_checkpoint(tmp_pat
     # The kill hit the write: half a zip lies in the temporary file beside the checkpoint.
     assert temporary.parent == out.parent and temporary != out
     assert temporary.stat().st_size == int(written) > 0
-    with pytest.raises(Exception):  # noqa: B017 (any failure to read half a zip)
-        PPO.load(temporary, device="cpu")
+    with pytest.raises(ValueError, match="policy file"):  # half a zip: one line
+        read_policy_file(temporary)
     # The checkpoint is the first one, byte for byte, and loads: after the first rollout.
     assert out.read_bytes() == before
     assert _steps(out) == ROLLOUT
     assert [r["rollout"] for r in _rows(out.with_suffix(".log.jsonl"))] == [1, 2]
+    # The next start (a resume) removes the killed write's temporary file.
+    resume = ["train", *V0, *TINY, "--timesteps", str(2 * ROLLOUT), "--resume", str(out)]
+    assert main([*resume, "--out", str(out), "--figure", str(tmp_path / "f.png")]) == 0
+    assert not temporary.exists()
+    assert _steps(out) == 2 * ROLLOUT
 
 
 def test_ctrl_c_saves_a_final_checkpoint_and_exits_130(tmp_path, monkeypatch, capsys):
@@ -142,8 +148,8 @@ def test_resume_continues_the_step_count_the_log_and_the_curve(tmp_path):
     assert _steps(out) == 2 * ROLLOUT
     first.write_bytes(out.read_bytes())
     assert main([*common, "--timesteps", str(4 * ROLLOUT), "--resume", str(out)]) == 0
-    model = PPO.load(out, device="cpu")
-    assert model.num_timesteps == 4 * ROLLOUT
+    saved = read_policy_file(out)
+    assert saved.manifest["num_timesteps"] == 4 * ROLLOUT
     rows = _rows(out.with_suffix(".log.jsonl"))
     assert [r["rollout"] for r in rows] == [1, 2, 3, 4]
     assert [r["agent_steps"] for r in rows] == [ROLLOUT * k for k in (1, 2, 3, 4)]
@@ -167,8 +173,8 @@ def test_resume_continues_the_step_count_the_log_and_the_curve(tmp_path):
     curve = json.loads(out.with_suffix(".curve.json").read_text())
     assert [c["timesteps"] for c in curve] == [ROLLOUT * k for k in (1, 2, 3, 4)]
     # The resumed run started from the checkpoint's weights and trained them further.
-    before = PPO.load(first, device="cpu").policy.state_dict()
-    after = model.policy.state_dict()
+    before = read_policy_file(first).section("policy")
+    after = saved.section("policy")
     assert before.keys() == after.keys()
     assert any(not (before[k] == after[k]).all() for k in before)
 
@@ -179,15 +185,12 @@ def test_resume_keeps_the_normalisation_statistics(tmp_path):
     common = ["train", *V0, *TINY, "--normalize", "--checkpoint-every", "0"]
     common += ["--out", str(out), "--figure", str(tmp_path / "f.png")]
     assert main([*common, "--timesteps", str(ROLLOUT)]) == 0
-    vec = make_vec_env(
-        EnvSettings(env="forest_v0", forest="forest-i", reference="none", n_agents=4)
-    )
-    count = VecNormalize.load(str(stats), vec).obs_rms.count
+    count = read_policy_file(out).manifest["normalization"]["obs_count"]
     assert count == pytest.approx(ROLLOUT + 4, abs=1)  # every step's observations, and the reset
     assert main([*common, "--timesteps", str(2 * ROLLOUT), "--resume", str(out)]) == 0
-    resumed = VecNormalize.load(str(stats), vec).obs_rms.count
+    resumed = read_policy_file(out).manifest["normalization"]["obs_count"]
     assert resumed == pytest.approx(count + ROLLOUT + 4, abs=1)  # continued, not restarted
-    vec.close()
+    assert not stats.exists()  # the statistics live in the policy file, as numbers
 
 
 def test_the_default_route_trains_on_random_forest_v1_layouts(tmp_path):
@@ -195,10 +198,11 @@ def test_the_default_route_trains_on_random_forest_v1_layouts(tmp_path):
     out = tmp_path / "ppo.zip"
     argv = ["train", *TINY, "--n-envs", "2", "--max-steps", "16", "--timesteps", "128"]
     assert main([*argv, "--out", str(out), "--figure", str(tmp_path / "f.png")]) == 0
-    model = PPO.load(out, device="cpu")
-    assert model.num_timesteps == 8 * 16  # 8 slots x 16 steps
+    saved = read_policy_file(out).manifest
+    assert saved["num_timesteps"] == 8 * 16  # 8 slots x 16 steps
+    assert saved["env_id"] == "forest_v1" and saved["env_config"]["forest"] == "random"
     vec = make_vec_env(EnvSettings(n_agents=4))
-    assert model.observation_space == vec.observation_space
+    assert saved["observation"]["length"] == vec.observation_space.shape[0]
     vec.close()
     rows = _rows(out.with_suffix(".log.jsonl"))
     assert [r["episodes"] for r in rows] == [8]  # one 16-step episode per agent
@@ -241,7 +245,7 @@ def _v0_checkpoint(path, n_agents=4):
     )
     model = PPO("MlpPolicy", vec, n_steps=8, batch_size=8, device="cpu")
     model.num_timesteps = 64
-    model.save(path)
+    save_checkpoint(model, path, manifest={"env_id": "forest_v0"})
     vec.close()
 
 
@@ -294,13 +298,13 @@ def test_checkpoints_land_every_k_rollouts_after_the_update(tmp_path, monkeypatc
     import snmm_swarm.checkpoints as checkpoints
 
     seen = []
-    save_model = checkpoints.save_model
+    policy_file_bytes = checkpoints.policy_file_bytes
 
-    def recording(model, path):
-        seen.append(int(model.num_timesteps))
-        return save_model(model, path)
+    def recording(manifest, model):
+        seen.append(int(manifest["num_timesteps"]))
+        return policy_file_bytes(manifest, model)
 
-    monkeypatch.setattr(checkpoints, "save_model", recording)
+    monkeypatch.setattr(checkpoints, "policy_file_bytes", recording)
     out = tmp_path / "ppo.zip"
     argv = ["train", *V0, *TINY, "--timesteps", str(7 * ROLLOUT), "--checkpoint-every", "3"]
     assert main([*argv, "--out", str(out), "--figure", str(tmp_path / "f.png")]) == 0
