@@ -30,7 +30,7 @@ from agents.flow import feedforward, mean_flow, responsibilities
 from agents.loading import SB3Policy, load_policy
 from agents.planned_density import planned_density_on_grid
 from agents.policies import PolicySpec, policy_env_id, register_policy, registered_policies
-from agents.policy_file import FilePolicy
+from agents.policy_model import FilePolicy
 from agents.potential_field_policy import PotentialFieldPolicy
 from agents.protocol import Policy
 from agents.random_policy import RandomPolicy

@@ -36,14 +36,13 @@ import numpy as np
 
 from agents._observations import live_agents
 from agents.policy_file import (
-    FilePolicy,
-    build_policy,
     check_fits,
     check_spaces,
     is_policy_file,
     read_policy_file,
     untrusted,
 )
+from agents.policy_model import FilePolicy, build_policy
 from planners.validation import check_bool, check_choice
 
 __all__ = [
@@ -191,22 +190,23 @@ def _is_sb3_zip(path: Path) -> bool:
 
 def _load_policy_file(path: Path, env: Any, algorithm: str | None) -> FilePolicy:
     what = f"policy file {str(path)!r}"
+    _sb3()
     file = read_policy_file(path)
     kind = file.manifest["algorithm"]
     if algorithm is not None and kind != algorithm:
         raise ValueError(f"{what} holds a {kind.upper()} policy, not {algorithm.upper()}")
     check_fits(file.manifest, env, what)
-    _sb3()
     return FilePolicy(build_policy(file), file.manifest)
 
 
 def _sb3() -> Any:
     try:
+        import safetensors  # noqa: F401 - a policy file's weights
         import stable_baselines3
     except ImportError as exc:  # pragma: no cover - the learn extra is missing
         raise ValueError(
-            "loading a policy file needs stable-baselines3: pip install 'snmm-swarm[learn]'"
-        ) from exc
+            f"loading a policy needs {exc.name}: pip install 'snmm-swarm[learn]'"
+        ) from None
     return stable_baselines3
 
 

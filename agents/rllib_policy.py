@@ -205,6 +205,10 @@ def load_rllib_policy(
     kind = str(marker.get("algorithm", "ppo"))
     if algorithm is not None and kind != algorithm:
         raise ValueError(f"{where} holds an RLlib {kind.upper()} policy, not {algorithm.upper()}")
+    trained_on = (marker.get("env_settings") or {}).get("env")
+    acting_in = env.metadata.get("name")
+    if isinstance(trained_on, str) and trained_on != acting_in:
+        raise ValueError(f"{where} was trained on {trained_on} and cannot act in {acting_in}")
     directory = module_path(path.resolve(), marker.get("module_id"))  # absolute: see above
     try:
         module = RLModule.from_checkpoint(directory)

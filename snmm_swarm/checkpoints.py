@@ -28,12 +28,11 @@ from agents.policy_file import (
     ACTIVATIONS,
     box_from_json,
     is_policy_file,
-    manifest_from_model,
-    normalizer_from_json,
     policy_file_bytes,
     read_policy_file,
     untrusted,
 )
+from agents.policy_model import manifest_from_model, model_tensors, normalizer_from_json
 from snmm_swarm.output import write_atomic
 
 __all__ = [
@@ -127,7 +126,7 @@ def save_checkpoint(
         env_config=extra.get("env_config"),
         command=extra.get("command"),
     )
-    return _write(path, policy_file_bytes(document, model))
+    return _write(path, policy_file_bytes(document, model_tensors(model)))
 
 
 def load_checkpoint(

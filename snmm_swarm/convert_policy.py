@@ -85,7 +85,8 @@ def convert_policy(
         policy file, an RLlib checkpoint, an unknown ``env_id``, a damaged statistics file.
     """
     from agents.loading import sb3_kind
-    from agents.policy_file import is_policy_file, manifest_from_model, policy_file_bytes
+    from agents.policy_file import is_policy_file, policy_file_bytes
+    from agents.policy_model import manifest_from_model, model_tensors
     from agents.rllib_policy import is_rllib_checkpoint
     from snmm_swarm.output import check_output_file, write_atomic
 
@@ -128,7 +129,7 @@ def convert_policy(
     manifest = manifest_from_model(
         model, _normalizer(source), env_id=env_id, env_config=env_config, command=command
     )
-    data = policy_file_bytes(manifest, model)
+    data = policy_file_bytes(manifest, model_tensors(model))
     return write_atomic(out, lambda tmp: tmp.write_bytes(data))
 
 

@@ -25,12 +25,13 @@ only) every reset of every copy draws a new training layout from the env's gener
 
 What a run writes, every path checked before training starts:
 
-- ``--out``: the checkpoint, a PPO zip that ``snmm-swarm evaluate --policy PATH`` loads.
+- ``--out``: the checkpoint, a policy file (:mod:`agents.policy_file`: a JSON manifest and
+  safetensors weights, no pickles) that ``snmm-swarm evaluate --policy PATH`` loads.
   It is saved every ``--checkpoint-every`` rollouts (after PPO's update on them) and at
   the end, each time into a temporary file in the same directory that is then renamed over
-  the previous one, so a kill never leaves half a zip. With ``--normalize`` (a
-  ``VecNormalize`` of observations and rewards) its statistics go beside it, as
-  ``NAME.vecnormalize.pkl``, just as atomically.
+  the previous one, so a kill never leaves half a zip (a killed write's temporary file is
+  removed when the next run starts). With ``--normalize`` (a ``VecNormalize`` of
+  observations and rewards) its statistics are in the manifest, as numbers.
 - ``--log`` (default ``NAME.log.jsonl`` beside ``--out``): one JSON line per rollout,
   flushed at once, so ``tail -f`` shows the run (fields: :mod:`snmm_swarm.training_monitor`).
 - ``NAME.curve.json`` beside ``--out`` with every checkpoint, and at the end ``--figure``
@@ -40,10 +41,11 @@ What a run writes, every path checked before training starts:
 
 ``--resume CHECKPOINT`` continues a run: the model, its optimiser and ``num_timesteps``
 (and the normalisation statistics with ``--normalize``) come from the checkpoint, PPO's
-settings too (the command line's are ignored), the log is appended to and the curve
-continues. ``--timesteps`` is the run's total, so a resumed run trains what is left. The
-env restarts from fresh resets (seeded from ``--seed`` and the step count), so a resumed
-run is not bit-identical to an uninterrupted one.
+settings too (the command line's are ignored; a stable-baselines3 zip from elsewhere only
+with ``trust_pickle``: :func:`snmm_swarm.checkpoints.load_checkpoint`), the log is appended
+to and the curve continues. ``--timesteps`` is the run's total, so a resumed run trains what
+is left. The env restarts from fresh resets (seeded from ``--seed`` and the step count), so a
+resumed run is not bit-identical to an uninterrupted one.
 
 Ctrl-C (SIGINT) stops after the current step, saves a final checkpoint (and the curve and
 figure) and exits with status 130; a second Ctrl-C quits at once, leaving the last

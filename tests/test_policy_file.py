@@ -16,7 +16,8 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from agents import load_policy, make_policy, policy_env_id, registered_policies
 from agents.benchmark import BenchmarkSuite, SuiteLayout, run_suite
-from agents.policy_file import MANIFEST, WEIGHTS, FilePolicy, read_manifest, read_policy_file
+from agents.policy_file import MANIFEST, WEIGHTS, read_manifest, read_policy_file
+from agents.policy_model import FilePolicy
 from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint
 from snmm_swarm.cli import main
 from snmm_swarm.train import EnvSettings, make_vec_env
@@ -143,6 +144,8 @@ def _flip(w):
             r"activation 'os\.system' is not one of",
         ),
         ({"extra": {"data": b"{}"}}, r"not exactly"),
+        ({"manifest": lambda m: {**m, "observation": {"length": "29"}}}, r"observation\.length"),
+        ({"manifest": lambda m: {k: v for k, v in m.items() if k != "action"}}, r"action\.space"),
     ],
 )
 def test_a_changed_file_is_refused_in_one_line(v0_file, tmp_path, change, message):
@@ -314,10 +317,12 @@ def test_convert_policy_refuses_other_algorithms(tmp_path):
 
 
 def test_policy_file_bytes_are_the_same_for_the_same_model(v0_file, tmp_path):
-    from agents.policy_file import manifest_from_model, policy_file_bytes
+    from agents.policy_file import policy_file_bytes
+    from agents.policy_model import manifest_from_model, model_tensors
 
     model, venv, _ = v0_file
     manifest = manifest_from_model(model, venv, env_id="forest_v0")
-    first, second = policy_file_bytes(manifest, model), policy_file_bytes(manifest, model)
+    first = policy_file_bytes(manifest, model_tensors(model))
+    second = policy_file_bytes(manifest, model_tensors(model))
     with zipfile.ZipFile(io.BytesIO(first)) as a, zipfile.ZipFile(io.BytesIO(second)) as b:
         assert a.read(WEIGHTS) == b.read(WEIGHTS) and a.read(MANIFEST) == b.read(MANIFEST)

@@ -300,9 +300,9 @@ def test_checkpoints_land_every_k_rollouts_after_the_update(tmp_path, monkeypatc
     seen = []
     policy_file_bytes = checkpoints.policy_file_bytes
 
-    def recording(manifest, model):
+    def recording(manifest, tensors):
         seen.append(int(manifest["num_timesteps"]))
-        return policy_file_bytes(manifest, model)
+        return policy_file_bytes(manifest, tensors)
 
     monkeypatch.setattr(checkpoints, "policy_file_bytes", recording)
     out = tmp_path / "ppo.zip"

@@ -220,8 +220,12 @@ def test_the_genuine_zip_loads_with_the_opt_in(genuine, tmp_path):
     zip_path, stats = genuine
     assert isinstance(load_policy(zip_path, _env(), trust_pickle=True), SB3Policy)
     assert isinstance(make_policy(str(zip_path), _env(), trust_pickle=True), SB3Policy)
+    v1 = tmp_path / "v1.zip"  # the suite runs forest_v1
+    vec = make_vec_env(EnvSettings(n_agents=4, forest="forest-i"))
+    PPO("MlpPolicy", vec, n_steps=8, batch_size=8, seed=0, device="cpu").save(v1)
+    vec.close()
     rows = run_suite(
-        str(zip_path),
+        str(v1),
         n_agents=4,
         workers=1,
         progress=False,
@@ -281,9 +285,9 @@ def test_stale_temporaries_of_a_killed_write_are_removed_on_the_next_write(tmp_p
     assert remove_stale_temporaries(tmp_path / "missing" / "x.zip") == []
 
 
-def test_an_rllib_checkpoint_is_read_by_its_absolute_path(crafted_rllib, monkeypatch):
-    # RLlib reads a checkpoint through pyarrow, which takes a relative path for a URI without
-    # a scheme (ArrowInvalid). A stand-in RLlib records the path it is given.
+@pytest.fixture
+def stand_in_rllib(monkeypatch):
+    """A stand-in for ray.rllib whose RLModule.from_checkpoint records the path it is given."""
     seen = []
 
     class RLModule:
@@ -305,8 +309,32 @@ def test_an_rllib_checkpoint_is_read_by_its_absolute_path(crafted_rllib, monkeyp
         "ray.rllib.core.rl_module.rl_module": rl_module,
     }.items():
         monkeypatch.setitem(sys.modules, name, module)
+    return seen
+
+
+def test_an_rllib_checkpoint_is_read_by_its_absolute_path(
+    crafted_rllib, monkeypatch, stand_in_rllib
+):
+    # RLlib reads a checkpoint through pyarrow, which takes a relative path for a URI without
+    # a scheme (ArrowInvalid "URI has empty scheme").
     monkeypatch.chdir(crafted_rllib.parent)
     with pytest.raises(ValueError, match="could not be loaded: RuntimeError: stand-in"):
         load_policy(crafted_rllib.name, _env(), trust_pickle=True)
-    assert len(seen) == 1 and seen[0].is_absolute()
-    assert seen[0] == crafted_rllib / "learner_group" / "learner" / "rl_module" / "shared"
+    assert len(stand_in_rllib) == 1 and stand_in_rllib[0].is_absolute()
+    module = crafted_rllib / "learner_group" / "learner" / "rl_module" / "shared"
+    assert stand_in_rllib[0] == module
+
+
+def test_an_rllib_checkpoint_of_another_env_is_refused_naming_both(crafted_rllib, stand_in_rllib):
+    from agents.rllib_policy import MARKER, MARKER_FORMAT
+
+    marker = {"format": MARKER_FORMAT, "algorithm": "ppo", "env_settings": {"env": "forest_v1"}}
+    (crafted_rllib / MARKER).write_text(json.dumps(marker))
+    assert policy_env_id(str(crafted_rllib)) == "forest_v1"
+    with pytest.raises(ValueError) as info:
+        load_policy(crafted_rllib, _env(), trust_pickle=True)
+    assert str(info.value) == (
+        f"RLlib checkpoint {str(crafted_rllib)!r} was trained on forest_v1 and cannot act in "
+        "forest_v0"
+    )
+    assert stand_in_rllib == []  # refused before RLlib is asked to read it
