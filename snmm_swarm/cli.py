@@ -51,6 +51,7 @@ SUBCOMMANDS = {
     "repulsion-sweep": "snmm_swarm.experiments.repulsion_sweep",
     "vlsr": "snmm_swarm.experiments.vlsr",
     "demo": "snmm_swarm.experiments.demo",
+    "convert-policy": "snmm_swarm.convert_policy",
 }
 
 

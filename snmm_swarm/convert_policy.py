@@ -25,6 +25,9 @@ import pickle
 from pathlib import Path
 from typing import Any
 
+from snmm_swarm.arguments import output_file
+from snmm_swarm.options import add_trust_pickle
+
 __all__ = ["add_arguments", "command", "convert_policy", "run"]
 
 
@@ -136,12 +139,10 @@ def convert_policy(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``snmm-swarm convert-policy``."""
     parser.add_argument("source", metavar="IN", help="a stable-baselines3 PPO/A2C zip")
-    parser.add_argument("out", metavar="OUT", help="the policy file to write")
     parser.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="required: reading IN unpickles it, which runs any code hidden in it",
+        "out", metavar="OUT", type=output_file, help="the policy file to write (checked first)"
     )
+    add_trust_pickle(parser)  # required: reading IN unpickles it
     parser.add_argument(
         "--env", dest="env_id", metavar="ID", help="the env id it was trained on (recorded)"
     )

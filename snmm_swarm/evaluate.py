@@ -109,10 +109,9 @@ def env_for(policy: str) -> str:
     ``pretrained`` and the output of ``snmm-swarm train`` name their env; ``baseline``,
     ``random`` and files without a record name none.
     """
-    import agents
+    from agents import policy_env_id
 
-    recorded = getattr(agents, "policy_env_id", None)  # comes with the policy file format
-    env_id = None if recorded is None else recorded(policy)
+    env_id = policy_env_id(policy)
     return DEFAULT_ENV if env_id is None else env_id
 
 

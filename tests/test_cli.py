@@ -32,6 +32,7 @@ WORK = {
         ("snmm_swarm.experiments.experiment_a", "run_experiment"),
         ("snmm_swarm.experiments.table_i", "run_cell"),
     ],
+    "convert-policy": [("snmm_swarm.convert_policy", "convert_policy")],
 }
 
 as_root = os.geteuid() == 0 if hasattr(os, "geteuid") else False
@@ -65,6 +66,8 @@ BAD = [
     ("evaluate", ["--gif", "DIR/episode.png"], "--gif", "episode.png"),
     pytest.param("evaluate", ["--gif", "RO/e.gif"], "--gif", "RO", marks=writable_anyway),
     ("benchmark", ["--policy", "missing.zip"], "--policy", "missing.zip"),
+    ("convert-policy", ["FILE", "DIR", "--trust-pickle"], "OUT", "DIR"),
+    ("convert-policy", ["FILE", "FILE/out.zip"], "OUT", "FILE"),
     ("benchmark", ["--n-agents", "0"], "--n-agents", "0"),
     ("benchmark", ["--workers", "1.5"], "--workers", "1.5"),
     ("benchmark", ["--json", "DIR"], "--json", "DIR"),
