@@ -64,6 +64,8 @@ class PotentialFieldController:
         The map whose quadrature grid to use; built from ``obstacles`` and ``bounds`` if
         omitted.
 
+    Notes
+    -----
     The spatial index of the trees (``trees``, a :class:`swarm_env.sensing.TreeIndex`) is
     built once here; each step's nearest tree surfaces come from it. Each step costs
     O(N log N) in the agents (a k-d tree of them) plus the grid cells near them

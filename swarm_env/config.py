@@ -43,6 +43,8 @@ class RewardWeights:
     clearance_margin : float, > 0
         The ``margin`` of the closeness, metres.
 
+    Notes
+    -----
     The defaults are forest_v0's rewards (no clearance term); forest_v1 takes others for
     training.
     """
