@@ -6,6 +6,9 @@ site_description: >-
 docs_dir: docs
 site_dir: site
 strict: true
+# Build machinery under docs/, not pages.
+exclude_docs: |
+  hooks/
 # The README's links stay relative; a link to a page or anchor that is missing is an error.
 validation:
   omitted_files: warn
@@ -70,6 +73,9 @@ plugins:
             extensions:
               # `#: comment` above a constant is its docstring, as in Sphinx.
               - griffe_sphinx
+              # Sphinx roles become cross-references (a stale one fails the build) and
+              # wrapped table rows are merged: docs/hooks/griffe_rst.py.
+              - docs/hooks/griffe_rst.py:RstMarkup
 
 nav:
   - Home: index.md
