@@ -127,7 +127,12 @@ def _canonical(found: Any) -> str:
         return found.path
 
 
-def rewrite_roles(obj: griffe.Object, text: str, collection: griffe.ModulesCollection) -> str:
+def rewrite_roles(
+    obj: griffe.Object,
+    text: str,
+    collection: griffe.ModulesCollection,
+    packages: tuple[str, ...] = PROJECT_PACKAGES,
+) -> str:
     """Replace every Sphinx role in ``text`` by an optional cross-reference.
 
     Parameters
@@ -138,14 +143,16 @@ def rewrite_roles(obj: griffe.Object, text: str, collection: griffe.ModulesColle
         The docstring.
     collection : griffe.ModulesCollection
         The loaded packages.
+    packages : tuple of str
+        The packages in which a target must exist (default :data:`PROJECT_PACKAGES`).
 
     Returns
     -------
     str
         ``text`` with each role as ``<autoref identifier=PATH optional><code>TITLE</code>
         </autoref>``: mkdocs-autorefs makes it a link if PATH is rendered, else leaves the
-        code. A target in one of :data:`PROJECT_PACKAGES` that does not exist is logged as a
-        griffe warning.
+        code. A target in one of ``packages`` that does not exist is logged as a griffe
+        warning.
     """
 
     def replace(match: re.Match[str]) -> str:
@@ -153,7 +160,7 @@ def rewrite_roles(obj: griffe.Object, text: str, collection: griffe.ModulesColle
         title = target.rsplit(".", 1)[-1] if match["tilde"] else target
         found = _resolve(obj, target, collection)
         if found is None:
-            if target.split(".", 1)[0] in PROJECT_PACKAGES:
+            if target.split(".", 1)[0] in packages:
                 where = f"{obj.relative_filepath}:{obj.lineno}"
                 logger.warning(f"{where}: {match[0]} names nothing in the package")
             return f"<code>{html.escape(title)}</code>"
@@ -192,7 +199,7 @@ class RstMarkup(griffe.Extension):
 
     def _rewrite(self, obj: griffe.Object, collection: griffe.ModulesCollection) -> None:
         if obj.docstring is not None:
-            text = rewrite_roles(obj, obj.docstring.value, collection)
+            text = rewrite_roles(obj, obj.docstring.value, collection, self.packages)
             obj.docstring.value = merge_continuation_rows(text)
         for member in obj.members.values():
             if not member.is_alias:
