@@ -28,8 +28,11 @@ bench: $(VENV)/.installed
 
 # The documentation site into site/ (the docs extra: mkdocs, mkdocs-material, mkdocstrings).
 # --strict: a warning (a broken link or reference, a docstring griffe cannot parse) fails.
-docs: $(VENV)/.installed
+$(VENV)/.docs-installed: $(VENV)/.installed
 	$(PIP) install --quiet -e '.[docs]'
+	touch $@
+
+docs: $(VENV)/.docs-installed
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
 
 clean:
