@@ -9,7 +9,7 @@ strict: true
 # Build machinery under docs/, not pages.
 exclude_docs: |
   hooks/
-# The README's links stay relative; a link to a page or anchor that is missing is an error.
+# Links are checked: a link to a missing page, file or anchor is a warning, so an error.
 validation:
   omitted_files: warn
   absolute_links: warn
