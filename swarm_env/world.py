@@ -36,6 +36,14 @@ visits the contacts: a copy of a space that has been stepped for a while diverge
 after one step. So pickling a world re-indexes the original as well (it swaps its space for
 pymunk's copy of it, which is the same physical state); from then on the original and every
 copy continue identically. A world that is never copied is never re-indexed.
+
+Disturbances (:mod:`swarm_env.disturbances`) use two more abilities, which change nothing
+until called: :meth:`SwarmWorld.make_trees_kinematic` turns chosen trees into kinematic
+bodies that move at the velocities :meth:`SwarmWorld.set_tree_velocities` gives them
+(infinite mass: they push agents and nothing pushes them), and :meth:`SwarmWorld.freeze`
+turns chosen agents into kinematic bodies at rest, obstacles the others collide with. Two
+kinematic bodies never collide in pymunk (nor a kinematic body and a wall or a static tree),
+so whoever moves trees keeps them off the walls, the static trees and the frozen agents.
 """
 
 from __future__ import annotations
@@ -113,6 +121,10 @@ class SwarmWorld:
     space : pymunk.Space
     bodies : list of pymunk.Body
         The agents' bodies, in agent order.
+    trees : tuple of Circle
+        The trees as built (where the moving ones started).
+    moving_trees : ndarray of int, shape (m,)
+        Indices of the trees made kinematic (:meth:`make_trees_kinematic`); empty by default.
     """
 
     def __init__(
@@ -147,8 +159,10 @@ class SwarmWorld:
         space.collision_bias = (1.0 - OVERLAP_CORRECTION) ** (1.0 / self._dt)
         static = space.static_body
         shapes: list[pymunk.Shape] = []
-        for tree in trees:
+        self.trees = tuple(trees)
+        for tree in self.trees:
             shapes.append(pymunk.Circle(static, tree.radius, offset=tree.center))
+        self._tree_shapes = shapes[: len(self.trees)]
         w = WALL_THICKNESS
         corners = [(x0 - w, y0 - w), (x1 + w, y0 - w), (x1 + w, y1 + w), (x0 - w, y1 + w)]
         for a, b in zip(corners, corners[1:] + corners[:1], strict=True):
@@ -177,6 +191,10 @@ class SwarmWorld:
             self.bodies.append(body)
         self.space = space
         self.n_agents = len(self.bodies)
+        self.moving_trees = np.zeros(0, dtype=np.intp)  # indices into trees
+        self._tree_bodies: list[pymunk.Body] = []
+        self._tree_velocities = np.zeros((0, 2))
+        self._frozen = np.zeros(self.n_agents, dtype=bool)
         self._attach()
 
     def _attach(self) -> None:
@@ -192,6 +210,13 @@ class SwarmWorld:
         self._agent_of_row = rows[self._agent_rows]
         if self._agent_of_row.size != self.n_agents:
             raise RuntimeError("pymunk's batch API did not list every agent body once")
+        self._frozen_rows = self._agent_rows[self._frozen[self._agent_of_row]]
+        tree_index = {body.id: j for j, body in enumerate(self._tree_bodies)}
+        tree_rows = np.array([tree_index.get(int(i), -1) for i in ids], dtype=np.intp)
+        self._tree_rows = np.flatnonzero(tree_rows >= 0)
+        self._tree_of_row = tree_rows[self._tree_rows]
+        if self._tree_of_row.size != len(self._tree_bodies):
+            raise RuntimeError("pymunk's batch API did not list every moving tree once")
         self._velocity_records = np.zeros((ids.size, 2))
         self._read_buffer = pb.Buffer()
         self._write_buffer = pb.Buffer()
@@ -209,13 +234,16 @@ class SwarmWorld:
         memo: dict[int, Any] = {}
         self.space = copy.deepcopy(self.space, memo)
         self.bodies = [memo[id(body)] for body in self.bodies]
+        self._tree_bodies = [memo[id(body)] for body in self._tree_bodies]
+        self._tree_shapes = [memo.get(id(shape), shape) for shape in self._tree_shapes]
         self._attach()
 
     def __getstate__(self) -> dict[str, Any]:
         """The state without pymunk's batch buffers (which do not pickle); re-indexes self."""
         self.reindex()
         skip = {"_read_buffer", "_write_buffer", "_velocity_records", "_agent_rows"}
-        skip |= {"_agent_of_row", "_positions", "_velocities"}
+        skip |= {"_agent_of_row", "_positions", "_velocities", "_frozen_rows"}
+        skip |= {"_tree_rows", "_tree_of_row"}
         return {k: v for k, v in self.__dict__.items() if k not in skip}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -250,6 +278,104 @@ class SwarmWorld:
         velocities.setflags(write=False)
         self._positions, self._velocities = positions, velocities
 
+    # -- moving trees and frozen agents --------------------------------------------------
+
+    def make_trees_kinematic(self, indices: Any) -> None:
+        """Turn the trees ``indices`` (into :attr:`trees`) into kinematic bodies.
+
+        Each becomes a pymunk kinematic body at its centre carrying its circle, at rest until
+        :meth:`set_tree_velocities` moves it; agents collide with it as with a static tree.
+        May be called once per world, before the first :meth:`step`.
+
+        Parameters
+        ----------
+        indices : array-like of int, shape (m,)
+            Distinct tree indices; their order is the order of :attr:`tree_positions`.
+
+        Raises
+        ------
+        ValueError
+            On an index out of range or repeated, or a second call.
+        """
+        if self.moving_trees.size:
+            raise ValueError("make_trees_kinematic may be called once per world")
+        idx = np.asarray(indices, dtype=np.intp).reshape(-1)
+        if idx.size != np.unique(idx).size or ((idx < 0) | (idx >= len(self.trees))).any():
+            raise ValueError(
+                f"indices must be distinct tree indices in [0, {len(self.trees)}); got "
+                f"{idx.tolist()}"
+            )
+        if not idx.size:
+            return
+        for j in idx:
+            tree = self.trees[j]
+            self.space.remove(self._tree_shapes[j])
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = tuple(float(c) for c in tree.center)
+            shape = pymunk.Circle(body, tree.radius)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            self.space.add(body, shape)
+            self._tree_bodies.append(body)
+        self.moving_trees = idx
+        self._tree_velocities = np.zeros((idx.size, 2))
+        self._attach()
+
+    def set_tree_velocities(self, velocities: Any) -> None:
+        """Velocities (m/s) of the moving trees for the next :meth:`step`, shape (m, 2)."""
+        v = np.asarray(velocities, dtype=np.float64)
+        if v.shape != self._tree_velocities.shape or not np.isfinite(v).all():
+            raise ValueError(
+                f"tree velocities must be finite of shape {self._tree_velocities.shape}; got "
+                f"shape {v.shape}"
+            )
+        self._tree_velocities = v.copy()
+
+    @property
+    def tree_positions(self) -> np.ndarray:
+        """Centres of the moving trees now, shape (m, 2), in :attr:`moving_trees` order."""
+        return np.array([tuple(b.position) for b in self._tree_bodies], dtype=np.float64).reshape(
+            -1, 2
+        )
+
+    def current_trees(self) -> tuple[Circle, ...]:
+        """Every tree where it is now: :attr:`trees` with the moving ones moved."""
+        trees = list(self.trees)
+        for j, center in zip(self.moving_trees, self.tree_positions, strict=True):
+            trees[j] = Circle(tuple(float(c) for c in center), trees[j].radius)
+        return tuple(trees)
+
+    def freeze(self, agents: Any) -> None:
+        """Stop the agents ``agents`` for good: kinematic bodies at rest, obstacles to others.
+
+        A frozen agent keeps its position exactly and ignores its commands; others collide
+        with it as with a tree. Freezing a frozen agent again does nothing.
+
+        Parameters
+        ----------
+        agents : array-like of int
+            Agent indices.
+        """
+        idx = np.asarray(agents, dtype=np.intp).reshape(-1)
+        if ((idx < 0) | (idx >= self.n_agents)).any():
+            raise ValueError(f"agents must be in [0, {self.n_agents}); got {idx.tolist()}")
+        new = idx[~self._frozen[idx]]
+        if not new.size:
+            return
+        for i in np.unique(new):
+            body = self.bodies[i]
+            body.body_type = pymunk.Body.KINEMATIC
+            body.velocity = (0.0, 0.0)
+            for shape in body.shapes:  # an obstacle even when agents pass through each other
+                shape.filter = pymunk.ShapeFilter()
+        self._frozen[new] = True
+        self._attach()
+
+    @property
+    def frozen(self) -> np.ndarray:
+        """Which agents are frozen, shape (n_agents,) of bool (a copy)."""
+        return self._frozen.copy()
+
     # -- dynamics -----------------------------------------------------------------------
 
     def step(self, velocities: np.ndarray) -> None:
@@ -258,9 +384,14 @@ class SwarmWorld:
         Parameters
         ----------
         velocities : ndarray, shape (n_agents, 2)
-            Commanded velocities, m/s, already validated and limited by the caller.
+            Commanded velocities, m/s, already validated and limited by the caller (a
+            frozen agent's row is ignored).
         """
         self._velocity_records[self._agent_rows] = velocities[self._agent_of_row]
+        if self._frozen_rows.size:
+            self._velocity_records[self._frozen_rows] = 0.0
+        if self._tree_rows.size:
+            self._velocity_records[self._tree_rows] = self._tree_velocities[self._tree_of_row]
         pb.set_space_bodies(self.space, pb.BodyFields.VELOCITY, self._write_buffer)
         step, dt = self.space.step, self._dt
         for _ in range(self.substeps):
