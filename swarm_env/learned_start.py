@@ -24,11 +24,12 @@ import dataclasses
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_choice, check_points
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION, Forest
 
-__all__ = ["START_MODES", "fit_start", "planning_forest"]
+__all__ = ["START_MODES", "fit_positions", "fit_start", "planning_forest"]
 
 #: The values of the env's ``start`` argument.
 START_MODES = ("nominal", "learned")
@@ -68,11 +69,39 @@ def fit_start(forest: Forest, positions: np.ndarray, rng: np.random.Generator) -
             f"positions; got {X.shape[0]}"
         )
     seed = int(rng.integers(np.iinfo(np.int32).max))
+    return fit_positions(X, forest.occupancy, n_components, seed)
+
+
+def fit_positions(
+    X: np.ndarray,
+    occupancy: OccupancyMap,
+    n_components: int,
+    seed: int,
+    init: SkewNormalMixture | None = None,
+    resolution: float = QUADRATURE_RESOLUTION,
+) -> SkewNormalMixture:
+    """The BRF-SNMM of ``n_components`` fitted to points X (n, 2) on ``occupancy``.
+
+    The project's fitting (:class:`planners.SkewNormalMixture`, L-BFGS) on the quadrature
+    grid of ``resolution`` (the forest's, :data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`,
+    by default), with one BLAS
+    thread so that the result does not depend on the thread count. It starts from
+    scikit-learn's Gaussian mixture seeded by ``seed``, or from ``init``'s parameters (a warm
+    start; ``seed`` is then unused).
+    """
+    start = {}
+    if init is not None:
+        start = {
+            "weights_init": init.weights_,
+            "means_init": init.means_,
+            "covariances_init": init.covariances_,
+        }
     model = SkewNormalMixture(
         n_components,
-        occupancy=forest.occupancy,
-        resolution=QUADRATURE_RESOLUTION,
+        occupancy=occupancy,
+        resolution=resolution,
         random_state=seed,
+        **start,
     )
     with threadpool_limits(limits=1, user_api="blas"):
         return model.fit(X)

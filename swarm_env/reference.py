@@ -32,6 +32,7 @@ __all__ = [
     "Regions",
     "clear_cache",
     "plan",
+    "plan_between",
 ]
 
 #: The most plans kept (least recently used first out): random layouts would otherwise
@@ -392,12 +393,48 @@ def plan(
         Re-timed: ``trajectory.at(t)`` is the planned density after t control periods.
     field : PullField
     """
+    return plan_between(
+        forest.start,
+        forest.goal,
+        name,
+        max_speed=max_speed,
+        dt=dt,
+        planner_kwargs=planner_kwargs,
+        sigmas=sigmas,
+        verbose=verbose,
+        layout=forest.to_dict(),
+    )
+
+
+def plan_between(
+    start: Any,
+    goal: Any,
+    name: str,
+    *,
+    max_speed: float,
+    dt: float,
+    planner_kwargs: dict[str, Any],
+    sigmas: float,
+    verbose: bool = False,
+    layout: dict[str, Any] | None = None,
+    cache: bool = True,
+) -> tuple[Any, Any, PullField]:
+    """:func:`plan` from any start mixture to any goal on one map (a re-plan's).
+
+    ``layout`` names the plan in the cache (a forest's ``to_dict()``); by default the two
+    mixtures' own descriptions (their map included) do. ``cache=False`` plans without
+    looking in the cache or adding to it.
+    """
     if name not in PLANNERS:
         raise ValueError(f"reference must be one of {sorted(PLANNERS)}; got {name!r}")
     _check_planner_kwargs(name, planner_kwargs)
+    if not cache:
+        return _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose)
+    if layout is None:
+        layout = {"start": start.to_dict(), "goal": goal.to_dict()}
     key = json.dumps(
         {
-            "forest": forest.to_dict(),
+            "forest": layout,
             "planner": name,
             "max_speed": max_speed,
             "dt": dt,
@@ -410,16 +447,21 @@ def plan(
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        func = get_planner(name)
-        kwargs = dict(planner_kwargs)
-        if "verbose" in inspect.signature(func).parameters:
-            kwargs.setdefault("verbose", verbose)
-        planned = func(forest.start, forest.goal, **kwargs)
-        timed = planned.retime(max_speed, dt)
-        _CACHE[key] = (planned, timed, PullField(timed, sigmas))
+        _CACHE[key] = _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose)
         while len(_CACHE) > PLAN_CACHE_SIZE:
             _CACHE.popitem(last=False)
     return _CACHE[key]
+
+
+def _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose):
+    """Run the planner, re-time its iterates and make their pull field."""
+    func = get_planner(name)
+    kwargs = dict(planner_kwargs)
+    if "verbose" in inspect.signature(func).parameters:
+        kwargs.setdefault("verbose", verbose)
+    planned = func(start, goal, **kwargs)
+    timed = planned.retime(max_speed, dt)
+    return planned, timed, PullField(timed, sigmas)
 
 
 def clear_cache() -> None:

@@ -1,0 +1,274 @@
+"""Re-planning during an episode: the reference planned again from where the agents are.
+
+The reference of an env is planned once at reset and then followed by the clock (open
+loop). With ``replan_every=K`` the env closes the loop: every K control periods
+:func:`replan` fits a BRF-SNMM to the working agents' positions (the fitting of
+``start="learned"``, :func:`swarm_env.learned_start.fit_positions`, warm-started from the
+previous fit), plans from it to the goal now on the occupancy map now (SNMM-DI, or an APF
+planner), and re-times the plan from the current step: the returned :class:`Replan`'s
+``trajectory.at(0)`` is the density at the re-plan's step t, ``index(t')`` maps a later step
+to the plan's time index. The pull and the reward's reference switch to it at step t.
+
+Every working agent is fitted, those already in the goal too: they stay counted, and the
+plan keeps a component where they are (its path to the goal is short) rather than pulling
+them out. Failed agents are left out of the fit (they cannot follow a plan).
+
+Above ``max_fit_points`` agents the fit sees a uniform subsample of that many (drawn from the
+env's generator): the parameters' sampling error then grows as ``1 / sqrt(max_fit_points)``
+instead of ``1 / sqrt(n)`` (about 3 cm on a mean for a 1 m spread at 1,000 points).
+BENCHMARKS.md records what it saves.
+
+SNMM-DI re-plans take milliseconds and are not kept in the plan cache (they would push the
+reset plans out of it); the APF planners' re-plans go through the cache
+(:func:`swarm_env.reference.plan_between`), so a replayed episode does not plan again.
+
+The fit is deterministic (one BLAS thread, one seed drawn from the generator), so the same
+seed gives the same re-plans in any process. The timings in the record are wall time and
+differ from run to run; nothing else does.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planners.occupancy import OccupancyMap
+from planners.snmm import SkewNormalMixture
+from planners.validation import check_float, check_int, check_points
+from swarm_env.forest_layout import QUADRATURE_RESOLUTION
+from swarm_env.learned_start import fit_positions
+from swarm_env.reference import PullField, plan_between
+
+__all__ = ["DEFAULT_MAX_FIT_POINTS", "Replan", "ReplanConfig", "replan"]
+
+#: Agents fitted at most in a re-plan (a uniform subsample above).
+DEFAULT_MAX_FIT_POINTS = 1000
+
+
+@dataclass(frozen=True)
+class ReplanConfig:
+    """When and how an env re-plans.
+
+    Parameters
+    ----------
+    every : int, >= 0
+        Re-plan every this many control periods (at t = K, 2K, ...); 0 never (open loop).
+    max_fit_points : int or None
+        Fit a uniform subsample of this many positions when there are more; None fits all.
+    warm_start : bool
+        Start each fit from the previous one (else from scikit-learn's Gaussian mixture).
+    resolution : float, > 0
+        Cell size (m) of the quadrature grid the fit and the plan's densities are summed
+        on; the forest's (:data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`) by default.
+        Twice as coarse is four times fewer nodes (see BENCHMARKS.md for what it saves).
+    """
+
+    every: int = 0
+    max_fit_points: int | None = DEFAULT_MAX_FIT_POINTS
+    warm_start: bool = True
+    resolution: float = QUADRATURE_RESOLUTION
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "every", check_int(self.every, "replan_every", low=0))
+        if self.max_fit_points is not None:
+            points = check_int(self.max_fit_points, "max_fit_points", low=1)
+            object.__setattr__(self, "max_fit_points", points)
+        resolution = check_float(self.resolution, "replan resolution", low=0.0, low_open=True)
+        object.__setattr__(self, "resolution", resolution)
+        if not isinstance(self.warm_start, bool):
+            raise ValueError(f"warm_start must be True or False; got {self.warm_start!r}")
+
+    @property
+    def active(self) -> bool:
+        """Whether the env re-plans at all."""
+        return self.every > 0
+
+    def due(self, t: int) -> bool:
+        """Whether to re-plan at step t (t control periods since reset; never at 0)."""
+        return self.every > 0 and t > 0 and t % self.every == 0
+
+
+@dataclass(frozen=True, eq=False)
+class Replan:
+    """One re-plan: the fitted mixture, the plan from it and when and what it cost.
+
+    Attributes
+    ----------
+    t : int
+        The step it was made at: ``trajectory.at(0)`` is the planned density at step t.
+    start : SkewNormalMixture
+        The mixture fitted to the agents' positions (the next re-plan's warm start).
+    planned, trajectory : planners.DensityTrajectory
+        The planner's iterates and the plan re-timed from step t.
+    field : PullField
+        The re-timed plan's pull.
+    n_fitted : int
+        Positions the fit saw.
+    warm : bool
+        Whether the fit that was kept started from the previous one.
+    fit_seconds, plan_seconds : float
+        Wall time of the fit, and of planning plus re-timing.
+    """
+
+    t: int
+    start: SkewNormalMixture
+    planned: Any
+    trajectory: Any
+    field: PullField
+    n_fitted: int
+    warm: bool
+    fit_seconds: float
+    plan_seconds: float
+    info: dict[str, Any] = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self,
+            "info",
+            {
+                "replan_step": self.t,
+                "replan_seconds": self.fit_seconds + self.plan_seconds,
+                "replan_fit_seconds": self.fit_seconds,
+                "replan_plan_seconds": self.plan_seconds,
+                "replan_fitted": self.n_fitted,
+            },
+        )
+
+    @property
+    def seconds(self) -> float:
+        """Wall time of the whole re-plan (fit, plan and re-time)."""
+        return self.fit_seconds + self.plan_seconds
+
+    def index(self, t: int) -> int:
+        """The plan's time index at step t >= self.t (the last one once the plan has ended)."""
+        return min(max(t - self.t, 0), self.trajectory.means.shape[0] - 1)
+
+
+def _on(goal: SkewNormalMixture, occupancy: OccupancyMap, resolution: float) -> SkewNormalMixture:
+    """The goal mixture on ``occupancy`` and grid ``resolution`` (itself when it already is)."""
+    if goal.occupancy is occupancy and goal.resolution == resolution:
+        return goal
+    return SkewNormalMixture.from_parameters(
+        goal.weights_,
+        goal.means_,
+        goal.covariances_,
+        occupancy=occupancy,
+        resolution=resolution,
+    )
+
+
+def _planner_kwargs(reference: str, planner_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    """The planner's arguments for a re-plan: SNMM-DI in one interpolation step by default.
+
+    SNMM-DI moves each component along its Bures-Wasserstein geodesic, at constant W2 speed
+    in s, and re-timing cuts the path by W2 length: one step re-times to the same densities
+    as many (up to rounding; the tests check it) and skips re-timing segment by segment.
+    """
+    kwargs = dict(planner_kwargs or {})
+    if reference == "snmm-di" and "n_steps" not in kwargs and "step_length" not in kwargs:
+        kwargs["n_steps"] = 1
+    return kwargs
+
+
+def replan(
+    positions: Any,
+    occupancy: OccupancyMap,
+    goal: SkewNormalMixture,
+    previous: SkewNormalMixture,
+    t: int,
+    rng: np.random.Generator,
+    *,
+    reference: str,
+    max_speed: float,
+    dt: float,
+    sigmas: float,
+    planner_kwargs: dict[str, Any] | None = None,
+    config: ReplanConfig = ReplanConfig(),
+) -> Replan:
+    """Fit the agents' mixture now, plan from it to the goal, re-time from step t.
+
+    Parameters
+    ----------
+    positions : array-like, shape (n, 2)
+        The working agents' positions now, metres (n at least the components).
+    occupancy : OccupancyMap
+        The trees now (the forest's map while no tree moves).
+    goal : SkewNormalMixture
+        The goal now (moved to ``occupancy`` if on another map).
+    previous : SkewNormalMixture
+        The last fitted (or the reset's planning) start: its component count is the fit's,
+        and with ``config.warm_start`` its parameters start the fit.
+    t : int
+        The step of the re-plan.
+    rng : numpy.random.Generator
+        The env's generator: one integer (the fit's seed) is drawn, and the subsample when
+        there are more than ``config.max_fit_points`` positions.
+    reference : str
+        A planner of :data:`planners.PLANNERS`.
+    max_speed, dt : float
+        The re-timing's speed (m/s) and control period (s).
+    sigmas : float
+        The Mahalanobis radius of the plan's regions (the env's goal region).
+    planner_kwargs : dict, optional
+        As for :func:`swarm_env.reference.plan`.
+    config : ReplanConfig
+
+    Returns
+    -------
+    Replan
+
+    Raises
+    ------
+    ValueError
+        On malformed positions, too few of them, or a fit that fails from the warm start
+        and from scikit-learn's start alike (naming the step).
+    """
+    X = check_points(positions, "positions")
+    t = check_int(t, "t", low=0)
+    K = int(np.asarray(previous.weights_).size)
+    if X.shape[0] < K:
+        raise ValueError(
+            f"a re-plan of {K} components needs at least {K} positions; got {X.shape[0]}"
+        )
+    t0 = time.perf_counter()
+    m = config.max_fit_points
+    if m is not None and X.shape[0] > m:
+        X = X[np.sort(rng.choice(X.shape[0], size=m, replace=False))]
+    seed = int(rng.integers(np.iinfo(np.int32).max))
+    fitted, warm = None, config.warm_start
+    if warm:
+        try:
+            fitted = fit_positions(X, occupancy, K, seed, previous, config.resolution)
+        except ValueError:
+            warm = False
+    if fitted is None:
+        try:
+            fitted = fit_positions(X, occupancy, K, seed, None, config.resolution)
+        except ValueError as exc:
+            raise ValueError(f"the re-plan at step {t} could not fit the agents: {exc}") from exc
+    t1 = time.perf_counter()
+    planned, trajectory, pull = plan_between(
+        fitted,
+        _on(goal, occupancy, config.resolution),
+        reference,
+        max_speed=max_speed,
+        dt=dt,
+        planner_kwargs=_planner_kwargs(reference, planner_kwargs),
+        sigmas=sigmas,
+        cache=reference != "snmm-di",
+    )
+    t2 = time.perf_counter()
+    return Replan(
+        t=t,
+        start=fitted,
+        planned=planned,
+        trajectory=trajectory,
+        field=pull,
+        n_fitted=int(X.shape[0]),
+        warm=warm,
+        fit_seconds=t1 - t0,
+        plan_seconds=t2 - t1,
+    )
