@@ -325,3 +325,102 @@ def test_a_threaded_world_copies_with_its_threads():
     world = SwarmWorld([], BOUNDS, [[5.0, 5.0]], threads=2)
     for twin in (copy.deepcopy(world), pickle.loads(pickle.dumps(world))):
         assert twin.threads == 2 and twin.space.threaded and twin.space.threads == 2
+
+
+# -- moving trees and frozen agents (swarm_env.disturbances builds on these) ---------------
+
+# Final positions of a 12-agent, 2-tree, 40-period rollout with contacts, recorded with the
+# world as it was before kinematic trees and freezing were added (float.hex, x and y).
+_RECORDED = [
+    ["0x1.e4e80ee433f29p+2", "0x1.1f0f2111e623dp+2"],
+    ["0x1.ff1616a6d00c7p+2", "0x1.204a9d5867eb2p+2"],
+    ["0x1.0958fad1a9aa0p+3", "0x1.3002075b98210p+2"],
+    ["0x1.0a5ab97326f54p+3", "0x1.1f4f808613d48p+2"],
+    ["0x1.a7dcf0174296cp+2", "0x1.17d5dcd685b96p+2"],
+    ["0x1.d88a78a490badp+2", "0x1.1c5bace98c646p+2"],
+    ["0x1.08b156524e546p+3", "0x1.24c6e6a0178eep+2"],
+    ["0x1.0d76a4af1511ep+3", "0x1.1d654c59b5936p+2"],
+    ["0x1.e56d00e88c77dp+2", "0x1.70065897d334cp+2"],
+    ["0x1.d77168a56203bp+2", "0x1.70afb64959df2p+2"],
+    ["0x1.79c006d243567p+2", "0x1.15d29d95c5662p+2"],
+    ["0x1.ecc00d124c2acp+2", "0x1.6e660dc98b50bp+2"],
+]
+
+
+def _recorded_rollout():
+    rng = np.random.default_rng(7)
+    trees = [Circle((6.0, 5.0), 0.6), Circle((7.5, 6.2), 0.4)]
+    P = np.array([[4.0 + 0.3 * (i % 4), 4.4 + 0.3 * (i // 4)] for i in range(12)])
+    world = SwarmWorld(trees, ((0.0, 0.0), (10.0, 10.0)), P)
+    for _ in range(40):
+        world.step(np.tile([1.0, 0.15], (12, 1)) + 0.3 * rng.standard_normal((12, 2)))
+    return world
+
+
+def test_the_world_without_moving_trees_or_failures_is_as_recorded():
+    # Exact on the machine that recorded it; a pymunk built by another compiler may round
+    # the last bits differently, far below the 1e-9 m a change of the physics would show.
+    recorded = np.array([[float.fromhex(v) for v in row] for row in _RECORDED])
+    np.testing.assert_allclose(_recorded_rollout().positions, recorded, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("collide", [True, False])
+def test_a_frozen_agent_is_an_obstacle_that_never_moves(collide):
+    world = SwarmWorld([], BOUNDS, [[5.0, 5.0], [6.0, 5.0], [6.0, 8.0]], agent_collisions=collide)
+    world.freeze([1])
+    held = world.positions[1].copy()
+    for _ in range(20):  # agent 0 runs into agent 1 and pushes; agent 1's command is ignored
+        world.step(np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]))
+    np.testing.assert_array_equal(world.positions[1], held)
+    np.testing.assert_array_equal(world.velocities[1], [0.0, 0.0])
+    # Agent 0 rests against it: two radii apart, overlapping by at most pymunk's slop.
+    assert 6.0 - 0.1 - 5e-3 <= world.positions[0, 0] <= 6.0 - 0.1 + COLLISION_SLOP + 1e-6
+    np.testing.assert_array_equal(world.frozen, [False, True, False])
+    world.freeze([1, 1])  # again: nothing changes
+    assert world.frozen.sum() == 1
+
+
+def test_kinematic_trees_move_at_their_velocity_and_push_agents():
+    trees = [Circle((5.0, 5.0), 0.5), Circle((12.0, 5.0), 0.5)]
+    world = SwarmWorld(trees, BOUNDS, [[6.0, 5.0]])
+    world.make_trees_kinematic([0])
+    world.set_tree_velocities([[0.5, 0.0]])
+    for _ in range(20):
+        world.step(np.zeros((1, 2)))
+    np.testing.assert_allclose(world.tree_positions, [[6.0, 5.0]], atol=1e-12)  # 2 s at 0.5 m/s
+    # The agent was pushed ahead of the tree's surface.
+    assert world.positions[0, 0] >= 6.0 + 0.5 + 0.05 - COLLISION_SLOP - 3e-3
+    current = world.current_trees()
+    assert current[0].center == pytest.approx((6.0, 5.0)) and current[1] == trees[1]
+    assert world.trees == tuple(trees)  # as built
+
+
+def test_moving_and_frozen_worlds_copy_and_continue_identically():
+    trees = [Circle((5.0, 5.0), 0.5), Circle((9.0, 5.0), 0.5)]
+    world = SwarmWorld(trees, BOUNDS, [[6.0, 5.0], [3.0, 5.0], [3.0, 6.0]])
+    world.make_trees_kinematic([1])
+    world.freeze([2])
+    world.set_tree_velocities([[-0.3, 0.0]])
+    for _ in range(5):
+        world.step(np.array([[0.5, 0.0], [1.0, 0.0], [1.0, 0.0]]))
+    copies = [pickle.loads(pickle.dumps(world)), copy.deepcopy(world)]
+    for _ in range(10):
+        for w in [world, *copies]:
+            w.step(np.array([[0.5, 0.0], [1.0, 0.0], [1.0, 0.0]]))
+    for c in copies:
+        np.testing.assert_array_equal(c.positions, world.positions)
+        np.testing.assert_array_equal(c.tree_positions, world.tree_positions)
+        np.testing.assert_array_equal(c.frozen, world.frozen)
+
+
+def test_moving_tree_arguments_are_checked():
+    world = SwarmWorld([Circle((5.0, 5.0), 0.5)], BOUNDS, [[2.0, 2.0]])
+    with pytest.raises(ValueError, match="distinct tree indices"):
+        world.make_trees_kinematic([1])
+    with pytest.raises(ValueError, match="tree velocities"):
+        world.set_tree_velocities([[1.0, 0.0]])
+    world.make_trees_kinematic([0])
+    with pytest.raises(ValueError, match="once per world"):
+        world.make_trees_kinematic([0])
+    with pytest.raises(ValueError, match="agents must be in"):
+        world.freeze([3])
