@@ -1,0 +1,188 @@
+"""Re-planning (swarm_env.replanning): the fit from positions, the plan to the goal now."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from planners import SkewNormalMixture, plan_displacement_interpolation
+from swarm_env import forest_i
+from swarm_env.disturbances import Disturbances, GoalShiftConfig
+from swarm_env.forest_layout import QUADRATURE_RESOLUTION
+from swarm_env.replanning import ReplanConfig, replan
+from swarm_env.world import SwarmWorld
+
+TRUTH_WEIGHTS = np.array([0.4, 0.6])
+TRUTH_MEANS = np.array([[4.0, 6.5], [4.5, 13.0]])
+TRUTH_COVARIANCES = np.array([[[0.8, 0.3], [0.3, 1.2]], [[1.1, -0.4], [-0.4, 0.9]]])
+
+
+def _truth(forest):
+    # Clear of trees and walls by more than 3.5 standard deviations: Q = 1 wherever the
+    # components have mass, so the maximum-likelihood fit is the Gaussian one.
+    return SkewNormalMixture.from_parameters(
+        TRUTH_WEIGHTS,
+        TRUTH_MEANS,
+        TRUTH_COVARIANCES,
+        occupancy=forest.occupancy,
+        resolution=QUADRATURE_RESOLUTION,
+    )
+
+
+def _replan(X, forest, previous, t=30, seed=0, goal=None, **config):
+    return replan(
+        X,
+        forest.occupancy,
+        forest.goal if goal is None else goal,
+        previous,
+        t,
+        np.random.default_rng(seed),
+        reference="snmm-di",
+        max_speed=1.0,
+        dt=0.1,
+        sigmas=3.0,
+        config=ReplanConfig(**config),
+    )
+
+
+def _assert_within_standard_errors(model, n, z=4.0):
+    """Weights, means and covariances within z standard errors of the truth.
+
+    For well-separated Gaussian components the maximum-likelihood estimates are, to first
+    order, each component's sample statistics over its n w_k points: se(w_k) =
+    sqrt(w_k (1 - w_k) / n), se(μ_k,i) = sqrt(Σ_ii / (n w_k)), se(Σ_ij) = sqrt((Σ_ii Σ_jj +
+    Σ_ij^2) / (n w_k)) (the Wishart variance).
+    """
+    order = np.argsort(model.means_[:, 1])  # components by height, as the truth's
+    w, m, C = model.weights_[order], model.means_[order], model.covariances_[order]
+    se_w = np.sqrt(TRUTH_WEIGHTS * (1 - TRUTH_WEIGHTS) / n)
+    assert (np.abs(w - TRUTH_WEIGHTS) <= z * se_w).all(), (w, se_w)
+    for k in range(2):
+        S, nk = TRUTH_COVARIANCES[k], n * TRUTH_WEIGHTS[k]
+        se_m = np.sqrt(np.diag(S) / nk)
+        assert (np.abs(m[k] - TRUTH_MEANS[k]) <= z * se_m).all(), (k, m[k], se_m)
+        se_c = np.sqrt((np.outer(np.diag(S), np.diag(S)) + S**2) / nk)
+        assert (np.abs(C[k] - S) <= z * se_c).all(), (k, C[k], se_c)
+
+
+@pytest.fixture(scope="module")
+def forest():
+    return forest_i()
+
+
+@pytest.mark.parametrize("warm_start", [True, False])
+def test_a_replan_recovers_the_mixture_the_positions_came_from(forest, warm_start):
+    X, _ = _truth(forest).sample(3000, random_state=1)
+    r = _replan(X, forest, forest.start, max_fit_points=None, warm_start=warm_start)
+    assert r.n_fitted == 3000 and r.warm == warm_start
+    _assert_within_standard_errors(r.start, 3000)
+    with pytest.raises(AssertionError):  # the check can fail: the nominal start is refused
+        _assert_within_standard_errors(forest.start, 3000)
+    # The warm start began elsewhere (the forest's start mixture), so this is the fit's work.
+    assert np.abs(forest.start.means_ - TRUTH_MEANS).max() > 0.4
+
+
+def test_a_subsampled_replan_is_within_the_subsample_s_error(forest):
+    X, _ = _truth(forest).sample(6000, random_state=2)
+    r = _replan(X, forest, forest.start, max_fit_points=800)
+    assert r.n_fitted == 800
+    _assert_within_standard_errors(r.start, 800)
+
+
+def test_warm_and_cold_fits_reach_the_same_optimum(forest):
+    X, _ = _truth(forest).sample(1000, random_state=3)
+    warm = _replan(X, forest, forest.start, warm_start=True).start
+    cold = _replan(X, forest, forest.start, warm_start=False).start
+    a, b = np.argsort(warm.means_[:, 1]), np.argsort(cold.means_[:, 1])
+    np.testing.assert_allclose(warm.means_[a], cold.means_[b], atol=1e-3)
+    np.testing.assert_allclose(warm.covariances_[a], cold.covariances_[b], atol=1e-3)
+
+
+def test_the_plan_starts_at_the_fit_now_and_ends_at_the_goal(forest):
+    X, _ = _truth(forest).sample(500, random_state=4)
+    r = _replan(X, forest, forest.start, t=40)
+    traj = r.trajectory
+    np.testing.assert_array_equal(traj.means[0], r.start.means_)
+    np.testing.assert_allclose(traj.means[-1], np.repeat(forest.goal.means_, 2, axis=0), atol=1e-12)
+    # Re-timed: no component mean moves faster than the agents, the plan's clock from t.
+    speed = np.linalg.norm(np.diff(traj.means, axis=0), axis=-1).max() / 0.1
+    assert 0.9 < speed <= 1.0 + 1e-9
+    assert r.index(40) == 0 and r.index(45) == 5 and r.index(10**6) == traj.n_steps
+    assert r.info["replan_step"] == 40 and r.info["replan_fitted"] == 500
+    assert r.info["replan_seconds"] == pytest.approx(r.fit_seconds + r.plan_seconds)
+    assert r.planned.converged
+
+
+def test_one_interpolation_step_retimes_like_many(forest):
+    # SNMM-DI is a geodesic at constant W2 speed: re-timing its one-step plan gives the
+    # densities of re-timing the default many-step plan, up to rounding.
+    X, _ = _truth(forest).sample(400, random_state=5)
+    start = _replan(X, forest, forest.start).start
+    many = plan_displacement_interpolation(start, forest.goal).retime(1.0, 0.1)
+    one = plan_displacement_interpolation(start, forest.goal, n_steps=1).retime(1.0, 0.1)
+    assert one.means.shape == many.means.shape
+    np.testing.assert_allclose(one.means, many.means, atol=1e-9)
+    np.testing.assert_allclose(one.covariances, many.covariances, atol=1e-9)
+
+
+def test_after_the_goal_moves_the_new_plan_ends_at_the_new_goal(forest):
+    d = Disturbances(goal_shift=GoalShiftConfig(3.0, 20, 21))
+    world = SwarmWorld(forest.trees, forest.bounds, [[2.0, 2.0]])
+    d.reset(np.random.default_rng(6), world, forest)
+    moved = d.goal_at(20)
+    assert np.hypot(*(moved.means_[0] - forest.goal.means_[0])) == pytest.approx(3.0)
+    X, _ = _truth(forest).sample(500, random_state=6)
+    r = _replan(X, forest, forest.start, t=20, goal=moved)
+    np.testing.assert_allclose(
+        r.trajectory.means[-1], np.repeat(moved.means_, 2, axis=0), atol=1e-12
+    )
+    assert r.planned.converged  # its last density is within 1e-6 (relative L2) of the goal's
+    before = _replan(X, forest, forest.start, t=19, goal=d.goal_at(19))
+    assert np.hypot(*(before.trajectory.means[-1, 0] - r.trajectory.means[-1, 0])) == pytest.approx(
+        3.0
+    )
+
+
+def test_replan_config_and_inputs_are_checked(forest):
+    assert not ReplanConfig().active and ReplanConfig(every=20).active
+    due = [t for t in range(70) if ReplanConfig(every=20).due(t)]
+    assert due == [20, 40, 60]
+    with pytest.raises(ValueError, match="replan_every"):
+        ReplanConfig(every=-1)
+    with pytest.raises(ValueError, match="max_fit_points"):
+        ReplanConfig(max_fit_points=0)
+    with pytest.raises(ValueError, match="replan resolution"):
+        ReplanConfig(resolution=0.0)
+    with pytest.raises(ValueError, match="needs at least 2 positions; got 1"):
+        _replan([[4.0, 7.0]], forest, forest.start)
+    with pytest.raises(ValueError, match="positions"):
+        _replan([[4.0, math.nan], [4.0, 8.0]], forest, forest.start)
+
+
+_PROBE = """
+import numpy as np
+from swarm_env import forest_i
+from swarm_env.replanning import ReplanConfig, replan
+forest = forest_i()
+X, _ = forest.start.sample(1500, random_state=8)
+r = replan(X, forest.occupancy, forest.goal, forest.start, 10, np.random.default_rng(8),
+           reference="snmm-di", max_speed=1.0, dt=0.1, sigmas=3.0,
+           config=ReplanConfig(max_fit_points=600))
+print(r.trajectory.means.tobytes().hex()[:4000], r.trajectory.covariances.tobytes().hex()[-4000:])
+"""
+
+
+@pytest.mark.slow
+def test_a_replan_is_the_same_in_another_process(forest):
+    out = subprocess.run(
+        [sys.executable, "-c", _PROBE], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    X, _ = forest.start.sample(1500, random_state=8)
+    r = _replan(X, forest, forest.start, t=10, seed=8, max_fit_points=600)
+    here = (
+        r.trajectory.means.tobytes().hex()[:4000],
+        r.trajectory.covariances.tobytes().hex()[-4000:],
+    )
+    assert out == " ".join(here)
