@@ -78,13 +78,11 @@ def fit_positions(
     n_components: int,
     seed: int,
     init: SkewNormalMixture | None = None,
-    resolution: float = QUADRATURE_RESOLUTION,
 ) -> SkewNormalMixture:
     """The BRF-SNMM of ``n_components`` fitted to points X (n, 2) on ``occupancy``.
 
-    The project's fitting (:class:`planners.SkewNormalMixture`, L-BFGS) on the quadrature
-    grid of ``resolution`` (the forest's, :data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`,
-    by default), with one BLAS
+    The project's fitting (:class:`planners.SkewNormalMixture`, L-BFGS) on the forest's
+    quadrature grid (:data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`), with one BLAS
     thread so that the result does not depend on the thread count. It starts from
     scikit-learn's Gaussian mixture seeded by ``seed``, or from ``init``'s parameters (a warm
     start; ``seed`` is then unused).
@@ -99,7 +97,7 @@ def fit_positions(
     model = SkewNormalMixture(
         n_components,
         occupancy=occupancy,
-        resolution=resolution,
+        resolution=QUADRATURE_RESOLUTION,
         random_state=seed,
         **start,
     )
