@@ -39,10 +39,9 @@ def _variants():
     from swarm_env.replanning import DEFAULT_MAX_FIT_POINTS, ReplanConfig
 
     return {
-        "whole map, all points": ReplanConfig(window_sigmas=None, max_fit_points=None),
-        "window, all points": ReplanConfig(max_fit_points=None),
-        "window, subsample": ReplanConfig(max_fit_points=DEFAULT_MAX_FIT_POINTS),
-        "window, subsample, plan grid 0.2 m": ReplanConfig(resolution=0.2),
+        "all points": ReplanConfig(max_fit_points=None),
+        "subsample": ReplanConfig(max_fit_points=DEFAULT_MAX_FIT_POINTS),
+        "subsample, plan grid 0.2 m": ReplanConfig(resolution=0.2),
     }
 
 

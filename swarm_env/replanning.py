@@ -13,11 +13,6 @@ Every working agent is fitted, those already in the goal too: they stay counted,
 plan keeps a component where they are (its path to the goal is short) rather than pulling
 them out. Failed agents are left out of the fit (they cannot follow a plan).
 
-The fit is made on the part of the map around the swarm (``ReplanConfig.window_sigmas``
-standard deviations beyond the agents), at the forest's resolution: the mass it leaves out
-is below the sampling error, and its grid grows with the swarm, not with the map. The
-fitted parameters are then put on the whole map for the plan.
-
 Above ``max_fit_points`` agents the fit sees a uniform subsample of that many (drawn from the
 env's generator): the parameters' sampling error then grows as ``1 / sqrt(max_fit_points)``
 instead of ``1 / sqrt(n)`` (about 3 cm on a mean for a 1 m spread at 1,000 points).
@@ -70,18 +65,12 @@ class ReplanConfig:
         normalisers, every step); the forest's
         (:data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`) by default. Twice as coarse
         is four times fewer nodes (see BENCHMARKS.md for what it saves).
-    window_sigmas : float or None
-        Fit on the part of the map within this many standard deviations (the previous fit's
-        widest) of the positions' bounding box, at the forest's resolution: the likelihood
-        then misses the mass beyond, under ``exp(-s^2 / 2)`` of a component (3e-4 at 4),
-        and the fit's grid is the swarm's size, not the map's. None: the whole map.
     """
 
     every: int = 0
     max_fit_points: int | None = DEFAULT_MAX_FIT_POINTS
     warm_start: bool = True
     resolution: float = QUADRATURE_RESOLUTION
-    window_sigmas: float | None = 4.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "every", check_int(self.every, "replan_every", low=0))
@@ -90,9 +79,6 @@ class ReplanConfig:
             object.__setattr__(self, "max_fit_points", points)
         resolution = check_float(self.resolution, "replan resolution", low=0.0, low_open=True)
         object.__setattr__(self, "resolution", resolution)
-        if self.window_sigmas is not None:
-            sigmas = check_float(self.window_sigmas, "window_sigmas", low=0.0, low_open=True)
-            object.__setattr__(self, "window_sigmas", sigmas)
         if not isinstance(self.warm_start, bool):
             raise ValueError(f"warm_start must be True or False; got {self.warm_start!r}")
 
@@ -175,31 +161,9 @@ def _on(model: SkewNormalMixture, occupancy: OccupancyMap, resolution: float) ->
     )
 
 
-def _fit_window(
-    occupancy: OccupancyMap, X: np.ndarray, previous: SkewNormalMixture, sigmas: float | None
-) -> OccupancyMap:
-    """The map the fit is made on: ``occupancy`` cut to the swarm's window (see ReplanConfig).
-
-    The window is the bounding box of the positions and the previous fit's means, widened by
-    ``sigmas`` times the previous fit's largest standard deviation, inside the map's bounds;
-    it keeps the trees that reach into it.
-    """
-    if sigmas is None:
-        return occupancy
-    covariances = np.asarray(previous.covariances_, dtype=np.float64)
-    margin = sigmas * float(np.sqrt(np.linalg.eigvalsh(covariances)[:, -1].max()))
-    points = np.vstack([X, np.asarray(previous.means_, dtype=np.float64)])
-    (x0, y0), (x1, y1) = occupancy.bounds
-    lo = np.maximum(points.min(axis=0) - margin, (x0, y0))
-    hi = np.minimum(points.max(axis=0) + margin, (x1, y1))
-    if lo[0] <= x0 and lo[1] <= y0 and hi[0] >= x1 and hi[1] >= y1:
-        return occupancy
-    kept = []
-    for ob in occupancy.obstacles:
-        (bx0, by0), (bx1, by1) = ob.bounding_box()
-        if bx1 >= lo[0] and bx0 <= hi[0] and by1 >= lo[1] and by0 <= hi[1]:
-            kept.append(ob)
-    return OccupancyMap(tuple(kept), (tuple(lo), tuple(hi)), softness=occupancy.softness)
+def _fit(X, occupancy, K, seed, init, resolution) -> SkewNormalMixture:
+    """The fit on the forest's grid, on the plan's grid; a ValueError if either fails."""
+    return _on(fit_positions(X, occupancy, K, seed, init), occupancy, resolution)
 
 
 def _planner_kwargs(reference: str, planner_kwargs: dict[str, Any] | None) -> dict[str, Any]:
@@ -280,19 +244,17 @@ def replan(
     if m is not None and X.shape[0] > m:
         X = X[np.sort(rng.choice(X.shape[0], size=m, replace=False))]
     seed = int(rng.integers(np.iinfo(np.int32).max))
-    window = _fit_window(occupancy, X, previous, config.window_sigmas)
     fitted, warm = None, config.warm_start
     if warm:
         try:
-            fitted = fit_positions(X, window, K, seed, previous)
+            fitted = _fit(X, occupancy, K, seed, previous, config.resolution)
         except ValueError:
             warm = False
     if fitted is None:
         try:
-            fitted = fit_positions(X, window, K, seed)
+            fitted = _fit(X, occupancy, K, seed, None, config.resolution)
         except ValueError as exc:
             raise ValueError(f"the re-plan at step {t} could not fit the agents: {exc}") from exc
-    fitted = _on(fitted, occupancy, config.resolution)  # the plan's map and grid
     t1 = time.perf_counter()
     planned, trajectory, pull = plan_between(
         fitted,
