@@ -196,10 +196,11 @@ class MovingTrees:
         frozen = world.positions[world.frozen]
         if frozen.shape[0]:
             # Kinematic bodies do not collide: a tree turns back (or waits) a step before it
-            # would reach a failed agent, and may always move away from one.
+            # would come within an agent's width of a failed agent (room for a working one
+            # between them), and may always move away from one.
             here = world.tree_positions
             for i, j in enumerate(self.indices):
-                reach = world.trees[j].radius + world.agent_radius + 2.0 * step
+                reach = world.trees[j].radius + 3.0 * world.agent_radius + 2.0 * step
                 now = np.hypot(*(frozen - here[i]).T).min()
                 for sign in (moves[i], -moves[i], 0.0):
                     nearest = np.hypot(*(frozen - here[i] - sign * step * self.directions[i]).T)

@@ -220,11 +220,14 @@ def test_a_moving_tree_turns_back_before_a_failed_agent():
     assert d.moving_trees.indices[0] == j
     world.freeze([0])
     rng = np.random.default_rng(0)
+    closest = np.inf
     for t in range(80):
         world.step(d.before_physics(t, rng, world, np.zeros((1, 2))))
         k = list(d.moving_trees.indices).index(j)
         gap = np.hypot(*(world.tree_positions[k] - spot)) - r_tree - world.agent_radius
-        assert gap > 0.0
+        assert gap > 2.0 * world.agent_radius  # room for a working agent between them
+        closest = min(closest, gap)
+    assert closest < 2.0 * world.agent_radius + 0.15  # it came up to the agent and turned
     np.testing.assert_array_equal(world.positions[0], spot)
 
 
