@@ -9,7 +9,7 @@ of ``env.step_arrays`` alone over the last half of them. At that state:
 
 1. **re-plan**: :func:`swarm_env.replanning.replan` from the agents' positions, warm-started
    from the fit made ``--every`` periods earlier (as in an episode), with every position fitted
-   and with a subsample of ``DEFAULT_MAX_FIT_POINTS``; fit and plan + re-time apart, the median
+   and with a subsample of ``SUBSAMPLE``; fit and plan + re-time apart, the median
    over ``--repeats``;
 2. **new field**: what the switch costs the following steps: the new plan's pull and target
    distance at the K step indices after it (its normalisers are summed when first used),
@@ -33,15 +33,16 @@ import time
 import numpy as np
 
 KS = (10, 20, 50)
+SUBSAMPLE = 1000  # positions the subsampled fits see
 
 
 def _variants():
-    from swarm_env.replanning import DEFAULT_MAX_FIT_POINTS, ReplanConfig
+    from swarm_env.replanning import ReplanConfig
 
     return {
-        "all points": ReplanConfig(max_fit_points=None),
-        "subsample": ReplanConfig(max_fit_points=DEFAULT_MAX_FIT_POINTS),
-        "subsample, plan grid 0.2 m": ReplanConfig(resolution=0.2),
+        "all points": ReplanConfig(),
+        "subsample": ReplanConfig(max_fit_points=SUBSAMPLE),
+        "subsample, plan grid 0.2 m": ReplanConfig(max_fit_points=SUBSAMPLE, resolution=0.2),
     }
 
 

@@ -13,10 +13,10 @@ Every working agent is fitted, those already in the goal too: they stay counted,
 plan keeps a component where they are (its path to the goal is short) rather than pulling
 them out. Failed agents are left out of the fit (they cannot follow a plan).
 
-Above ``max_fit_points`` agents the fit sees a uniform subsample of that many (drawn from the
-env's generator): the parameters' sampling error then grows as ``1 / sqrt(max_fit_points)``
-instead of ``1 / sqrt(n)`` (about 3 cm on a mean for a 1 m spread at 1,000 points).
-BENCHMARKS.md records what it saves.
+With ``max_fit_points`` set, above that many agents the fit sees a uniform subsample of
+that many (drawn from the env's generator): the parameters' sampling error then grows as
+``1 / sqrt(max_fit_points)`` instead of ``1 / sqrt(n)`` (about 3 cm on a mean for a 1 m
+spread at 1,000 points). It is off by default: BENCHMARKS.md shows it did not pay.
 
 SNMM-DI re-plans take milliseconds and are not kept in the plan cache (they would push the
 reset plans out of it); the APF planners' re-plans go through the cache
@@ -42,10 +42,7 @@ from swarm_env.forest_layout import QUADRATURE_RESOLUTION
 from swarm_env.learned_start import fit_positions
 from swarm_env.reference import PullField, plan_between
 
-__all__ = ["DEFAULT_MAX_FIT_POINTS", "Replan", "ReplanConfig", "replan"]
-
-#: Agents fitted at most in a re-plan (a uniform subsample above).
-DEFAULT_MAX_FIT_POINTS = 1000
+__all__ = ["Replan", "ReplanConfig", "replan"]
 
 
 @dataclass(frozen=True)
@@ -57,7 +54,9 @@ class ReplanConfig:
     every : int, >= 0
         Re-plan every this many control periods (at t = K, 2K, ...); 0 never (open loop).
     max_fit_points : int or None
-        Fit a uniform subsample of this many positions when there are more; None fits all.
+        Fit a uniform subsample of this many positions when there are more; None (the
+        default) fits all: the fit's cost is its grid's, and a subsample did not make it
+        cheaper at 300 to 10,000 agents (BENCHMARKS.md).
     warm_start : bool
         Start each fit from the previous one (else from scikit-learn's Gaussian mixture).
     resolution : float, > 0
@@ -68,7 +67,7 @@ class ReplanConfig:
     """
 
     every: int = 0
-    max_fit_points: int | None = DEFAULT_MAX_FIT_POINTS
+    max_fit_points: int | None = None
     warm_start: bool = True
     resolution: float = QUADRATURE_RESOLUTION
 

@@ -301,9 +301,7 @@ def test_occupancy_now_follows_the_moving_trees():
 
 _PROBE = """
 import hashlib
-import sys
 import numpy as np
-sys.path.insert(0, {tests!r})
 from test_disturbances import _all_on, _grid_positions, _rollout
 from swarm_env import forest_i
 from swarm_env.disturbances import Disturbances
@@ -318,12 +316,12 @@ def test_the_same_seed_gives_the_same_disturbed_sequence_in_another_process():
     import hashlib
     from pathlib import Path
 
-    tests = str(Path(__file__).parent)
-    out = subprocess.run(
-        [sys.executable, "-c", _PROBE.format(tests=tests)],
+    out = subprocess.run(  # run from tests/, where `python -c` finds this module
+        [sys.executable, "-c", _PROBE],
         capture_output=True,
         text=True,
         check=True,
+        cwd=Path(__file__).parent,
     ).stdout.strip()
     forest = forest_i()
     P = _grid_positions(forest, 0.8)
