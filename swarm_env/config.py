@@ -1,73 +1,63 @@
-"""The arguments of a forest_v0 environment, validated once into a frozen record.
+"""The arguments of a forest env, written once: :class:`EnvConfig`, validated into a frozen record.
 
-:class:`EnvConfig` holds every argument of :class:`~swarm_env.forest_env.ForestEnv` (whose
-docstring describes them). Numbers are checked with :mod:`planners.validation` (a bool is not
-a number) and stored as plain ``int`` / ``float`` (``np.int64(3)`` becomes ``3``, ``1``
-becomes ``1.0``), so that the plan cache's key does not depend on how a number was spelled.
+:class:`EnvConfig` is the only list of the env's arguments: every env version's signature
+(:func:`signature`), its validation and its defaults come from it, each version stating
+only the defaults it changes (``ForestEnvV1.defaults``). The arguments are described in
+:class:`~swarm_env.forest_env.ForestEnv`'s manual. Numbers are checked with
+:mod:`planners.validation` (a bool is not a number) and stored as plain ``int`` / ``float``
+(``np.int64(3)`` becomes ``3``, ``1`` becomes ``1.0``), so that the plan cache's key does
+not depend on how a number was spelled.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from planners.registry import PLANNERS
 from planners.validation import check_bool, check_choice, check_float, check_int
 from swarm_env import reference as reference_module
+from swarm_env.absolute import AbsoluteObservation
+from swarm_env.events import ContactEvents
 from swarm_env.forests import FORESTS, Forest
+from swarm_env.layouts import RandomForestSpec
 from swarm_env.learned_start import START_MODES
+from swarm_env.rewards import V0_REWARD_WEIGHTS, ProgressReward, RewardWeights
+from swarm_env.seam import EventDetector, Observation, Reward
 from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, MAX_THREADS, SUBSTEPS
 
-__all__ = ["RENDER_MODES", "V0_REWARD_WEIGHTS", "EnvConfig", "RewardWeights"]
+__all__ = [
+    "DEFAULT_MAX_STEPS",
+    "RANDOM",
+    "RENDER_MODES",
+    "V0_REWARD_WEIGHTS",
+    "EnvConfig",
+    "RewardWeights",
+    "configure",
+    "signature",
+]
 
-#: The render modes of forest_v0 (``render_mode=None`` renders nothing).
+#: The render modes of the forest envs (``render_mode=None`` renders nothing).
 RENDER_MODES = ("rgb_array", "human")
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """The weights of the reward's terms (see :func:`swarm_env.scenario.reward`).
-
-    Parameters
-    ----------
-    tree_contact : float, >= 0
-        Reward lost per control period in contact with a tree.
-    agent_contact : float, >= 0
-        Reward lost per control period in contact with another agent.
-    success : float, >= 0
-        Reward given to every agent on the step the swarm reaches the goal.
-    clearance : float, >= 0
-        Reward lost per control period and per unit of closeness: the closeness to the
-        nearest tree plus that to the nearest other agent, each ``clip(1 - gap / margin, 0,
-        1)`` with ``gap`` the free distance between the surfaces.
-    clearance_margin : float, > 0
-        The ``margin`` of the closeness, metres.
-
-    The defaults are forest_v0's rewards (no clearance term); forest_v1 takes others for
-    training.
-    """
-
-    tree_contact: float = 0.5
-    agent_contact: float = 0.1
-    success: float = 10.0
-    clearance: float = 0.0
-    clearance_margin: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in ("tree_contact", "agent_contact", "success", "clearance"):
-            value = check_float(getattr(self, name), name, low=0.0)
-            object.__setattr__(self, name, value)
-        margin = check_float(self.clearance_margin, "clearance_margin", low=0.0, low_open=True)
-        object.__setattr__(self, "clearance_margin", margin)
-
-
-#: forest_v0's reward weights.
-V0_REWARD_WEIGHTS = RewardWeights()
+#: The ``forest`` value that draws a new layout at every reset.
+RANDOM = "random"
+#: The episode limit without ``max_steps`` or ``max_cycles``.
+DEFAULT_MAX_STEPS = 1500
+#: The default scenario parts (stateless: one instance serves every env).
+ABSOLUTE = AbsoluteObservation()
+PROGRESS = ProgressReward()
+CONTACTS = ContactEvents()
 
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The arguments of :class:`~swarm_env.forest_env.ForestEnv`, validated once.
+    """The arguments of a forest env (:class:`~swarm_env.forest_env.ForestEnv`), validated once.
+
+    Defaults are forest_v0's; ``max_steps`` (None: ``max_cycles``, else 1500) and
+    ``forest_spec`` (None with ``forest="random"``: ``RandomForestSpec()``) are resolved here.
 
     Raises
     ------
@@ -77,8 +67,10 @@ class EnvConfig:
 
     n_agents: int = 300
     forest: str | Forest = "forest-i"
+    forest_spec: RandomForestSpec | None = None
     reference: str | None = None
-    max_steps: int = 1500
+    max_steps: int | None = None
+    max_cycles: int | None = None
     render_mode: str | None = None
     agent_radius: float = AGENT_RADIUS
     agent_collisions: bool = True
@@ -94,6 +86,9 @@ class EnvConfig:
     start: str = "nominal"
     retime_speed: float | None = None
     physics_threads: int = 1
+    observation: Observation = ABSOLUTE
+    reward: Reward = PROGRESS
+    events: EventDetector = CONTACTS
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -101,12 +96,12 @@ class EnvConfig:
 
         for name, low in (
             ("n_agents", 1),
-            ("max_steps", 1),
             ("substeps", 1),
             ("n_tree_obs", 0),
             ("n_neighbour_obs", 0),
         ):
             put(name, check_int(getattr(self, name), name, low=low))
+        self._resolve_max_steps()
         put(
             "physics_threads",
             check_int(self.physics_threads, "physics_threads", low=1, high=MAX_THREADS),
@@ -117,13 +112,7 @@ class EnvConfig:
             "success_fraction",
             check_float(self.success_fraction, "success_fraction", low=0.0, high=1.0),
         )
-        if not isinstance(self.forest, Forest):
-            try:
-                check_choice(self.forest, "forest", FORESTS)
-            except ValueError:
-                raise ValueError(
-                    f"forest must be one of {list(FORESTS)} or a Forest; got {self.forest!r}"
-                ) from None
+        self._check_forest()
         check_choice(self.reference, "reference", [None, *PLANNERS])
         check_choice(self.render_mode, "render_mode", [None, *RENDER_MODES])
         put("agent_collisions", check_bool(self.agent_collisions, "agent_collisions"))
@@ -154,3 +143,90 @@ class EnvConfig:
                 f"{self.control_period} moves {step:.3g} m per physics step, "
                 f"more than agent_radius={self.agent_radius}: raise substeps"
             )
+        for name, protocol in (
+            ("observation", Observation),
+            ("reward", Reward),
+            ("events", EventDetector),
+        ):
+            if not isinstance(getattr(self, name), protocol):
+                raise ValueError(
+                    f"{name} must be a swarm_env.seam.{protocol.__name__}; got "
+                    f"{getattr(self, name)!r:.200}"
+                )
+
+    @property
+    def random_layouts(self) -> bool:
+        """``forest="random"``: a new layout at every reset."""
+        return isinstance(self.forest, str) and self.forest == RANDOM
+
+    def _resolve_max_steps(self) -> None:
+        steps, cycles = self.max_steps, self.max_cycles
+        if steps is not None:
+            steps = check_int(steps, "max_steps", low=1)
+        if cycles is not None:
+            cycles = check_int(cycles, "max_cycles", low=1)
+        if cycles is not None and steps is not None and cycles != steps:
+            raise ValueError(
+                f"max_cycles is PettingZoo's name for max_steps: give one, or both equal; got "
+                f"max_steps={steps!r}, max_cycles={cycles!r}"
+            )
+        steps = steps if steps is not None else cycles if cycles is not None else None
+        object.__setattr__(self, "max_steps", DEFAULT_MAX_STEPS if steps is None else steps)
+        object.__setattr__(self, "max_cycles", self.max_steps)
+
+    def _check_forest(self) -> None:
+        if not isinstance(self.forest, Forest) and not (
+            isinstance(self.forest, str) and self.forest in (RANDOM, *FORESTS)
+        ):
+            raise ValueError(
+                f"forest must be one of {list(FORESTS)}, {RANDOM!r} or a Forest; got "
+                f"{self.forest!r:.200}"
+            )
+        spec = self.forest_spec
+        if spec is not None and not self.random_layouts:
+            raise ValueError(
+                f"forest_spec is only used with forest={RANDOM!r}; got forest={self.forest!r:.200}"
+            )
+        if self.random_layouts:
+            if spec is None:
+                spec = RandomForestSpec()
+            if not isinstance(spec, RandomForestSpec):
+                raise ValueError(
+                    f"forest_spec must be a swarm_env.layouts.RandomForestSpec or None; got "
+                    f"{spec!r:.200}"
+                )
+            object.__setattr__(self, "forest_spec", spec)
+
+
+#: The names of every env argument, in the signature's order.
+FIELDS = tuple(f.name for f in dataclasses.fields(EnvConfig))
+
+
+def signature(defaults: Mapping[str, Any]) -> inspect.Signature:
+    """An env version's signature: every field keyword-only, ``defaults`` over EnvConfig's."""
+    fields = {f.name: f for f in dataclasses.fields(EnvConfig)}
+    return inspect.Signature(
+        [
+            inspect.Parameter(
+                name,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=defaults.get(name, field.default),
+                annotation=field.type,
+            )
+            for name, field in fields.items()
+        ]
+    )
+
+
+def configure(defaults: Mapping[str, Any], arguments: Mapping[str, Any]) -> EnvConfig:
+    """The :class:`EnvConfig` of a version's ``defaults`` and a user's ``arguments``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown argument (naming it and the known ones) or an invalid one.
+    """
+    unknown = sorted(set(arguments) - set(FIELDS))
+    if unknown:
+        raise ValueError(f"unknown argument(s) {unknown}; expected some of {sorted(FIELDS)}")
+    return EnvConfig(**{**defaults, **arguments})

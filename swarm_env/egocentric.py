@@ -1,7 +1,7 @@
 """forest_v1's egocentric observation: what an agent sees, with no absolute position in it.
 
-Beside :class:`swarm_env.scenario.Observer` (forest_v0's observation, which holds the
-agent's position), :class:`EgocentricObserver` builds every agent's observation from
+Beside :class:`swarm_env.absolute.AbsoluteObservation` (forest_v0's observation, which holds
+the agent's position), :class:`EgocentricObservation` builds every agent's observation from
 offsets, velocities and distances only, each scaled to a documented range, so that a policy
 cannot memorise a layout by where things are. The table of its columns is in
 :class:`~swarm_env.forest_env_v1.ForestEnvV1`'s docstring.
@@ -19,22 +19,23 @@ Two readings recur:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium
 import numpy as np
 
 from planners import numerics
-from planners.validation import check_array, check_float, check_int
-from swarm_env.scenario import CONTACT_TOLERANCE
-from swarm_env.sensing import Sensed, TreeIndex, sense
+from planners.validation import check_array
+from swarm_env.sensing import Sensed, TreeIndex
 
 __all__ = [
     "OFFSET_SIGMAS",
     "SENSING_RANGE",
     "VELOCITY_LIMIT",
-    "EgocentricObserver",
+    "EgocentricObservation",
     "PlannedComponents",
     "clip_to_range",
+    "egocentric_observations",
 ]
 
 #: Range (m) of the tree, neighbour and wall readings: farther reads as at the range.
@@ -155,148 +156,139 @@ class PlannedComponents:
         return np.argmax(joint, axis=1)
 
 
-class EgocentricObserver:
-    """Every agent's egocentric observation as one array, and the observation space.
+@dataclass(frozen=True)
+class EgocentricObservation:
+    """forest_v1's observation (a :class:`~swarm_env.seam.Observation`): offsets only.
 
-    Parameters
-    ----------
-    n_agents : int, >= 1
-    agent_radius : float, > 0
-        For the contact test.
-    max_speed : float, > 0
-        Velocities and planned velocities read in units of it.
-    n_tree_obs, n_neighbour_obs : int, >= 0
-        Tree-surface and neighbour slots: the observation's length does not depend on the
-        forest or the swarm's size.
-
-    Attributes
-    ----------
-    k_trees, k_neighbours : int
-        The slots.
-    space : gymnasium.spaces.Box
-        One agent's observation space, shape ``(13 + 2 k_trees + 2 k_neighbours,)``.
-    low, high : ndarray, float32
-        Its bounds.
+    Its length, ``13 + 2 n_tree_obs + 2 n_neighbour_obs``, depends on the env's
+    ``n_tree_obs`` and ``n_neighbour_obs`` only, not on the forest or the swarm's size. The
+    table of its columns is in :class:`~swarm_env.forest_env_v1.ForestEnvV1`'s docstring.
+    It reads the env's ``velocities``, ``positions``, ``components()`` (the planned density
+    now, the goal's without a reference), ``reference_pull()``, ``sensing()``,
+    ``plan_progress()``, ``trees`` and ``forest.bounds``.
     """
 
-    def __init__(
-        self,
-        *,
-        n_agents: int,
-        agent_radius: float,
-        max_speed: float,
-        n_tree_obs: int,
-        n_neighbour_obs: int,
-    ) -> None:
-        self.n_agents = check_int(n_agents, "n_agents", low=1)
-        self.agent_radius = check_float(agent_radius, "agent_radius", low=0.0, low_open=True)
-        self.max_speed = check_float(max_speed, "max_speed", low=0.0, low_open=True)
-        self.k_trees = check_int(n_tree_obs, "n_tree_obs", low=0)
-        self.k_neighbours = check_int(n_neighbour_obs, "n_neighbour_obs", low=0)
-        slots = 2 * (self.k_trees + self.k_neighbours)
+    def slots(self, env: Any) -> tuple[int, int]:
+        """The tree-surface and neighbour slots: ``n_tree_obs``, ``n_neighbour_obs``."""
+        return env.config.n_tree_obs, env.config.n_neighbour_obs
+
+    def space(self, env: Any) -> gymnasium.spaces.Box:
+        """``Box(low, high, (13 + 2 k_t + 2 k_n,), float32)``."""
+        slots = 2 * sum(self.slots(env))
         v = VELOCITY_LIMIT
         low = [-v, -v] + [-1.0] * 6 + [-1.0] * slots + [0.0] * 4 + [0.0]
         high = [v, v] + [1.0] * 6 + [1.0] * slots + [1.0] * 4 + [1.0]
-        self.low = np.array(low, dtype=np.float32)
-        self.high = np.array(high, dtype=np.float32)
-        self.space = gymnasium.spaces.Box(self.low, self.high, dtype=np.float32)
-        self._no_contacts = np.zeros(self.n_agents, dtype=bool)
-
-    @property
-    def obs_dim(self) -> int:
-        """Length of one observation."""
-        return _FIXED_COLUMNS + 2 * (self.k_trees + self.k_neighbours)
-
-    def observe(
-        self,
-        positions: np.ndarray,
-        velocities: np.ndarray,
-        *,
-        trees: TreeIndex,
-        bounds: np.ndarray,
-        components: PlannedComponents,
-        pull: np.ndarray | None,
-        progress: float,
-        sensed: Sensed | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Observations and this step's contacts.
-
-        Parameters
-        ----------
-        positions, velocities : ndarray, shape (n, 2)
-        trees : TreeIndex
-            The forest's trees (any k; the slots beyond its k read as absent).
-        bounds : array-like, shape (2, 2)
-            The walled workspace ((x_min, y_min), (x_max, y_max)).
-        components : PlannedComponents
-            The planned density now (the goal without a reference); each agent reads its
-            component of largest responsibility.
-        pull : ndarray, shape (n, 2), or None
-            The reference pull (zero without a reference).
-        progress : float
-            Plan progress in [0, 1].
-        sensed : Sensed, optional
-            :func:`~swarm_env.sensing.sense` at ``positions`` with ``trees``, at least
-            ``trees.k`` trees and ``k_neighbours`` (1 if 0) neighbours; sensed here if not
-            given.
-
-        Returns
-        -------
-        observations : ndarray, shape (n, obs_dim), float32
-            Clipped to the space's bounds.
-        touching_tree, touching_agent : ndarray, shape (n,) of bool
-            A gap below :data:`~swarm_env.scenario.CONTACT_TOLERANCE` to a tree surface /
-            another agent's disc (as in forest_v0).
-        """
-        P = positions
-        n = P.shape[0]
-        r = self.agent_radius
-        R = SENSING_RANGE
-        out = np.zeros((n, self.obs_dim))
-        out[:, 0:2] = velocities / self.max_speed
-        responsible = components.responsible(P)
-        z = np.einsum(
-            "nij,nj->ni",
-            components.inverse_sqrt[responsible],
-            components.means[responsible] - P,
+        return gymnasium.spaces.Box(
+            np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
         )
-        out[:, 2:4] = clip_to_range(z, OFFSET_SIGMAS)
-        if pull is not None:
-            out[:, 4:6] = pull
-        out[:, 6:8] = components.mean_velocities[responsible] / self.max_speed
-        col = 8
 
-        if sensed is None:
-            sensed = sense(trees, P, trees.k, max(self.k_neighbours, 1))
-        touching_tree = self._no_contacts[:n]
-        k = self.k_trees
-        present = min(k, trees.k)
-        slots = np.zeros((n, k, 2))
-        if present:  # nearest first
-            slots[:, :present] = clip_to_range(sensed.tree_offsets(present), R)
-        if trees.k:
-            touching_tree = sensed.tree_gaps[:, 0] <= r + CONTACT_TOLERANCE
-        _fill_absent(slots, present)
-        out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)
-        col += 2 * k
+    def __call__(self, env: Any, events: Any = None) -> np.ndarray:
+        """Observations, shape (n, 13 + 2 k_t + 2 k_n), float32, clipped to the space."""
+        k_trees, k_neighbours = self.slots(env)
+        space = env.observation_space(None)
+        return egocentric_observations(
+            env.positions,
+            env.velocities,
+            max_speed=env.config.max_speed,
+            k_trees=k_trees,
+            k_neighbours=k_neighbours,
+            trees=env.trees,
+            bounds=env.forest.bounds,
+            components=env.components(),
+            pull=env.reference_pull(),
+            progress=env.plan_progress(),
+            sensed=env.sensing(),
+            low=space.low,
+            high=space.high,
+        )
 
-        touching_agent = self._no_contacts[:n]
-        k = self.k_neighbours
-        present = min(k, n - 1)
-        slots = np.zeros((n, k, 2))
-        if n > 1:
-            touching_agent = sensed.neighbour_distances[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
-            if present:
-                idx = sensed.neighbour_index[:, :present]
-                slots[:, :present] = clip_to_range(P[idx] - P[:, None, :], R)
-        _fill_absent(slots, present)
-        out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)
-        col += 2 * k
 
-        (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
-        walls = np.stack([P[:, 0] - x0, x1 - P[:, 0], P[:, 1] - y0, y1 - P[:, 1]], axis=1)
-        out[:, col : col + 4] = np.clip(walls, 0.0, R) / R
-        out[:, col + 4] = progress
-        obs = out.astype(np.float32)
-        np.clip(obs, self.low, self.high, out=obs)
-        return obs, touching_tree, touching_agent
+def egocentric_observations(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    *,
+    max_speed: float,
+    k_trees: int,
+    k_neighbours: int,
+    trees: TreeIndex,
+    bounds: np.ndarray,
+    components: PlannedComponents,
+    pull: np.ndarray | None,
+    progress: float,
+    sensed: Sensed,
+    low: np.ndarray,
+    high: np.ndarray,
+) -> np.ndarray:
+    """Every agent's egocentric observation, shape (n, 13 + 2 k_trees + 2 k_neighbours).
+
+    Parameters
+    ----------
+    positions, velocities : ndarray, shape (n, 2)
+    max_speed : float
+        Velocities and planned velocities read in units of it.
+    k_trees, k_neighbours : int
+        The slots (those beyond the trees / other agents present read as absent).
+    trees : TreeIndex
+        The forest's trees.
+    bounds : array-like, shape (2, 2)
+        The walled workspace ((x_min, y_min), (x_max, y_max)).
+    components : PlannedComponents
+        The planned density now (the goal without a reference); each agent reads its
+        component of largest responsibility.
+    pull : ndarray, shape (n, 2), or None
+        The reference pull (zero without a reference).
+    progress : float
+        Plan progress in [0, 1].
+    sensed : Sensed
+        :func:`~swarm_env.sensing.sense` at ``positions`` with ``trees``, at least
+        ``trees.k`` trees and ``k_neighbours`` (1 if 0) neighbours.
+    low, high : ndarray, float32
+        The space's bounds, which the observations are clipped to.
+
+    Returns
+    -------
+    ndarray, float32
+    """
+    P = positions
+    n = P.shape[0]
+    R = SENSING_RANGE
+    out = np.zeros((n, _FIXED_COLUMNS + 2 * (k_trees + k_neighbours)))
+    out[:, 0:2] = velocities / max_speed
+    responsible = components.responsible(P)
+    z = np.einsum(
+        "nij,nj->ni",
+        components.inverse_sqrt[responsible],
+        components.means[responsible] - P,
+    )
+    out[:, 2:4] = clip_to_range(z, OFFSET_SIGMAS)
+    if pull is not None:
+        out[:, 4:6] = pull
+    out[:, 6:8] = components.mean_velocities[responsible] / max_speed
+    col = 8
+
+    k = k_trees
+    present = min(k, trees.k)
+    slots = np.zeros((n, k, 2))
+    if present:  # nearest first
+        slots[:, :present] = clip_to_range(sensed.tree_offsets(present), R)
+    _fill_absent(slots, present)
+    out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)
+    col += 2 * k
+
+    k = k_neighbours
+    present = min(k, n - 1)
+    slots = np.zeros((n, k, 2))
+    if n > 1 and present:
+        idx = sensed.neighbour_index[:, :present]
+        slots[:, :present] = clip_to_range(P[idx] - P[:, None, :], R)
+    _fill_absent(slots, present)
+    out[:, col : col + 2 * k] = slots.reshape(n, 2 * k)
+    col += 2 * k
+
+    (x0, y0), (x1, y1) = np.asarray(bounds, dtype=np.float64)
+    walls = np.stack([P[:, 0] - x0, x1 - P[:, 0], P[:, 1] - y0, y1 - P[:, 1]], axis=1)
+    out[:, col : col + 4] = np.clip(walls, 0.0, R) / R
+    out[:, col + 4] = progress
+    obs = out.astype(np.float32)
+    np.clip(obs, low, high, out=obs)
+    return obs

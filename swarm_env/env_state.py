@@ -1,45 +1,78 @@
-"""What controllers read of the env: positions, velocities, the plan now, state, goal.
+"""What controllers and scenario parts read of the env: positions, the plan now, sensing, goal.
 
 :class:`StateViews` is a mixin of :class:`~swarm_env.forest_env.ForestEnv`: read-only
 views of the running episode (``positions``, ``velocities``, ``reference``, ``state()``,
-``in_goal()``, ``sensing()``), computed from the env's ``world``, ``t``, ``trajectory``,
-``trees``, ``config``, ``_observer``, ``_pull_field`` and ``_goal_regions``; the env supplies
-those and ``_require_reset``, ``_reference_index``, ``_reference_cache`` and
-``_here_cache`` (None until first used). What the step needs at the agents' positions now
-(the sensing, the reference pull, the target distance) is formed once per step and reset
-(:class:`_Here`) and shared by the observation, the rewards and a controller.
+``in_goal()``, ``sensing()``, ``reference_pull()``, ``target_distance()``,
+``components()``, ``plan_progress()``), computed from the env's ``world``, ``episode``,
+``trajectory``, ``trees``, ``config``, ``forest``, ``_pull_field``, ``_goal_regions`` and
+``_goal_components``; the env supplies those and ``_require_reset``, ``_reference_index``,
+``_reference_cache``, ``_components_cache`` and ``_here_cache`` (None until first used).
+What a step needs at the agents' positions now (the sensing, the reference pull, the target
+distance) is formed once per step and reset (:class:`Here`) and shared by the observation,
+the events, the reward and a controller.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import gymnasium
 import numpy as np
 
-from swarm_env.reference import FieldAt
-from swarm_env.sensing import Sensed, sense
+from planners import PlannedMixture
+from swarm_env.egocentric import PlannedComponents
+from swarm_env.reference import FieldAt, Regions
+from swarm_env.sensing import Sensed, TreeIndex, sense
 
-__all__ = ["StateViews"]
+__all__ = ["Here", "StateViews", "state_space"]
 
 
 @dataclasses.dataclass
-class _Here:
-    """The reference at one step's positions, formed once.
+class Here:
+    """The env at one step's positions, its values formed once (lazily).
 
-    The observation's pull and the reward's target distance share it, and the next step's
-    D_t(x_t) is this step's D_{t+1}(x_{t+1}).
+    The observation's pull and the reward's target distance share the field's one pass,
+    and the step's start (``Events.start``) keeps the previous step's Here: its
+    ``target_distance()`` is D_t(x_t), formed once for both steps.
     """
 
     positions: np.ndarray  # the world's (read-only) array of that step
     t: int
     field: FieldAt | None  # None without a reference
+    goal_regions: Regions
     pull: np.ndarray | None = None
-    target_distance: np.ndarray | None = None
+    distance: np.ndarray | None = None
     sensed: Sensed | None = None
+
+    def target_distance(self) -> np.ndarray:
+        """D_t(x): how far each agent lies outside the target's region, shape (n,)."""
+        if self.distance is None:
+            if self.field is None:
+                self.distance = self.goal_regions.outside_distance(self.positions)
+            else:
+                self.distance = self.field.outside_distance()
+        return self.distance
+
+
+def state_space(bounds: np.ndarray, n_agents: int, max_speed: float) -> gymnasium.spaces.Box:
+    """The global state's space, shape ``(4 n_agents + 1,)``: positions, velocities, time."""
+    (x0, y0), (x1, y1) = bounds
+    vmax = 2.0 * max_speed
+    n = n_agents
+    low = np.concatenate([np.tile([x0, y0], n), np.full(2 * n, -vmax), [0.0]])
+    high = np.concatenate([np.tile([x1, y1], n), np.full(2 * n, vmax), [1.0]])
+    return gymnasium.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
 class StateViews:
-    """Read-only views of the episode for controllers and centralised critics."""
+    """Read-only views of the episode for controllers, scenario parts and critics."""
+
+    trees: TreeIndex
+
+    @property
+    def t(self) -> int:
+        """Control periods since reset (the episode's ``t``)."""
+        return self.episode.t
 
     @property
     def positions(self) -> np.ndarray:
@@ -64,9 +97,16 @@ class StateViews:
         return self._reference_cache[1]
 
     def state(self) -> np.ndarray:
-        """Global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``, float32."""
+        """Global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``, float32.
+
+        Velocities are clipped to ±2 max_speed.
+        """
         self._require_reset()
-        return self._observer.state(self.world.positions, self.world.velocities, self.t)
+        vmax = 2.0 * self.config.max_speed
+        v = np.clip(self.world.velocities, -vmax, vmax)
+        return np.concatenate(
+            [self.world.positions.ravel(), v.ravel(), [self.t / self.config.max_steps]]
+        ).astype(np.float32)
 
     def in_goal(self) -> np.ndarray:
         """Whether each agent lies in the goal region now, shape (n_agents,) of bool."""
@@ -88,19 +128,20 @@ class StateViews:
             here.sensed = sense(self.trees, here.positions, self.trees.k, k_neighbours)
         return here.sensed
 
-    def _here(self) -> _Here:
-        """The reference at the agents' positions now, formed once per step and reset."""
+    def _here(self) -> Here:
+        """The env at the agents' positions now, formed once per step and reset."""
         P = self.world.positions
         here = self._here_cache
         if here is None or here.positions is not P or here.t != self.t:
             field = None
             if self._pull_field is not None:
                 field = self._pull_field.at(P, self._reference_index(self.t))
-            here = self._here_cache = _Here(P, self.t, field)
+            here = self._here_cache = Here(P, self.t, field, self._goal_regions)
         return here
 
-    def _reference_pull(self) -> np.ndarray | None:
-        """The reference pull at the agents now, (n, 2), or None without a reference."""
+    def reference_pull(self) -> np.ndarray | None:
+        """The reference pull g / max(1, ‖g‖) at the agents now, (n, 2); None without a plan."""
+        self._require_reset()
         here = self._here()
         if here.field is None:
             return None
@@ -108,12 +149,31 @@ class StateViews:
             here.pull = here.field.pull()
         return here.pull
 
-    def _target_distance(self) -> np.ndarray:
+    def target_distance(self) -> np.ndarray:
         """D_t(x_t): how far each agent lies outside the target's region now, shape (n,)."""
-        here = self._here()
-        if here.target_distance is None:
-            if here.field is None:
-                here.target_distance = self._goal_regions.outside_distance(here.positions)
-            else:
-                here.target_distance = here.field.outside_distance()
-        return here.target_distance
+        self._require_reset()
+        return self._here().target_distance()
+
+    def plan_progress(self) -> float:
+        """``min(1, t / (T - 1))`` with T the re-timed plan's length; 1 without a plan."""
+        if self.trajectory is None:
+            return 1.0
+        T = self.trajectory.means.shape[0]
+        return 1.0 if T <= 1 else min(1.0, self.t / (T - 1))
+
+    def components(self) -> PlannedComponents:
+        """The planned density's components now (the goal's without a reference)."""
+        if self.trajectory is None:
+            return self._goal_components
+        k = self._reference_index(self.t)
+        if self._components_cache is None or self._components_cache[0] != k:
+            planned = PlannedMixture.from_trajectory(self.trajectory, k)
+            components = PlannedComponents.from_parameters(
+                planned.weights,
+                planned.means,
+                planned.covariances,
+                self._pull_field.log_normalizers(k),
+                planned.mean_velocities,
+            )
+            self._components_cache = (k, components)
+        return self._components_cache[1]

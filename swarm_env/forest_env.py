@@ -1,17 +1,22 @@
 """The PettingZoo ParallelEnv: a swarm of disc agents crossing a forest on pymunk.
 
-The class docstring of :class:`ForestEnv` is the user manual. Use it through the versioned
-module: ``from swarm_env import forest_v0; env = forest_v0.parallel_env(...)``. The scenario
-(start state, observation, reward) lives in :mod:`swarm_env.scenario`, the arguments'
-validation in :mod:`swarm_env.config`, the physics in :mod:`swarm_env.world`. This module
-holds the episode on arrays (``reset_arrays``, ``step_arrays``); mixins add the per-agent
-dicts of ``reset`` / ``step`` and the spaces (:mod:`swarm_env.parallel_api`), the read-only
-views (:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
+The class docstring of :class:`ForestEnv` is the user manual. Build it by its id:
+``swarm_env.make("forest_v0", ...)`` (or ``forest_v0.parallel_env(...)``). The env is
+plumbing around the scenario's parts (:mod:`swarm_env.seam`): the observation, the reward
+and the step's events are arguments it is built from, the episode's running state is one
+:class:`~swarm_env.episode.Episode`, its arguments one :class:`~swarm_env.config.EnvConfig`
+(each version states only the defaults it changes), the start state is
+:mod:`swarm_env.scenario`'s, the physics :mod:`swarm_env.world`'s. This module holds the
+episode on arrays (``reset_arrays``, ``step_arrays``); mixins add the per-agent dicts of
+``reset`` / ``step`` and the spaces (:mod:`swarm_env.parallel_api`), the read-only views
+(:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
 (:mod:`swarm_env.render_support`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium
@@ -19,12 +24,15 @@ import numpy as np
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from planners.validation import check_int, check_seed
+from planners.validation import check_seed
 from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_array
-from swarm_env.config import RENDER_MODES, EnvConfig, RewardWeights
-from swarm_env.env_state import StateViews
+from swarm_env.config import RENDER_MODES, EnvConfig, configure, signature
+from swarm_env.egocentric import PlannedComponents
+from swarm_env.env_state import StateViews, state_space
+from swarm_env.episode import Episode
 from swarm_env.forests import Forest, make_forest
+from swarm_env.layouts import RandomForestSpec, sample_training_forest
 from swarm_env.learned_start import planning_forest
 from swarm_env.parallel_api import PerAgentDicts
 from swarm_env.reference import Regions
@@ -36,10 +44,7 @@ from swarm_env.scenario import (
     START_CLEARANCE,
     SUCCESS_BONUS,
     TREE_CONTACT_PENALTY,
-    Observer,
     check_start_capacity,
-    closeness,
-    reward,
     start_positions,
 )
 from swarm_env.sensing import TreeIndex
@@ -49,6 +54,7 @@ __all__ = [
     "AGENT_CONTACT_PENALTY",
     "CONTACT_TOLERANCE",
     "GOAL_REGION_SIGMAS",
+    "PLACEHOLDER_SEED",
     "START_CLEARANCE",
     "SUCCESS_BONUS",
     "TREE_CONTACT_PENALTY",
@@ -56,7 +62,9 @@ __all__ = [
     "ForestEnv",
 ]
 
-_DEFAULT = EnvConfig()
+#: Seed of the generator that draws the layout a ``forest="random"`` env holds before its
+#: first reset (every reset replaces it).
+PLACEHOLDER_SEED = 0
 
 
 class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
@@ -154,7 +162,10 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
 
     ``infos[agent]``: ``tree_contacts`` and ``agent_contacts`` (control periods so far
     spent touching a tree / another agent), ``path_length`` (metres travelled so far),
-    ``in_goal`` (inside the goal region now). ``state()`` is the global state
+    ``in_goal`` (inside the goal region now), ``cost`` (this step's contacts as a float,
+    Safety-Gymnasium's convention: 1 for touching a tree plus 1 for touching another agent,
+    so 0, 1 or 2; it is this step's increment of ``tree_contacts + agent_contacts``, and 0 at
+    reset). ``state()`` is the global state
     ``[positions (n, 2), velocities (n, 2), t / max_steps]`` flattened, float32.
 
     ## Arrays
@@ -164,21 +175,40 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ``(n_agents, obs_dim)`` float32, rewards ``(n_agents,)`` float64, ``terminated`` and
     ``truncated`` one bool each (all agents end together), the info a dict of
     ``(n_agents,)`` arrays. ``step`` is ``step_arrays`` plus the conversion, bit for bit.
-    :class:`swarm_env.vec_env.SwarmVecEnv` drives them for stable-baselines3. Subclasses
-    change the observation by overriding ``_observe`` (both steps and resets call it), reading
-    the step's ``sensing()`` and ``_reference_pull()``, which the rewards share.
+    :class:`swarm_env.vec_env.SwarmVecEnv` drives them for stable-baselines3.
+
+    ## Scenario
+
+    The observation, the reward and the step's events are parts the env is built from
+    (:mod:`swarm_env.seam`), each an argument a user may replace:
+
+    - ``observation``: an :class:`~swarm_env.seam.Observation` (``space(env)`` and
+      ``observation(env, events)``); default
+      :class:`~swarm_env.absolute.AbsoluteObservation` (the table above).
+    - ``reward``: a :class:`~swarm_env.seam.Reward` (``reward(env, events)``); default
+      :class:`~swarm_env.rewards.ProgressReward` (the Rewards section, weighted by
+      ``reward_weights``).
+    - ``events``: an :class:`~swarm_env.seam.EventDetector` (``events(env, start)``) forming,
+      once per step and at reset, the :class:`~swarm_env.events.Events` (contacts, goal,
+      success, cost) that the observation, the reward, the counters and the infos read;
+      default :class:`~swarm_env.events.ContactEvents`.
+
+    The episode's running state (``t``, path lengths, contact counters, the last events) is
+    ``env.episode``, an :class:`~swarm_env.episode.Episode` made fresh at every reset.
 
     ## Arguments
 
-    ``ForestEnv(*, n_agents=300, forest="forest-i", reference=None, max_steps=1500,
-    render_mode=None, agent_radius=0.05, agent_collisions=True, max_speed=1.0,
-    control_period=0.1, substeps=20, n_tree_obs=4, n_neighbour_obs=4,
-    success_fraction=0.95, planner_kwargs=None, verbose=False, max_cycles=None,
-    reward_weights=RewardWeights(), start="nominal", retime_speed=None,
-    physics_threads=1)``, all keyword-only; ``forest_v0.parallel_env(**kwargs)`` takes the same.
+    ``ForestEnv(**arguments)``: the fields of :class:`swarm_env.config.EnvConfig`, all
+    keyword-only (``help(ForestEnv)`` shows them with their defaults, as does
+    ``swarm_env.env_spec("forest_v0").arguments()``); ``forest_v0.parallel_env(**kwargs)``
+    and ``swarm_env.make("forest_v0", **kwargs)`` take the same.
 
-    - ``forest``: a name of :data:`swarm_env.FORESTS` (``"forest-i"``, ``"forest-ii"``) or
-      a :class:`~swarm_env.forests.Forest`.
+    - ``forest``: a name of :data:`swarm_env.FORESTS` (``"forest-i"``, ``"forest-ii"``),
+      a :class:`~swarm_env.forests.Forest`, or ``"random"``: a new layout drawn at every
+      reset from ``forest_spec`` (a :class:`swarm_env.layouts.RandomForestSpec`, default
+      ``RandomForestSpec()``; only with ``"random"``), as forest_v1 does by default. The
+      observation's space must not change with the layout (forest_v0's holds the tree
+      count and the workspace: a layout that changes them is refused at reset).
     - ``reference``: ``None`` or a name of :data:`planners.PLANNERS` (``"snmm-di"``,
       ``"snmm-apf"``, ``"gmm-apf"``). The planner runs at the first reset with
       ``planner_kwargs``; plans are cached per process by layout and parameters.
@@ -197,8 +227,9 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     - ``agent_radius`` must not exceed the radius the forest's passages were checked for;
       ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
 
-    Invalid arguments raise a ``ValueError`` naming them (unknown ones too, through
-    ``forest_v0``; ``ForestEnv`` itself raises Python's ``TypeError`` for those).
+    - ``observation``, ``reward``, ``events``: the scenario's parts (see Scenario).
+
+    Invalid arguments raise a ``ValueError`` naming them, unknown ones too.
 
     A reset env pickles and deep-copies (for process-based vector envs), and the copy
     continues bit-identically: same observations, rewards and positions for the same
@@ -211,12 +242,15 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     None: ``trajectory.at(t)`` is the density after t control periods),
     ``planned_trajectory`` (the planner's iterates: its ``n_steps`` and
     ``planning_seconds`` are the paper's Step and Time), ``t`` (control periods since
-    reset), ``world`` (the :class:`SwarmWorld`), ``trees`` (the forest's
-    :class:`~swarm_env.sensing.TreeIndex`: nearest tree surfaces of any points).
+    reset), ``episode`` (the running state), ``world`` (the :class:`SwarmWorld`),
+    ``trees`` (the forest's :class:`~swarm_env.sensing.TreeIndex`: nearest tree surfaces of
+    any points), and the views of :mod:`swarm_env.env_state` (``sensing()``,
+    ``reference_pull()``, ``target_distance()``, ``components()``, ``plan_progress()``).
 
     ## Version History
 
-    * v0: first version.
+    * v0: first version; ``info["cost"]``, the scenario's parts as arguments,
+      ``forest="random"`` and ``forest_spec`` added without changing any episode.
     """
 
     metadata = {  # noqa: RUF012 - PettingZoo's convention
@@ -225,102 +259,58 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         "render_fps": 10,
         "is_parallelizable": True,
     }
+    #: How this version's defaults differ from :class:`EnvConfig`'s (v0: not at all).
+    defaults: Mapping[str, Any] = MappingProxyType({})
 
-    def __init__(
-        self,
-        *,
-        n_agents: int = _DEFAULT.n_agents,
-        forest: str | Forest = _DEFAULT.forest,
-        reference: str | None = _DEFAULT.reference,
-        max_steps: int | None = None,
-        render_mode: str | None = _DEFAULT.render_mode,
-        agent_radius: float = _DEFAULT.agent_radius,
-        agent_collisions: bool = _DEFAULT.agent_collisions,
-        max_speed: float = _DEFAULT.max_speed,
-        control_period: float = _DEFAULT.control_period,
-        substeps: int = _DEFAULT.substeps,
-        n_tree_obs: int = _DEFAULT.n_tree_obs,
-        n_neighbour_obs: int = _DEFAULT.n_neighbour_obs,
-        success_fraction: float = _DEFAULT.success_fraction,
-        planner_kwargs: dict[str, Any] | None = _DEFAULT.planner_kwargs,
-        verbose: bool = _DEFAULT.verbose,
-        max_cycles: int | None = None,
-        reward_weights: RewardWeights = _DEFAULT.reward_weights,
-        start: str = _DEFAULT.start,
-        retime_speed: float | None = _DEFAULT.retime_speed,
-        physics_threads: int = _DEFAULT.physics_threads,
-    ) -> None:
-        if max_cycles is not None:
-            max_cycles = check_int(max_cycles, "max_cycles", low=1)
-        if max_cycles is not None and max_steps is not None and max_cycles != max_steps:
-            raise ValueError(
-                f"max_cycles is PettingZoo's name for max_steps: give one, or both equal; got "
-                f"max_steps={max_steps!r}, max_cycles={max_cycles!r}"
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.__signature__ = signature(cls.defaults)
+
+    def __init__(self, **arguments: Any) -> None:
+        self.config = config = configure(self.defaults, arguments)
+        self._observation = config.observation
+        self._reward = config.reward
+        self._events = config.events
+        forest = config.forest
+        if config.random_layouts:
+            forest = sample_training_forest(
+                config.forest_spec, np.random.default_rng(PLACEHOLDER_SEED)
             )
-        if max_steps is None:
-            max_steps = _DEFAULT.max_steps if max_cycles is None else max_cycles
-        self.config = config = EnvConfig(
-            n_agents=n_agents,
-            forest=forest,
-            reference=reference,
-            max_steps=max_steps,
-            render_mode=render_mode,
-            agent_radius=agent_radius,
-            agent_collisions=agent_collisions,
-            max_speed=max_speed,
-            control_period=control_period,
-            substeps=substeps,
-            n_tree_obs=n_tree_obs,
-            n_neighbour_obs=n_neighbour_obs,
-            success_fraction=success_fraction,
-            planner_kwargs=planner_kwargs,
-            verbose=verbose,
-            reward_weights=reward_weights,
-            start=start,
-            retime_speed=retime_speed,
-            physics_threads=physics_threads,
-        )
-        self.forest: Forest = (
-            make_forest(config.forest) if isinstance(config.forest, str) else config.forest
-        )
-        if config.agent_radius > self.forest.agent_radius:
-            raise ValueError(
-                f"agent_radius={config.agent_radius} is larger than the radius "
-                f"{self.forest.agent_radius} the forest {self.forest.name!r} was checked for"
-            )
+        elif isinstance(forest, str):
+            forest = make_forest(forest)
+        self._check_forest(forest)
         # Before anything of the swarm's size is made (names, buffers, spaces).
-        check_start_capacity(self.forest, config.n_agents, config.agent_radius)
+        check_start_capacity(forest, config.n_agents, config.agent_radius)
         self.render_mode = config.render_mode
         self.n_agents = config.n_agents
         self.possible_agents = [f"agent_{i}" for i in range(config.n_agents)]
         self.agents: list[str] = []
+        self._renderer = None
+        self._set_forest(forest)
 
-        self.trees = TreeIndex.from_trees(
-            self.forest.trees, self.forest.bounds, k=max(config.n_tree_obs, 1)
-        )
-        self._observer = Observer(self.forest, self.trees, config)
-        self.k_trees = self._observer.k_trees
-        self.k_neighbours = self._observer.k_neighbours
-        self._observation_space = self._observer.space
+        self._observation_space = self._observation.space(self)
+        self.k_trees, self.k_neighbours = self._slots()
         self._action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_spaces = dict.fromkeys(self.possible_agents, self._observation_space)
         self.action_spaces = dict.fromkeys(self.possible_agents, self._action_space)
-        self.state_space = self._observer.state_space
+        self.state_space = state_space(self.forest.bounds, config.n_agents, config.max_speed)
 
-        goal = self.forest.goal
-        self._goal_regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
-        self.planned_trajectory = None
-        self.trajectory = None
-        self._pull_field = None
-        self._reference_cache = None
         self.np_random, self._np_random_seed = seeding.np_random(None)
         self._seeded = False
         self.world: SwarmWorld | None = None
-        self.t = 0
-        self._here_cache = None  # StateViews' reference and sensing now
-        self._renderer = None
+        self.episode = Episode(config.n_agents)
 
-    # -- checks, the plan's clock ---------------------------------------------------------
+    @property
+    def random_layouts(self) -> bool:
+        """``forest="random"``: a new layout at every reset."""
+        return self.config.random_layouts
+
+    @property
+    def forest_spec(self) -> RandomForestSpec | None:
+        """The ranges random layouts are drawn from (None for a fixed layout)."""
+        return self.config.forest_spec
+
+    # -- checks, the layout, the plan's clock ---------------------------------------------
 
     def _require_reset(self) -> None:
         if self.world is None:
@@ -328,6 +318,53 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
 
     def _reference_index(self, t: int) -> int:
         return min(t, self.trajectory.means.shape[0] - 1)
+
+    def _slots(self) -> tuple[int, int]:
+        slots = getattr(self._observation, "slots", None)
+        if slots is None:
+            return self.config.n_tree_obs, self.config.n_neighbour_obs
+        return slots(self)
+
+    def _check_forest(self, forest: Forest) -> None:
+        if self.config.agent_radius > forest.agent_radius:
+            raise ValueError(
+                f"agent_radius={self.config.agent_radius} is larger than the radius "
+                f"{forest.agent_radius} the forest {forest.name!r} was checked for"
+            )
+
+    def _set_forest(self, forest: Forest) -> None:
+        """Make ``forest`` the env's layout: its tree index, goal region, no plan yet."""
+        self.forest: Forest = forest
+        self.trees = TreeIndex.from_trees(
+            forest.trees, forest.bounds, k=max(self.config.n_tree_obs, 1)
+        )
+        goal = forest.goal
+        self._goal_regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
+        self._goal_components = PlannedComponents.from_parameters(
+            goal.weights_, goal.means_, goal.covariances_, goal.log_normalizers_
+        )
+        self.planned_trajectory = None
+        self.trajectory = None
+        self._pull_field = None
+        self._reference_cache = None
+        self._components_cache = None
+        self._here_cache = None  # StateViews' views now
+
+    def _next_forest(self) -> None:
+        """With ``forest="random"``, draw this episode's layout from ``self.np_random``."""
+        if not self.config.random_layouts:
+            return
+        forest = sample_training_forest(self.config.forest_spec, self.np_random)
+        self._check_forest(forest)
+        self.close()  # a figure drawn for the previous layout
+        self._set_forest(forest)
+        if self._observation.space(self) != self._observation_space:
+            raise ValueError(
+                f"the observation {self._observation!r:.100} has another space on the layout "
+                f"{forest.name!r} than on the first: it cannot be used with forest='random'"
+            )
+        if self._slots() != (self.k_trees, self.k_neighbours):
+            self.k_trees, self.k_neighbours = self._slots()
 
     # -- reset ----------------------------------------------------------------------------
 
@@ -347,8 +384,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         -------
         observations : ndarray, shape (n_agents, obs_dim), float32
         info : dict of str to ndarray, each shape (n_agents,)
-            ``tree_contacts``, ``agent_contacts`` (int64), ``path_length`` (float64),
-            ``in_goal`` (bool), as in the Info section.
+            ``tree_contacts``, ``agent_contacts`` (int64), ``path_length``, ``cost``
+            (float64), ``in_goal`` (bool), as in the Info section.
         """
         if seed is not None or not self._seeded:
             self.np_random, self._np_random_seed = seeding.np_random(check_seed(seed))
@@ -360,6 +397,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         )
         if cfg.reference is not None and (self.trajectory is None or cfg.start == "learned"):
             self._reference_cache = None
+            self._components_cache = None
             self.planned_trajectory, self.trajectory, self._pull_field = reference_module.plan(
                 planning_forest(self.forest, positions, self.np_random, cfg.start),
                 cfg.reference,
@@ -380,22 +418,13 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             threads=cfg.physics_threads,
         )
         self.agents = list(self.possible_agents)
-        self.t = 0
-        n = cfg.n_agents
-        self._path_length = np.zeros(n)
-        self._tree_contacts = np.zeros(n, dtype=np.int64)
-        self._agent_contacts = np.zeros(n, dtype=np.int64)
-        obs, _, _ = self._observe()
-        info = self._info_arrays(self._goal_regions.inside(self.world.positions))
+        self.episode = episode = Episode(cfg.n_agents)
+        events = self._events(self)
+        episode.record(events, step=False)
+        obs = self._observation(self, events)
         if self.render_mode == "human":
             self.render()
-        return obs, info
-
-    def _next_forest(self) -> None:
-        """A hook every reset calls after seeding and before planning (v0: does nothing).
-
-        A subclass may change the layout here, drawing from ``self.np_random``.
-        """
+        return obs, episode.info()
 
     # -- step -----------------------------------------------------------------------------
 
@@ -421,8 +450,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         truncated : bool
             ``max_steps`` reached without success.
         info : dict of str to ndarray, each shape (n_agents,)
-            ``tree_contacts``, ``agent_contacts``, ``path_length``, ``in_goal`` as in the
-            Info section (fresh arrays, the caller may keep them).
+            ``tree_contacts``, ``agent_contacts``, ``path_length``, ``in_goal``, ``cost``
+            as in the Info section (fresh arrays, the caller may keep them).
 
         Raises
         ------
@@ -443,53 +472,22 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self, velocities: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, bool, bool, dict[str, np.ndarray]]:
         """One control period with checked velocities (n, 2): the body of both steps."""
-        cfg = self.config
-        before = self.world.positions  # a snapshot: the world hands out fresh arrays
-        # D_t(x_t): the distance to the target of this step's start, so that an agent the
-        # plan leaves behind loses what the plan gained on it (the last step's D_{t+1}).
-        target_before = self._target_distance()
+        episode = self.episode
+        # The views of the step's start: the reward's D_t(x_t), formed lazily, and formed
+        # once for two steps (it is the last step's D_{t+1}(x_{t+1})).
+        start = self._here()
         self.world.step(velocities)
-        self.t += 1
-        after = self.world.positions
-        self._path_length += np.sqrt(np.sum((after - before) ** 2, axis=1))
-        obs, touching_tree, touching_agent = self._observe()
-        self._tree_contacts += touching_tree
-        self._agent_contacts += touching_agent
-
-        progress = (target_before - self._target_distance()) / (cfg.max_speed * cfg.control_period)
-        in_goal = self._goal_regions.inside(after)
-        success = bool(in_goal.mean() >= cfg.success_fraction)
-        weights = cfg.reward_weights
-        near = None
-        if weights.clearance:
-            near = closeness(
-                after, self.trees, cfg.agent_radius, weights.clearance_margin, self.sensing()
-            )
-        rewards = reward(progress, touching_tree, touching_agent, success, weights, near)
-        truncated = self.t >= cfg.max_steps and not success
-        info = self._info_arrays(in_goal)
-        if success or truncated:
+        episode.moved(start.positions, self.world.positions)
+        events = self._events(self, start)
+        episode.record(events)
+        obs = self._observation(self, events)
+        rewards = self._reward(self, events)
+        truncated = episode.t >= self.config.max_steps and not events.success
+        if events.success or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, success, truncated, info
+        return obs, rewards, events.success, truncated, episode.info()
 
-    # -- observation ----------------------------------------------------------------------
 
-    def _observe(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Observations (n, obs_dim) float32 and this step's tree / agent contacts (n,) bool."""
-        return self._observer.observe(
-            self.world.positions,
-            self.world.velocities,
-            self._reference_pull(),
-            self.t,
-            self.sensing(),
-        )
-
-    def _info_arrays(self, in_goal: np.ndarray) -> dict[str, np.ndarray]:
-        return {
-            "tree_contacts": self._tree_contacts.copy(),
-            "agent_contacts": self._agent_contacts.copy(),
-            "path_length": self._path_length.copy(),
-            "in_goal": in_goal,
-        }
+ForestEnv.__signature__ = signature(ForestEnv.defaults)

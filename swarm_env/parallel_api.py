@@ -102,13 +102,15 @@ class PerAgentDicts:
                 "agent_contacts": ac,
                 "path_length": pl,
                 "in_goal": g,
+                "cost": c,
             }
-            for a, tc, ac, pl, g in zip(
+            for a, tc, ac, pl, g, c in zip(
                 self.possible_agents,
                 info["tree_contacts"].tolist(),
                 info["agent_contacts"].tolist(),
                 info["path_length"].tolist(),
                 info["in_goal"].tolist(),
+                info["cost"].tolist(),
                 strict=True,
             )
         }

@@ -1,22 +1,22 @@
-"""The forest-crossing scenario: where the agents start, what each one sees, what it earns.
+"""The forest scenario's start and constants: where the agents start, what counts as contact.
 
-Kept apart from the PettingZoo plumbing of :mod:`swarm_env.forest_env`, as PettingZoo's MPE
-keeps each scenario apart from its ``SimpleEnv``: this module knows the forest, the tree
-index and the agents' positions, and nothing of agent names, dicts or episodes. The tables
-of the observation and the reward terms are in :class:`~swarm_env.forest_env.ForestEnv`.
+The scenario's replaceable parts (:mod:`swarm_env.seam`) live beside it: the observations
+(:mod:`swarm_env.absolute`, :mod:`swarm_env.egocentric`), the reward
+(:mod:`swarm_env.rewards`) and the step's events (:mod:`swarm_env.events`). This module
+knows the forest, the tree index and the agents' positions, and nothing of agent names,
+dicts or episodes.
 """
 
 from __future__ import annotations
 
 import math
 
-import gymnasium
 import numpy as np
 from scipy.spatial import cKDTree
 
-from swarm_env.config import V0_REWARD_WEIGHTS, EnvConfig, RewardWeights
 from swarm_env.forests import REGION_SIGMAS, Forest
-from swarm_env.sensing import Sensed, TreeIndex, sense
+from swarm_env.rewards import V0_REWARD_WEIGHTS
+from swarm_env.sensing import TreeIndex
 
 __all__ = [
     "AGENT_CONTACT_PENALTY",
@@ -26,10 +26,7 @@ __all__ = [
     "START_CLEARANCE",
     "SUCCESS_BONUS",
     "TREE_CONTACT_PENALTY",
-    "Observer",
     "check_start_capacity",
-    "closeness",
-    "reward",
     "start_capacity",
     "start_positions",
 ]
@@ -145,178 +142,3 @@ def start_positions(
         f"start distribution of {forest.name!r} after {_START_ROUNDS} rounds: too "
         "many agents for the start region"
     )
-
-
-class Observer:
-    """Every agent's observation as one array, and the observation space.
-
-    Parameters
-    ----------
-    forest : Forest
-    trees : TreeIndex
-        The forest's trees, with ``k >= min(n_tree_obs, n_trees)``.
-    config : EnvConfig
-
-    Attributes
-    ----------
-    k_trees : int
-        Tree surfaces observed, ``min(n_tree_obs, n_trees)``.
-    k_neighbours : int
-        Neighbours observed, ``min(n_neighbour_obs, n_agents - 1)``.
-    space : gymnasium.spaces.Box
-        One agent's observation space, shape ``(6 + 2 k_trees + 2 k_neighbours + 1,)``.
-    state_space : gymnasium.spaces.Box
-        The global state's space, shape ``(4 n_agents + 1,)``.
-    """
-
-    def __init__(self, forest: Forest, trees: TreeIndex, config: EnvConfig) -> None:
-        self.trees = trees
-        self.agent_radius = config.agent_radius
-        self.max_steps = config.max_steps
-        self.k_trees = min(config.n_tree_obs, len(forest.trees))
-        self.k_neighbours = min(config.n_neighbour_obs, config.n_agents - 1)
-        obs_dim = 6 + 2 * (self.k_trees + self.k_neighbours) + 1
-        self._buffer = np.zeros((config.n_agents, obs_dim), dtype=np.float32)
-        self._no_contacts = np.zeros(config.n_agents, dtype=bool)
-        (x0, y0), (x1, y1) = forest.bounds
-        width, height = x1 - x0, y1 - y0
-        vmax = 2.0 * config.max_speed
-        low = [x0, y0, -vmax, -vmax, -1.0, -1.0]
-        high = [x1, y1, vmax, vmax, 1.0, 1.0]
-        low += [-width, -height] * (self.k_trees + self.k_neighbours) + [0.0]
-        high += [width, height] * (self.k_trees + self.k_neighbours) + [1.0]
-        self.low = np.array(low, dtype=np.float32)
-        self.high = np.array(high, dtype=np.float32)
-        self.space = gymnasium.spaces.Box(self.low, self.high, dtype=np.float32)
-        n = config.n_agents
-        state_low = np.concatenate([np.tile([x0, y0], n), np.full(2 * n, -vmax), [0.0]])
-        state_high = np.concatenate([np.tile([x1, y1], n), np.full(2 * n, vmax), [1.0]])
-        self.state_space = gymnasium.spaces.Box(
-            state_low.astype(np.float32), state_high.astype(np.float32), dtype=np.float32
-        )
-        self._vmax = vmax
-
-    def state(self, positions: np.ndarray, velocities: np.ndarray, t: int) -> np.ndarray:
-        """The global state ``[positions.ravel(), velocities.ravel(), t / max_steps]``.
-
-        Velocities are clipped to ±2 max_speed. Returns float32, shape (4 n + 1,).
-        """
-        v = np.clip(velocities, -self._vmax, self._vmax)
-        return np.concatenate([positions.ravel(), v.ravel(), [t / self.max_steps]]).astype(
-            np.float32
-        )
-
-    def observe(
-        self,
-        positions: np.ndarray,
-        velocities: np.ndarray,
-        pull: np.ndarray | None,
-        t: int,
-        sensed: Sensed | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Observations and this step's contacts.
-
-        Parameters
-        ----------
-        positions, velocities : ndarray, shape (n, 2)
-        pull : ndarray, shape (n, 2), or None
-            The reference pull at each agent (zero without a reference).
-        t : int
-            Control periods since reset.
-        sensed : Sensed, optional
-            :func:`~swarm_env.sensing.sense` at ``positions`` with this observer's trees and
-            at least ``k_trees`` (1 if 0) trees and ``k_neighbours`` (1 if 0) neighbours;
-            sensed here if not given.
-
-        Returns
-        -------
-        observations : ndarray, shape (n, obs_dim), float32
-            Clipped to the observation space.
-        touching_tree, touching_agent : ndarray, shape (n,) of bool
-            A gap below :data:`CONTACT_TOLERANCE` to a tree surface / another agent's disc.
-        """
-        P = positions
-        n = P.shape[0]
-        r = self.agent_radius
-        out = self._buffer  # float32: every value rounds once, as ``astype`` would
-        out[:, 0:2] = P
-        out[:, 2:4] = velocities
-        if pull is not None:
-            out[:, 4:6] = pull
-        col = 6
-        if sensed is None:
-            sensed = sense(self.trees, P, self.trees.k, max(self.k_neighbours, 1))
-        touching_tree = self._no_contacts
-        k = self.k_trees
-        if k:  # nearest first
-            out[:, col : col + 2 * k] = sensed.tree_offsets(k).reshape(n, 2 * k)
-            col += 2 * k
-        if self.trees.k:
-            touching_tree = sensed.tree_gaps[:, 0] <= r + CONTACT_TOLERANCE
-        touching_agent = self._no_contacts
-        if n > 1:
-            touching_agent = sensed.neighbour_distances[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
-            k = self.k_neighbours
-            if k:  # x and y of each neighbour's offset, interleaved
-                idx = sensed.neighbour_index[:, :k]
-                x, y = P[:, 0], P[:, 1]
-                out[:, col : col + 2 * k : 2] = x.take(idx) - x[:, None]
-                out[:, col + 1 : col + 2 * k : 2] = y.take(idx) - y[:, None]
-        out[:, -1] = t / self.max_steps
-        return np.clip(out, self.low, self.high), touching_tree, touching_agent
-
-
-def closeness(
-    positions: np.ndarray,
-    trees: TreeIndex,
-    agent_radius: float,
-    margin: float,
-    sensed: Sensed | None = None,
-) -> np.ndarray:
-    """How close each agent is to its nearest tree and its nearest neighbour, shape (n,).
-
-    ``clip(1 - g_tree / margin, 0, 1) + clip(1 - g_agent / margin, 0, 1)`` with ``g_tree``
-    the free distance from the agent's disc to the nearest tree surface and ``g_agent`` to
-    the nearest other agent's disc (a term is 0 without trees or other agents): 0 with a
-    margin's room, 1 per neighbour touching. ``sensed``: :func:`~swarm_env.sensing.sense`
-    at ``positions`` with ``trees`` (sensed here if not given).
-    """
-    n = positions.shape[0]
-    if sensed is None:
-        sensed = sense(trees, positions, 1, 1)
-    out = np.zeros(n)
-    if trees.k:
-        out += np.clip(1.0 - (sensed.tree_gaps[:, 0] - agent_radius) / margin, 0.0, 1.0)
-    if n > 1:
-        dist = sensed.neighbour_distances[:, 0]
-        out += np.clip(1.0 - (dist - 2.0 * agent_radius) / margin, 0.0, 1.0)
-    return out
-
-
-def reward(
-    progress: np.ndarray,
-    touching_tree: np.ndarray,
-    touching_agent: np.ndarray,
-    success: bool,
-    weights: RewardWeights = V0_REWARD_WEIGHTS,
-    near: np.ndarray | None = None,
-) -> np.ndarray:
-    """Every agent's reward for one control period, shape (n,).
-
-    ``clip(progress, -1, 1) - w.tree_contact [touching a tree]
-    - w.agent_contact [touching an agent] - w.clearance near + w.success [success]``, with
-    ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)`` (see ForestEnv),
-    ``w = weights`` and ``near`` the :func:`closeness` (needed when ``w.clearance > 0``).
-    """
-    rewards = (
-        np.clip(progress, -1.0, 1.0)
-        - weights.tree_contact * touching_tree
-        - weights.agent_contact * touching_agent
-    )
-    if weights.clearance:
-        if near is None:
-            raise ValueError("reward weights with clearance > 0 need the closeness `near`")
-        rewards = rewards - weights.clearance * near
-    if success:
-        rewards = rewards + weights.success
-    return rewards
