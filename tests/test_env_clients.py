@@ -116,12 +116,12 @@ def test_raw_env_is_unwrapped_and_env_enforces_order():
 def test_the_signature_lists_every_argument():
     parameters = inspect.signature(ForestEnv).parameters
     fields = [f for f in EnvConfig.__dataclass_fields__]
-    assert set(parameters) == set(fields) | {"max_cycles"}
+    assert list(parameters) == fields  # EnvConfig is the one list of the arguments
     assert all(p.kind is inspect.Parameter.KEYWORD_ONLY for p in parameters.values())
     assert parameters["n_agents"].default == 300
     assert parameters["forest"].default == "forest-i"
     assert parameters["agent_radius"].default == EnvConfig().agent_radius
-    with pytest.raises(TypeError):
+    with pytest.raises(ValueError, match=r"unknown argument\(s\) \['n_agent'\]"):
         ForestEnv(n_agent=3)
     with pytest.raises(ValueError, match=r"unknown argument\(s\) \['n_agent'\]"):
         forest_v0.parallel_env(n_agent=3)
