@@ -9,6 +9,7 @@ plan lives here, so that a scenario part needing running state keeps it here too
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,9 @@ class Episode:
         The last step's (or the reset's) events.
     cost : ndarray, shape (n,), float64
         The last step's cost, ``events.cost`` (zeros at reset: no step yet).
+    extras : dict
+        Room for the running state of a scenario part (a part itself is stateless and shared
+        by envs): e.g. ``env.episode.extras.setdefault("mine", ...)``; empty at reset.
     """
 
     n: int
@@ -42,6 +46,7 @@ class Episode:
     agent_contacts: np.ndarray = field(init=False)
     events: Events | None = None
     cost: np.ndarray = field(init=False)
+    extras: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.cost = np.zeros(self.n)

@@ -20,8 +20,8 @@ Each part is called with the env, whose read-only views it may use: ``positions`
 ``reference`` / ``reference_pull()`` / ``components()`` / ``plan_progress()`` (the plan now),
 ``target_distance()``, ``in_goal()``, ``forest``, ``trees``, ``config``, ``t`` and
 ``episode`` (the running state). A part is shared by every env built from the same
-arguments (vector envs, copies): keep it stateless (a frozen dataclass) and keep per-env
-state on the env's episode, never on the part.
+arguments (vector envs, copies): keep it stateless (a frozen dataclass) and keep running
+state in the env's ``episode.extras`` (fresh at every reset), never on the part.
 
 >>> import gymnasium, numpy as np, swarm_env
 >>> class Speed:                        # an observation: each agent's speed, one number
