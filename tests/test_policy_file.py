@@ -185,12 +185,13 @@ def test_a_policy_of_another_env_is_refused_naming_both(v0_file, tmp_path, capsy
         f"policy file {str(path)!r} was trained on forest_v0 (21 observations) and cannot "
         "act in forest_v1 (29)"
     )
-    # ... and the other way round, through the command (evaluate builds forest_v0)
+    # ... and the other way round, through the command (--env forest_v0 against the record)
     model, venv = _model(EnvSettings(n_agents=4, forest="forest-i"))
     other = tmp_path / "v1.zip"
     save_checkpoint(model, other, manifest={"env_id": "forest_v1"})
     venv.close()
-    argv = ["evaluate", "--forest", "forest-i", "--reference", "none", "--n-agents", "4"]
+    argv = ["evaluate", "--env", "forest_v0", "--forest", "forest-i", "--reference", "none"]
+    argv += ["--n-agents", "4"]
     assert main([*argv, "--max-steps", "2", "--quiet", "--policy", str(other)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1
