@@ -57,7 +57,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from planners._inputs import planner_inputs
-from planners.numerics import cholesky_to_covariance, precision_cholesky
+from planners.fixed_order import cholesky_to_covariance_2d, precision_cholesky_2d
 from planners.potentials import GridPotential, PotentialValue
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
@@ -225,7 +225,7 @@ def _descend(
     label: str,
 ) -> _Descent:
     """Gradient descent with step halving on the potential (see the module docstring)."""
-    mu, L, cov = means.copy(), precision_cholesky(covariances), covariances.copy()
+    mu, L, cov = means.copy(), precision_cholesky_2d(covariances), covariances.copy()
     out = _Descent(
         [mu.copy()], [cov.copy()], [], {k: [] for k in _TIMED_HISTORY}, False, "max_steps"
     )
@@ -266,7 +266,7 @@ def _descend(
                 out.termination = "stalled"  # no descent step: a (numerical) local minimum
                 break
             mu, L, v = trial_mu, trial_L, trial
-            cov = cholesky_to_covariance(L)
+            cov = cholesky_to_covariance_2d(L)
             if not (np.isfinite(mu).all() and np.isfinite(cov).all()):
                 raise RuntimeError(f"{label} produced non-finite parameters; lower the rates")
             out.means.append(mu.copy())

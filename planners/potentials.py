@@ -35,6 +35,10 @@ whose derivative is ∫ h_i(x) ∂f_i(x) dx for some h_i, so with r_i = h_i f_i 
 
 The Cauchy-Schwarz overlaps ∫ f_i f_goal are formed in log space, so that two components
 22 m apart (overlap ~ e^-500) still give finite, exact gradients.
+
+No sum goes through BLAS: the mixture, the integrals, the moments and the 2 x 2 algebra are
+element-wise operations and numpy's pairwise sums (:mod:`planners.fixed_order`), so the
+descent takes the same steps whatever BLAS kernel the machine's OpenBLAS picks.
 """
 
 from __future__ import annotations
@@ -44,12 +48,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.numerics import (
-    grid_log_densities,
-    logsumexp_rows,
-    moments_about,
-    precision_cholesky,
+from planners.fixed_order import (
+    matvec_2d,
+    mixture_rows,
+    precision_cholesky_2d,
+    raw_moments,
+    tril_product_2d,
 )
+from planners.numerics import grid_log_densities, logsumexp_rows, moments_about
 from planners.occupancy import Quadrature
 
 __all__ = ["GridPotential", "PotentialValue"]
@@ -144,19 +150,14 @@ class GridPotential:
         self.gamma_rep = float(gamma_rep)
         self.eta = float(eta)
         gw = np.asarray(goal_weights, dtype=np.float64)
-        gL = precision_cholesky(np.asarray(goal_covariances, dtype=np.float64))
+        gL = precision_cholesky_2d(np.asarray(goal_covariances, dtype=np.float64))
         log_fg, fg, _ = grid_log_densities(
             self.points, self.log_q, self.cell_area, goal_means - self.origin, gL, "goal component"
         )
-        self.goal = gw @ fg
+        self.goal = mixture_rows(gw, fg)
         with np.errstate(divide="ignore"):
             self.log_goal = np.log(self.goal) if gw.size > 1 else log_fg[0]
         self.log_goal_sq = math.log(float(np.sum(self.goal**2)) * self.cell_area)
-        x, y = self.points[:, 0], self.points[:, 1]
-        # Raw moment features [1, x, y, x^2, xy, y^2] of the centred grid, shape (M, 6).
-        self.features = np.ascontiguousarray(
-            np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], 1)
-        )
 
     def obstacle_mass(self, means: np.ndarray, L: np.ndarray) -> float:
         """U_Rep = ∫ p (1 - Q): the mixture's mass over obstacles (the paper's U_Rep).
@@ -173,7 +174,7 @@ class GridPotential:
         _, f, _ = grid_log_densities(
             self.points, self.log_q, self.cell_area, means - self.origin, L
         )
-        p = self.weights @ f
+        p = mixture_rows(self.weights, f)
         return float(np.sum(p * self.obstacle) * self.cell_area)
 
     def __call__(self, means: np.ndarray, L: np.ndarray) -> PotentialValue:
@@ -193,9 +194,9 @@ class GridPotential:
         w = self.weights
         mu = means - self.origin
         log_f, f, _ = grid_log_densities(self.points, self.log_q, dA, mu, L)  # (K, M)
-        p = w @ f
+        p = mixture_rows(w, f)
         diff = p - self.goal
-        D = max(float(diff @ diff) * dA, 1e-300)
+        D = max(float(np.sum(diff * diff)) * dA, 1e-300)
         u_sn = 0.5 * math.log(D)
 
         # Cauchy-Schwarz terms, in log space: A_i = ∫ f_i f_g, B_i = ∫ f_i^2.
@@ -205,9 +206,9 @@ class GridPotential:
         ff = f * f
         B = ff.sum(axis=1) * dA
         d_cs = -log_A + 0.5 * np.log(B) + 0.5 * self.log_goal_sq
-        u_cs = float(w @ d_cs)
+        u_cs = float(np.sum(w * d_cs))
 
-        u_rep = float(p @ self.obstacle) * dA
+        u_rep = float(np.sum(p * self.obstacle)) * dA
         rep_active = self.gamma_rep > 0.0 and u_rep >= self.eta and u_rep > 0.0
         total = self.gamma_sn * u_sn + self.gamma_cs * u_cs
         if rep_active:
@@ -223,20 +224,22 @@ class GridPotential:
         # Raw moments of f_i and r_i, then central ones about μ_i (coordinates are centred
         # on the workspace, so the cancellation costs at most ~3 digits).
         K = mu.shape[0]
-        mom = (np.concatenate([f, r]) @ self.features) * dA  # (2K, 6)
+        mom = raw_moments(np.concatenate([f, r]), self.points) * dA  # (2K, 6)
         means_f, scatters_f = moments_about(mom[:K], mu)  # E_fi[X], E_fi[(X - μ_i)(.)^T]
         rm = mom[K:]
-        grad_means = np.empty((K, 2))
-        grad_chol = np.zeros((K, 2, 2))
-        for k in range(K):
-            m = mu[k]
-            e = means_f[k] - m  # m_i - μ_i
-            S = scatters_f[k]
-            R0, R1 = rm[k, 0], rm[k, 1:3]
-            R2raw = np.array([[rm[k, 3], rm[k, 4]], [rm[k, 4], rm[k, 5]]])
-            R2 = R2raw - np.outer(R1, m) - np.outer(m, R1) + R0 * np.outer(m, m)
-            R1d = R1 - R0 * m  # ∫ r_i (x - μ_i)
-            precision = L[k] @ L[k].T
-            grad_means[k] = precision @ (R1d - R0 * e)
-            grad_chol[k] = np.tril((R0 * S - R2) @ L[k])
+        R0, R1 = rm[:, 0], rm[:, 1:3]
+        R2raw = np.stack([rm[:, 3], rm[:, 4], rm[:, 4], rm[:, 5]], axis=1).reshape(K, 2, 2)
+        R2 = (
+            R2raw
+            - R1[:, :, None] * mu[:, None, :]
+            - mu[:, :, None] * R1[:, None, :]
+            + R0[:, None, None] * (mu[:, :, None] * mu[:, None, :])
+        )
+        R1d = R1 - R0[:, None] * mu  # ∫ r_i (x - μ_i)
+        precision = np.empty((K, 2, 2))  # L_i L_i^T
+        precision[:, 0, 0] = L[:, 0, 0] * L[:, 0, 0]
+        precision[:, 0, 1] = precision[:, 1, 0] = L[:, 0, 0] * L[:, 1, 0]
+        precision[:, 1, 1] = L[:, 1, 0] * L[:, 1, 0] + L[:, 1, 1] * L[:, 1, 1]
+        grad_means = matvec_2d(precision, R1d - R0[:, None] * (means_f - mu))
+        grad_chol = tril_product_2d(R0[:, None, None] * scatters_f - R2, L)
         return PotentialValue(total, u_sn, u_cs, u_rep, grad_means, grad_chol)
