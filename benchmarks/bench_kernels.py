@@ -21,7 +21,7 @@ of last-bit differences between machines that no BLAS setting removes.
 Usage::
 
     python benchmarks/bench_kernels.py [--cases golden,table_i,experiment_a] [--libm KERNEL]
-        [--kernels Haswell,Sandybridge,...] [--json PATH] [--log PATH]
+        [--kernels Haswell,Sandybridge,...] [--jobs N] [--json PATH] [--log PATH]
 
 Timing columns (``planning_seconds``, ``fit_seconds``) are reported but are wall-clock
 times under whatever load the machine has; they are not part of the spread's verdict.
@@ -34,7 +34,9 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +44,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: The kernels to try: the names OpenBLAS's DYNAMIC_ARCH build accepts for x86-64. Names
 #: the build does not carry map onto one it does (Zen -> Haswell, Core2 -> Prescott, ...);
-#: the worker reports the kernel really loaded, and duplicates are dropped.
+#: the worker reports the kernel really loaded, and duplicates are dropped. (The Prescott
+#: kernel reports itself as "Katmai": the build aliases the older name onto it.)
 CANDIDATE_KERNELS = (
     "Prescott",
     "Core2",
@@ -151,6 +154,9 @@ def worker(case: str) -> None:
 def _child_env(kernel: str, libm: bool) -> dict[str, str]:
     env = dict(os.environ)
     env["OPENBLAS_CORETYPE"] = kernel
+    # One BLAS thread per run, so that --jobs runs share the cores (the planners' results do
+    # not depend on the thread count: tests/test_apf.py checks it).
+    env["OPENBLAS_NUM_THREADS"] = "1"
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     if libm:
         env["GLIBC_TUNABLES"] = NO_FMA_LIBM
@@ -259,6 +265,7 @@ def main(argv: list[str] | None = None) -> int:
         help="also run under KERNEL with libm's variants without FMA (a processor without "
         "FMA: --libm Sandybridge)",
     )
+    parser.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
     parser.add_argument("--json", type=Path, help="write the results as JSON here")
     parser.add_argument("--log", type=Path, help="append progress lines here too")
     args = parser.parse_args(argv)
@@ -285,7 +292,7 @@ def main(argv: list[str] | None = None) -> int:
         if loaded is None:
             skipped[name] = why
             say(f"  {name}: does not run here ({why})")
-        elif loaded not in {k for k, _ in configs.values()}:
+        elif loaded not in configs:
             configs[loaded] = (name, False)
             say(f"  {name}: loads {loaded}")
         else:
@@ -297,20 +304,29 @@ def main(argv: list[str] | None = None) -> int:
         configs[f"{loaded}+libm-no-FMA"] = (args.libm, True)
     results: dict[str, dict[str, dict[str, Any]]] = {c: {} for c in cases}
     seconds: dict[str, dict[str, float]] = {c: {} for c in cases}
-    for case in cases:
-        for label, (name, libm) in configs.items():
-            t0 = time.perf_counter()
-            try:
-                doc = run_case(name, libm, case)
-            except RuntimeError as exc:  # reported, and the other runs go on
-                say(f"  {case} under {label}: FAILED\n{exc}")
-                continue
+    lock = threading.Lock()
+
+    def one(case: str, label: str) -> None:
+        name, libm = configs[label]
+        t0 = time.perf_counter()
+        try:
+            doc = run_case(name, libm, case)
+        except RuntimeError as exc:  # reported, and the other runs go on
+            say(f"  {case} under {label}: FAILED\n{exc}")
+            return
+        with lock:
             results[case][label] = doc["columns"]
             seconds[case][label] = doc["seconds"]
             load = os.getloadavg()[0]
             say(f"  {case} under {label}: {time.perf_counter() - t0:.0f} s, load {load:.1f}")
             if args.json is not None:
                 _write(args.json, configs, skipped, seconds, results)
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        for future in [pool.submit(one, case, label) for case in cases for label in configs]:
+            future.result()
+    for case in cases:  # in the order of the configs, whatever order the runs ended in
+        results[case] = {c: results[case][c] for c in configs if c in results[case]}
     for case in cases:
         if results[case]:
             say("\n" + format_table(case, spread(results[case])))

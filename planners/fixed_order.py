@@ -28,6 +28,7 @@ __all__ = [
     "cholesky_to_covariance_2d",
     "matvec_2d",
     "mixture_rows",
+    "moment_features",
     "precision_cholesky_2d",
     "raw_moments",
     "tril_product_2d",
@@ -119,31 +120,36 @@ def mixture_rows(weights: np.ndarray, rows: np.ndarray) -> np.ndarray:
     return out
 
 
-def raw_moments(values: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``Σ_m v_km [1, x, y, x^2, xy, y^2]_m`` for each row of values, shape (K, 6).
+def moment_features(points: np.ndarray) -> np.ndarray:
+    """The raw moment features ``[1, x, y, x^2, xy, y^2]`` of the nodes, shape (6, M).
+
+    Parameters
+    ----------
+    points : ndarray, shape (M, 2)
+        The nodes (x, y).
+    """
+    x, y = points[:, 0], points[:, 1]
+    return np.ascontiguousarray(np.stack([np.ones_like(x), x, y, x * x, x * y, y * y]))
+
+
+def raw_moments(values: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """``Σ_m v_km φ_jm`` for each row of values and each feature row, shape (K, 6).
 
     Parameters
     ----------
     values : ndarray, shape (K, M)
         Values at the grid nodes (a density times the cell area gives its raw moments).
-    points : ndarray, shape (M, 2)
-        The nodes (x, y).
+    features : ndarray, shape (6, M)
+        :func:`moment_features` of the nodes.
 
     Notes
     -----
-    Each moment is a pairwise sum over m of a rounded product, as ``np.sum`` forms it: the
-    product ``values @ features`` through BLAS would sum in the kernel's order. The value
-    is first multiplied by x (or y), then by the second coordinate.
+    Each moment is ``np.einsum("km,m->k", ...)``: numpy's own sum of products (einsum
+    without ``optimize`` never calls BLAS), where ``values @ features.T`` through BLAS
+    would sum in the kernel's order. About twice BLAS's time, a quarter of forming the
+    products as arrays and summing them.
     """
-    x = np.ascontiguousarray(points[:, 0])
-    y = np.ascontiguousarray(points[:, 1])
-    out = np.empty((values.shape[0], 6))
-    out[:, 0] = values.sum(axis=1)
-    vx = values * x
-    out[:, 1] = vx.sum(axis=1)
-    vy = values * y
-    out[:, 2] = vy.sum(axis=1)
-    out[:, 3] = np.multiply(vx, x, out=vx).sum(axis=1)
-    out[:, 4] = np.multiply(vy, x, out=vx).sum(axis=1)
-    out[:, 5] = np.multiply(vy, y, out=vy).sum(axis=1)
+    out = np.empty((values.shape[0], features.shape[0]))
+    for j, feature in enumerate(features):
+        out[:, j] = np.einsum("km,m->k", values, feature)
     return out

@@ -51,6 +51,7 @@ import numpy as np
 from planners.fixed_order import (
     matvec_2d,
     mixture_rows,
+    moment_features,
     precision_cholesky_2d,
     raw_moments,
     tril_product_2d,
@@ -158,6 +159,8 @@ class GridPotential:
         with np.errstate(divide="ignore"):
             self.log_goal = np.log(self.goal) if gw.size > 1 else log_fg[0]
         self.log_goal_sq = math.log(float(np.sum(self.goal**2)) * self.cell_area)
+        # Raw moment features [1, x, y, x^2, xy, y^2] of the centred grid, shape (6, M).
+        self.features = moment_features(self.points)
 
     def obstacle_mass(self, means: np.ndarray, L: np.ndarray) -> float:
         """U_Rep = ∫ p (1 - Q): the mixture's mass over obstacles (the paper's U_Rep).
@@ -224,7 +227,7 @@ class GridPotential:
         # Raw moments of f_i and r_i, then central ones about μ_i (coordinates are centred
         # on the workspace, so the cancellation costs at most ~3 digits).
         K = mu.shape[0]
-        mom = raw_moments(np.concatenate([f, r]), self.points) * dA  # (2K, 6)
+        mom = raw_moments(np.concatenate([f, r]), self.features) * dA  # (2K, 6)
         means_f, scatters_f = moments_about(mom[:K], mu)  # E_fi[X], E_fi[(X - μ_i)(.)^T]
         rm = mom[K:]
         R0, R1 = rm[:, 0], rm[:, 1:3]

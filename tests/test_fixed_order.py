@@ -7,6 +7,7 @@ from planners.fixed_order import (
     cholesky_to_covariance_2d,
     matvec_2d,
     mixture_rows,
+    moment_features,
     precision_cholesky_2d,
     raw_moments,
     tril_product_2d,
@@ -63,7 +64,8 @@ def test_grid_sums_match_a_brute_force_loop():
             for k in range(3)
         ]
     )
-    np.testing.assert_allclose(raw_moments(values, points), brute, rtol=1e-11, atol=1e-11)
+    got = raw_moments(values, moment_features(points))
+    np.testing.assert_allclose(got, brute, rtol=1e-11, atol=1e-11)
     w = np.array([0.2, 0.5, 0.3])
     np.testing.assert_allclose(mixture_rows(w, values), w @ values, rtol=1e-14, atol=1e-15)
     # One row is that row times its weight, bit for bit.
