@@ -310,10 +310,9 @@ def _plan(
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, settings.resolution)
     quad = occupancy.quadrature(resolution)
-    # One BLAS thread: a threaded BLAS sums the grid integrals in an order that depends on
-    # the thread count, and the accept/reject steps of the descent turn those last-bit
-    # differences into different plans. The products are too small (K x M) to gain from
-    # threads.
+    # The potential and the descent go through no BLAS (planners.fixed_order), so neither
+    # the BLAS kernel nor its thread count changes their bits; one thread all the same for
+    # what still calls LAPACK (the start's validation, the divergence check's eigenvalues).
     with threadpool_limits(limits=1, user_api="blas"):
         potential = GridPotential(
             quad,

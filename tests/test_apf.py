@@ -54,11 +54,39 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
     assert plan.means[-1, :, 0].min() > 8.0
 
 
-def test_default_settings_give_the_plans_of_before(snmm_plan):
-    # Step counts and final distances of the default plans on the small three-tree layout,
-    # recorded from the planners before the settings became one object.
-    assert snmm_plan.n_steps == 2779
-    assert snmm_plan.final_distance == pytest.approx(0.009996618111957194, rel=1e-9)
+# Golden values of the default plans on the small three-tree layout, and how far another
+# machine may move them. The descent goes through no BLAS (planners.fixed_order): every
+# OpenBLAS kernel runnable on the machine that recorded them (AMD EPYC, AVX2: Haswell,
+# Sandybridge, Nehalem, Prescott) gives these values bit for bit. Another machine computes
+# exp and log with other last bits (glibc without FMA, numpy's AVX-512 code), and the
+# accept/reject steps of the descent turn last bits into a different stopping step. The
+# tolerances are measured (benchmarks/bench_kernels.py, BENCHMARKS.md) on last-bit
+# perturbations of these plans: glibc's exp/log without FMA and, before the descent left
+# BLAS, the five OpenBLAS kernels: largest spreads 11 steps (SNMM-APF 2768..2779), 8 steps
+# (GMM-APF 2793..2801), 4e-6 in the final distance, 3.3e-4 m in a mean at step 1000.
+GOLDEN = {
+    "snmm-apf": {"n_steps": 2771, "final_distance": 0.009995861655515774},
+    "gmm-apf": {"n_steps": 2795, "final_distance": 0.00999891857728756},
+}
+GOLDEN_MEANS_1000 = {
+    "snmm-apf": [[10.0086478, 3.688311814], [9.978781115, 4.319891987]],
+    "gmm-apf": [[10.00882349, 3.68575872], [9.981438711, 4.323366249]],
+}
+STEP_TOLERANCE = 30  # about 3x the largest spread seen
+DISTANCE_TOLERANCE = 2e-5  # 5x
+MEAN_TOLERANCE = 2e-3  # metres, 6x
+
+
+def check_golden(plan):
+    golden = GOLDEN[plan.planner]
+    assert abs(plan.n_steps - golden["n_steps"]) <= STEP_TOLERANCE, plan.n_steps
+    assert plan.final_distance == pytest.approx(golden["final_distance"], abs=DISTANCE_TOLERANCE)
+    means = GOLDEN_MEANS_1000[plan.planner]
+    np.testing.assert_allclose(plan.means[1000], means, rtol=0, atol=MEAN_TOLERANCE)
+
+
+def test_default_settings_give_the_golden_plan(snmm_plan):
+    check_golden(snmm_plan)
     explicit = plan_snmm_apf(START, GOAL, APFSettings(max_steps=3000), verbose=False)
     np.testing.assert_array_equal(explicit.means, snmm_plan.means)
 
@@ -72,9 +100,7 @@ def test_snmm_apf_is_deterministic(snmm_plan):
 def test_gmm_apf_repulsion_lowers_the_mass_over_trees():
     with_rep = plan_gmm_apf(START, GOAL, verbose=False)
     without = plan_gmm_apf(START, GOAL, APFSettings(gamma_rep=0.0), verbose=False)
-    # The default plan, recorded as for SNMM-APF above.
-    assert with_rep.n_steps == 2797
-    assert with_rep.final_distance == pytest.approx(0.009995805862215762, rel=1e-9)
+    check_golden(with_rep)
     assert with_rep.planner == "gmm-apf" and not with_rep.skewed
     assert with_rep.converged and without.converged
     assert with_rep.obstacle_mass().max() < without.obstacle_mass().max()
