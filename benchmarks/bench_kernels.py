@@ -22,6 +22,7 @@ Usage::
 
     python benchmarks/bench_kernels.py [--cases golden,table_i,experiment_a] [--libm KERNEL]
         [--kernels Haswell,Sandybridge,...] [--jobs N] [--json PATH] [--log PATH]
+    python benchmarks/bench_kernels.py --report PATH   # the tables of a saved --json
 
 Timing columns (``planning_seconds``, ``fit_seconds``) are reported but are wall-clock
 times under whatever load the machine has; they are not part of the spread's verdict.
@@ -268,9 +269,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
     parser.add_argument("--json", type=Path, help="write the results as JSON here")
     parser.add_argument("--log", type=Path, help="append progress lines here too")
+    parser.add_argument(
+        "--report", type=Path, metavar="JSON", help="print the tables of a saved --json and exit"
+    )
     args = parser.parse_args(argv)
     if args.worker:
         worker(args.worker)
+        return 0
+    if args.report is not None:
+        saved = json.loads(args.report.read_text())
+        for case, results in saved["results"].items():
+            if results:
+                print(format_table(case, spread(results)) + "\n")
         return 0
     cases = [c for c in args.cases.split(",") if c]
     for c in cases:
