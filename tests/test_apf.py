@@ -62,8 +62,9 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
 # accept/reject steps of the descent turn last bits into a different stopping step. The
 # tolerances are measured (benchmarks/bench_kernels.py, BENCHMARKS.md) on last-bit
 # perturbations of these plans: glibc's exp/log without FMA and, before the descent left
-# BLAS, the five OpenBLAS kernels: largest spreads 11 steps (SNMM-APF 2768..2779), 8 steps
-# (GMM-APF 2793..2801), 4e-6 in the final distance, 3.3e-4 m in a mean at step 1000.
+# BLAS, the OpenBLAS kernels (five on an AVX-512 machine, four here): largest spreads 11
+# steps (SNMM-APF 2768..2779), 8 steps (GMM-APF 2793..2801), 5.6e-6 in the final distance,
+# 1.4e-3 m in a mean at step 1000.
 GOLDEN = {
     "snmm-apf": {"n_steps": 2771, "final_distance": 0.009995861655515774},
     "gmm-apf": {"n_steps": 2795, "final_distance": 0.00999891857728756},
@@ -73,8 +74,8 @@ GOLDEN_MEANS_1000 = {
     "gmm-apf": [[10.00882349, 3.68575872], [9.981438711, 4.323366249]],
 }
 STEP_TOLERANCE = 30  # about 3x the largest spread seen
-DISTANCE_TOLERANCE = 2e-5  # 5x
-MEAN_TOLERANCE = 2e-3  # metres, 6x
+DISTANCE_TOLERANCE = 2e-5  # 3.5x
+MEAN_TOLERANCE = 5e-3  # metres, 3.5x
 
 
 def check_golden(plan):
