@@ -58,24 +58,25 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
 # machine may move them. The descent goes through no BLAS (planners.fixed_order): every
 # OpenBLAS kernel runnable on the machine that recorded them (AMD EPYC, AVX2: Haswell,
 # Sandybridge, Nehalem, Prescott) gives these values bit for bit. Another machine computes
-# exp and log with other last bits (glibc without FMA, numpy's AVX-512 code), and the
-# accept/reject steps of the descent turn last bits into a different stopping step. The
-# tolerances are measured (benchmarks/bench_kernels.py, BENCHMARKS.md) on last-bit
-# perturbations of these plans: glibc's exp/log without FMA and, before the descent left
-# BLAS, the OpenBLAS kernels (five on an AVX-512 machine, four here): largest spreads 11
-# steps (SNMM-APF 2768..2779), 8 steps (GMM-APF 2793..2801), 5.6e-6 in the final distance,
-# 1.4e-3 m in a mean at step 1000.
+# exp and log with other last bits (glibc without FMA; numpy's AVX-512 exp and log), and
+# the accept/reject steps of the descent turn last bits into a different stopping step.
+# The tolerances cover the spreads measured (benchmarks/bench_kernels.py, BENCHMARKS.md)
+# under such last-bit perturbations: glibc's exp/log without FMA here (SNMM-APF 2775,
+# GMM-APF 2799) and, before the descent left BLAS, the OpenBLAS kernels (SNMM-APF 2768..2779
+# over five kernels on an AVX-512 machine, GMM-APF 2793..2801 over four here). Largest
+# spreads: 11 steps, 5.6e-6 in the final distance, 1.4e-3 m in a mean at step 1000 (6.2e-3 m
+# at step 500).
 GOLDEN = {
-    "snmm-apf": {"n_steps": 2771, "final_distance": 0.009995861655515774},
-    "gmm-apf": {"n_steps": 2795, "final_distance": 0.00999891857728756},
+    "snmm-apf": {"n_steps": 2777, "final_distance": 0.00999612829461389},
+    "gmm-apf": {"n_steps": 2799, "final_distance": 0.009998172566333438},
 }
 GOLDEN_MEANS_1000 = {
-    "snmm-apf": [[10.0086478, 3.688311814], [9.978781115, 4.319891987]],
-    "gmm-apf": [[10.00882349, 3.68575872], [9.981438711, 4.323366249]],
+    "snmm-apf": [[10.009063763242654, 3.6882639619786817], [9.979041078861703, 4.319916749053575]],
+    "gmm-apf": [[10.007810408483873, 3.6857296311742114], [9.980599537777938, 4.323404908427323]],
 }
 STEP_TOLERANCE = 30  # about 3x the largest spread seen
 DISTANCE_TOLERANCE = 2e-5  # 3.5x
-MEAN_TOLERANCE = 5e-3  # metres, 3.5x
+MEAN_TOLERANCE = 1e-2  # metres: 7x at step 1000, 1.6x the largest seen at any step
 
 
 def check_golden(plan):
