@@ -57,7 +57,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from planners._inputs import planner_inputs
-from planners.numerics import cholesky_to_covariance, precision_cholesky
+from planners.fixed_order import cholesky_to_covariance_2d, precision_cholesky_2d
 from planners.potentials import GridPotential, PotentialValue
 from planners.trajectory import DensityTrajectory
 from planners.transport import mixture_distance
@@ -225,7 +225,7 @@ def _descend(
     label: str,
 ) -> _Descent:
     """Gradient descent with step halving on the potential (see the module docstring)."""
-    mu, L, cov = means.copy(), precision_cholesky(covariances), covariances.copy()
+    mu, L, cov = means.copy(), precision_cholesky_2d(covariances), covariances.copy()
     out = _Descent(
         [mu.copy()], [cov.copy()], [], {k: [] for k in _TIMED_HISTORY}, False, "max_steps"
     )
@@ -266,7 +266,7 @@ def _descend(
                 out.termination = "stalled"  # no descent step: a (numerical) local minimum
                 break
             mu, L, v = trial_mu, trial_L, trial
-            cov = cholesky_to_covariance(L)
+            cov = cholesky_to_covariance_2d(L)
             if not (np.isfinite(mu).all() and np.isfinite(cov).all()):
                 raise RuntimeError(f"{label} produced non-finite parameters; lower the rates")
             out.means.append(mu.copy())
@@ -310,10 +310,9 @@ def _plan(
     t0 = time.perf_counter()
     s, g, occupancy, resolution = planner_inputs(start, goal, settings.resolution)
     quad = occupancy.quadrature(resolution)
-    # One BLAS thread: a threaded BLAS sums the grid integrals in an order that depends on
-    # the thread count, and the accept/reject steps of the descent turn those last-bit
-    # differences into different plans. The products are too small (K x M) to gain from
-    # threads.
+    # The potential and the descent go through no BLAS (planners.fixed_order), so neither
+    # the BLAS kernel nor its thread count changes their bits; one thread all the same for
+    # what still calls LAPACK (the start's validation, the divergence check's eigenvalues).
     with threadpool_limits(limits=1, user_api="blas"):
         potential = GridPotential(
             quad,
