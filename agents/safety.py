@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from agents.avoidance import nearest_surface
+from swarm_env.shield import project_one
 
 __all__ = ["limit_step", "safety_filter", "saturate"]
 
@@ -63,7 +64,10 @@ def safety_filter(
     With ρ_n the clearance to the nearest tree or wall and n̂_n the unit normal pointing
     away from it, the inward speed s_n = -v_n · n̂_n is limited to max(0, ρ_n - margin) / dt
     by adding the excess along n̂_n; tangential motion is unchanged, so |v| never grows.
-    This filter is our addition, not the paper's.
+    This filter is our addition, not the paper's. It is the one-constraint closed form of
+    the shield (:func:`swarm_env.shield.project_one`) for the nearest tree or wall, with
+    gain 1 and no request to move away (bound -max(ρ_n - margin, 0) / dt <= 0); the
+    shield (:mod:`swarm_env.shield`) constrains several trees, walls and agents at once.
 
     Parameters
     ----------
@@ -89,10 +93,8 @@ def safety_filter(
     rho, normal, _ = surface
     if not np.isfinite(rho).any():
         return v
-    inward = -np.sum(v * normal, axis=1)
-    allowed = np.maximum(rho - margin, 0.0) / dt
-    excess = np.where(np.isfinite(rho), np.maximum(inward - allowed, 0.0), 0.0)
-    return v + excess[:, None] * normal
+    bound = np.where(np.isfinite(rho), -(np.maximum(rho - margin, 0.0) / dt), -np.inf)
+    return project_one(v, normal, bound)
 
 
 def saturate(velocity: Any, max_speed: float) -> np.ndarray:
