@@ -222,7 +222,7 @@ def project_one(u: Any, a: Any, b: Any, max_speed: float | None = None) -> np.nd
     if max_speed is None:
         return v
     V = float(max_speed)
-    outside = np.sum(v * v, axis=1) > V * V
+    outside = (excess > 0.0) & (np.sum(v * v, axis=1) > V * V)
     if outside.any():
         bb = np.minimum(b[outside], V)
         t = np.stack([-a[outside, 1], a[outside, 0]], axis=1)
@@ -335,11 +335,16 @@ def project(u: Any, a: Any, b: Any, max_speed: float) -> tuple[np.ndarray, np.nd
 def _least_violating(u: np.ndarray, a: np.ndarray, b: np.ndarray, V: float) -> np.ndarray:
     """Rows with no feasible velocity: the largest θ (bisection), then the projection."""
     lo, hi = np.zeros(u.shape[0]), np.ones(u.shape[0])
+    stay, away = np.minimum(b, 0.0), np.maximum(b, 0.0)  # b(θ) = stay + θ away
+
+    def scaled(theta: np.ndarray) -> np.ndarray:
+        return stay + theta[:, None] * away
+
     for _ in range(THETA_STEPS):
         mid = 0.5 * (lo + hi)
-        _, found = _nearest_feasible(u, a, np.minimum(b, mid[:, None] * b), V)
+        _, found = _nearest_feasible(u, a, scaled(mid), V)
         lo, hi = np.where(found, mid, lo), np.where(found, hi, mid)
-    v, found = _nearest_feasible(u, a, np.minimum(b, lo[:, None] * b), V)
+    v, found = _nearest_feasible(u, a, scaled(lo), V)
     # θ = 0 is feasible in exact arithmetic (v = 0); should rounding say otherwise, stop.
     return np.where(found[:, None], v, 0.0)
 
@@ -405,17 +410,19 @@ def shield_actions(
     control_period: float,
     max_speed: float,
     config: ShieldConfig,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """The env's action commands (n, 2) shielded: changed rows only, the rest untouched.
 
     A command ``a`` means the velocity ``max_speed * clip(a) / max(1, |clip(a)|)`` (the
     env's rule, :func:`swarm_env.actions.velocity_array`); that velocity is shielded with
     :func:`shield_velocities`, and rows it changed become the command ``v / max_speed``
-    (norm at most 1). Rows it left alone keep the caller's values bit for bit.
+    (norm at most 1). Rows it left alone keep the caller's values.
 
     Returns
     -------
-    ndarray of float32, shape (n, 2)
+    actions : ndarray of float32, shape (n, 2)
+    changed : ndarray of bool, shape (n,)
+        The rows the shield replaced.
     """
     A = np.asarray(actions)
     u = velocity_array(A, A.shape[0] if A.ndim == 2 else -1, max_speed)
@@ -433,4 +440,4 @@ def shield_actions(
     out = np.array(A, dtype=np.float32)
     changed = (v != u).any(axis=1)
     out[changed] = (v[changed] / max_speed).astype(np.float32)
-    return out
+    return out, changed
