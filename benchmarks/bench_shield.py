@@ -5,7 +5,7 @@ Usage::
     python benchmarks/bench_shield.py cost [--steps N]
     python benchmarks/bench_shield.py episodes --suite held-out|validation [--layouts 9,16,19]
         [--policies baseline,pretrained] [--margin M] [--agent-margin M] [--gain G]
-        [--max-steps N] [--out rows.jsonl]
+        [--max-steps N] [--which both|on|off] [--out rows.jsonl]
 
 ``cost``: 300 agents on Forest-II and 10,000 on ``swarm_env.scaled_forest(10000)``, random
 commands: ``env.step_arrays`` and the shield (``agents.shielded.shield_env_actions``: the
@@ -153,7 +153,7 @@ def episodes(args) -> None:
     for index in (int(i) for i in args.layouts.split(",")):
         layout = suite.layouts[index]
         for name in args.policies.split(","):
-            for on in (True,) if args.shield_only else (False, True):
+            for on in {"both": (False, True), "on": (True,), "off": (False,)}[args.which]:
                 env = _make_env(layout.build(), args.n_agents, args.max_steps)
                 env.reset(seed=seed)
                 policy = make_policy(name, env, seed)
@@ -216,7 +216,7 @@ def main() -> None:
     e.add_argument("--gain", type=float, default=ShieldConfig.gain)
     e.add_argument("--max-steps", type=int, default=1000)
     e.add_argument("--out", default=None)
-    e.add_argument("--shield-only", action="store_true", help="skip the unshielded episodes")
+    e.add_argument("--which", choices=("both", "on", "off"), default="both")
     args = parser.parse_args()
     if args.what == "cost":
         cost(args.steps, args.blocks)
