@@ -8,6 +8,8 @@ action of shape (2,) out, for exactly the live agents given; each is built for o
 (``PotentialFieldPolicy(env)``, ``RandomPolicy(env, seed)``, ``load_policy(path, env)``;
 ``load_policy("pretrained", env)`` is the policy shipped in the package).
 The module :mod:`agents.protocol` states what each reads from the env beyond observations.
+Any of them can wear the safety shield (``Shielded(policy, env, ShieldConfig())``,
+:mod:`agents.shielded`); :func:`set_torch_threads` sets torch's threads by one rule.
 """
 
 from agents.attraction import attraction_gradient, kde_on_grid, kde_window
@@ -32,6 +34,9 @@ from agents.protocol import Policy
 from agents.random_policy import RandomPolicy
 from agents.rllib_policy import RLlibPolicy
 from agents.safety import limit_step, safety_filter, saturate
+from agents.shielded import Shielded, wear_shield
+from agents.torch_threads import set_torch_threads
+from swarm_env.shield import ShieldConfig
 
 __all__ = [
     "ROW_KEYS",
@@ -44,6 +49,8 @@ __all__ = [
     "RLlibPolicy",
     "RandomPolicy",
     "SB3Policy",
+    "ShieldConfig",
+    "Shielded",
     "attraction_gradient",
     "avoidance_gradient",
     "avoidance_potential",
@@ -64,6 +71,8 @@ __all__ = [
     "run_suite",
     "safety_filter",
     "saturate",
+    "set_torch_threads",
     "summarise",
     "swarm_goal_distance",
+    "wear_shield",
 ]
