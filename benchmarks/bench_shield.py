@@ -10,7 +10,9 @@ Usage::
 ``cost``: 300 agents on Forest-II and 10,000 on ``swarm_env.scaled_forest(10000)``, random
 commands: ``env.step_arrays`` and the shield (``agents.shielded.shield_env_actions``: the
 constraints from ``env.sensing()`` and the exact projection) timed in alternating blocks,
-each figure the median block, reported as a ratio to env.step of the same run. Beside it,
+each figure the median block of CPU time in this thread (``time.thread_time``: what the
+call computes, not the time it waits for a core on a loaded machine), reported as a ratio to
+env.step of the same run. Beside it,
 the same constraint sets solved by Dykstra's cyclic projections (the iterative alternative,
 vectorised) for a few sweep counts: time and the largest distance from the exact answer.
 
@@ -72,14 +74,14 @@ def cost(steps: int, blocks: int) -> None:
         t_env, t_shield, changed = [], [], []
         for _ in range(blocks):
             A = rng.uniform(-1, 1, size=(steps, n, 2)).astype(np.float32)
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             for i in range(steps):
                 env.step_arrays(A[i])
-            t_env.append((time.perf_counter() - t0) / steps)
-            t0 = time.perf_counter()
+            t_env.append((time.thread_time() - t0) / steps)
+            t0 = time.thread_time()
             for i in range(steps):
                 _, c = shield_env_actions(env, A[i], config)
-            t_shield.append((time.perf_counter() - t0) / steps)
+            t_shield.append((time.thread_time() - t0) / steps)
             changed.append(c.mean())
         e, s = statistics.median(t_env), statistics.median(t_shield)
         print(
@@ -116,9 +118,9 @@ def _compare_dykstra(env, commands, config) -> None:
     ]
     a = np.concatenate([p[0] for p in parts], axis=1)
     b = np.concatenate([p[1] for p in parts], axis=1)
-    t0 = time.perf_counter()
+    t0 = time.thread_time()
     exact, feasible = core.project(u, a, b, cfg.max_speed)
-    t_exact = time.perf_counter() - t0
+    t_exact = time.thread_time() - t0
     check, _ = shield_velocities(
         u,
         X,
@@ -133,9 +135,9 @@ def _compare_dykstra(env, commands, config) -> None:
     assert np.array_equal(check, exact)
     rows = feasible  # Dykstra's answer is the projection only where the set is not empty
     for sweeps in (5, 20, 100):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         d = _dykstra(u, a, b, cfg.max_speed, sweeps)
-        t_d = time.perf_counter() - t0
+        t_d = time.thread_time() - t0
         err = np.abs(d[rows] - exact[rows]).max()
         print(
             f"        Dykstra {sweeps:>3} sweeps: {t_d * 1e3:8.2f} ms against exact "

@@ -28,8 +28,8 @@ crosses the circle; :func:`project` enumerates these candidates for all agents a
 keeps the nearest feasible one. A command that already satisfies every constraint is returned
 unchanged (the same bits). When the constraints admit no velocity (an agent pressed between
 surfaces closer than their margins), the requests to move away (b_k > 0) are scaled by the
-largest common factor θ in [0, 1] that admits one (θ = 0 always does: u = 0), found by
-bisection, and the command is projected onto that set: the nearest velocity that approaches
+largest common factor θ in [0, 1] that admits one (θ = 0 always does: u = 0), found to
+within 1/256, and the command is projected onto that set: the nearest velocity that approaches
 no surface too close and moves away as much as the others allow. Tangential motion survives
 by construction: the projection removes only components along the constraints' normals.
 
@@ -60,8 +60,10 @@ __all__ = [
     "wall_constraints",
 ]
 
-#: Bisection steps for the common factor θ of infeasible rows (θ to within 2**-20).
-THETA_STEPS = 20
+#: The common factor θ of infeasible rows: a grid of this many values a round ...
+THETA_GRID = 16
+#: ... and this many rounds, each refining the last: θ to within 16**-2 = 1/256.
+THETA_ROUNDS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -333,18 +335,25 @@ def project(u: Any, a: Any, b: Any, max_speed: float) -> tuple[np.ndarray, np.nd
 
 
 def _least_violating(u: np.ndarray, a: np.ndarray, b: np.ndarray, V: float) -> np.ndarray:
-    """Rows with no feasible velocity: the largest θ (bisection), then the projection."""
-    lo, hi = np.zeros(u.shape[0]), np.ones(u.shape[0])
+    """Rows with no feasible velocity: the largest θ (a grid search), then the projection.
+
+    The set shrinks as θ grows, so the feasible θ of a grid of :data:`THETA_GRID` values are
+    the first ones; :data:`THETA_ROUNDS` rounds, each on the last feasible value's cell,
+    find θ to within ``THETA_GRID ** -THETA_ROUNDS`` in that many calls.
+    """
+    m, g = u.shape[0], THETA_GRID
     stay, away = np.minimum(b, 0.0), np.maximum(b, 0.0)  # b(θ) = stay + θ away
-
-    def scaled(theta: np.ndarray) -> np.ndarray:
-        return stay + theta[:, None] * away
-
-    for _ in range(THETA_STEPS):
-        mid = 0.5 * (lo + hi)
-        _, found = _nearest_feasible(u, a, scaled(mid), V)
-        lo, hi = np.where(found, mid, lo), np.where(found, hi, mid)
-    v, found = _nearest_feasible(u, a, scaled(lo), V)
+    lo, width = np.zeros(m), 1.0
+    steps = np.arange(1, g + 1) / g
+    for _ in range(THETA_ROUNDS):
+        theta = lo[:, None] + width * steps  # (m, g)
+        bt = stay[:, None] + theta[..., None] * away[:, None]  # (m, g, K)
+        _, found = _nearest_feasible(
+            np.repeat(u, g, axis=0), np.repeat(a, g, axis=0), bt.reshape(m * g, -1), V
+        )
+        lo = lo + width * found.reshape(m, g).sum(axis=1) / g
+        width /= g
+    v, found = _nearest_feasible(u, a, stay + lo[:, None] * away, V)
     # θ = 0 is feasible in exact arithmetic (v = 0); should rounding say otherwise, stop.
     return np.where(found[:, None], v, 0.0)
 
