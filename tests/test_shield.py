@@ -87,7 +87,9 @@ def test_project_one_when_the_line_misses_the_disc():
     np.testing.assert_allclose(v, [[1.0, 0.0]])
     v, feasible = project([[0.2, 0.5]], [[[1.0, 0.0]]], [[1.4]], 1.0)
     assert not feasible[0]
-    np.testing.assert_allclose(v, [[1.0, 0.0]], atol=1e-2)  # θ = 1/1.4 to within 1/256
+    # θ = 1 / 1.4 to within 1/256: the point of the chord a . v = 1.4 θ on u's side
+    assert 1.0 - 1.4 / 256 <= v[0, 0] <= 1.0 and v[0, 1] >= 0.0
+    assert np.linalg.norm(v) <= 1.0 + 1e-9
 
 
 @settings(max_examples=40, deadline=None)
