@@ -78,7 +78,8 @@ class ShieldConfig:
         Clearance m_a to keep between two agents' discs, metres.
     gain : float, in (0, 1]
         γ, the class-K gain: the gap above the margin may shrink by at most this fraction a
-        period (1: all the way to the margin).
+        period (1: all the way to the margin). 0.5 was chosen over 1 on validation layouts
+        (``agents.benchmark.VALIDATION_SUITE``), never on the held-out suite.
     k_trees : int, >= 0
         Nearest trees constrained (at most the env's sensed trees).
     k_agents : int, >= 0
@@ -89,7 +90,7 @@ class ShieldConfig:
 
     margin: float = 0.02
     agent_margin: float = 0.01
-    gain: float = 1.0
+    gain: float = 0.5
     k_trees: int = 2
     k_agents: int = 2
     walls: bool = True
