@@ -39,6 +39,9 @@ __all__ = [
     "normalizer_to_json",
 ]
 
+#: The largest network a policy file may describe (it is built before the weights are read).
+_MAX_WIDTH, _MAX_LAYERS = 65_536, 32
+
 
 def normalizer_to_json(normalizer: Any) -> dict[str, Any] | None:
     """``VecNormalize``'s settings and running statistics as numbers (None for None)."""
@@ -123,11 +126,21 @@ def manifest_from_model(
     ValueError
         If the model is not an MlpPolicy with Box spaces and a whitelisted activation.
     """
+    import torch
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
     policy = model.policy
     if type(policy).__name__ != "ActorCriticPolicy" or policy.use_sde:
         raise ValueError(
             f"a policy file holds a PPO/A2C MlpPolicy without gSDE; got {type(policy).__name__}"
         )
+    if policy.features_extractor_class is not FlattenExtractor:
+        raise ValueError(
+            "a policy file holds an MlpPolicy with the default FlattenExtractor; got "
+            f"{policy.features_extractor_class.__name__}"
+        )
+    if type(policy.optimizer) is not torch.optim.Adam:
+        raise ValueError(f"a policy file holds Adam's state; got {type(policy.optimizer).__name__}")
     algorithm = type(model).__name__.lower()
     if algorithm not in POLICY_ALGORITHMS:
         raise ValueError(f"a policy file holds PPO or A2C; got {type(model).__name__}")
@@ -214,6 +227,12 @@ def build_policy(file: PolicyFile) -> Any:
         raise ValueError(f"{what}: activation {activation!r} is not one of {sorted(ACTIVATIONS)}")
     try:
         arch = {k: [int(w) for w in settings["net_arch"][k]] for k in ("pi", "vf")}
+        widths = arch["pi"] + arch["vf"]
+        if len(widths) > 2 * _MAX_LAYERS or any(not 1 <= w <= _MAX_WIDTH for w in widths):
+            raise ValueError(
+                f"{what}: net_arch {arch} is outside 1..{_MAX_WIDTH} units and "
+                f"{_MAX_LAYERS} layers a network"
+            )
         policy = ActorCriticPolicy(
             box_from_json(file.manifest["observation"]["space"], what),
             box_from_json(file.manifest["action"]["space"], what),
@@ -259,9 +278,15 @@ class FilePolicy:
         self._norm = None
         if stats and stats.get("norm_obs"):
             n = manifest["observation"]["length"]
-            mean = json_array(stats["obs_mean"], np.float64, (n,), "obs_mean")
-            var = json_array(stats["obs_var"], np.float64, (n,), "obs_var")
-            self._norm = (mean, np.sqrt(var + float(stats["epsilon"])), float(stats["clip_obs"]))
+            try:
+                mean = json_array(stats["obs_mean"], np.float64, (n,), "obs_mean")
+                var = json_array(stats["obs_var"], np.float64, (n,), "obs_var")
+                scale = np.sqrt(var + float(stats["epsilon"]))
+                self._norm = (mean, scale, float(stats["clip_obs"]))
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"the policy's normalisation statistics are malformed ({exc})"
+                ) from None
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """One action of shape (2,) float32 per agent in ``observations``."""

@@ -143,6 +143,19 @@ def _flip(w):
             {"manifest": lambda m: {**m, "policy": {**m["policy"], "activation": "os.system"}}},
             r"activation 'os\.system' is not one of",
         ),
+        (
+            {"manifest": lambda m: {**m, "policy": {**m["policy"], "net_arch": {"pi": [10**7]}}}},
+            r"manifest lacks 'vf'",
+        ),
+        (
+            {
+                "manifest": lambda m: {
+                    **m,
+                    "policy": {**m["policy"], "net_arch": {"pi": [10**7], "vf": [64]}},
+                }
+            },
+            r"net_arch .* is outside 1\.\.65536 units",
+        ),
         ({"extra": {"data": b"{}"}}, r"not exactly"),
         ({"manifest": lambda m: {**m, "observation": {"length": "29"}}}, r"observation\.length"),
         ({"manifest": lambda m: {k: v for k, v in m.items() if k != "action"}}, r"action\.space"),
