@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from snmm_swarm.checkpoints import normalization_path
 from snmm_swarm.options import add_env, add_trust_pickle, checked_path
 from snmm_swarm.output import check_output_file
 from snmm_swarm.train_settings import (
@@ -191,8 +190,6 @@ def check_arguments(args: argparse.Namespace) -> None:
 
         checked_path(check_checkpoint_target, out, "--out")
     checked_path(check_output_file, curve_path(out), "--out")
-    if args.normalize:
-        checked_path(check_output_file, normalization_path(out), "--out")
     if args.log is None:
         args.log = checked_path(check_output_file, log_path(out), "--out")
     if args.resume is not None and not Path(args.resume).is_file():

@@ -200,7 +200,7 @@ def test_one_rllib_iteration_trains_saves_and_loads_into_the_batched_policy(loca
     assert marker["module_id"] == "shared" and marker["agent_steps"] == log[0]["agent_steps"]
 
     env = forest_v1.parallel_env(n_agents=7, forest="forest-i", max_steps=5)  # any swarm size
-    policy = load_policy(out, env)
+    policy = load_policy(out, env, trust_pickle=True)
     assert isinstance(policy, RLlibPolicy)
     observations, _ = env.reset(seed=0)
     actions = policy(observations)
@@ -231,7 +231,9 @@ def test_one_rllib_iteration_trains_saves_and_loads_into_the_batched_policy(loca
     tiny = BenchmarkSuite(
         name="tiny", layouts=SUITE.layouts[:1], episode_seeds=(SUITE.episode_seeds[0],)
     )
-    rows = run_suite(str(out), n_agents=5, workers=1, progress=False, suite=tiny, max_steps=4)
+    rows = run_suite(
+        str(out), n_agents=5, workers=1, progress=False, suite=tiny, max_steps=4, trust_pickle=True
+    )
     assert rows[0]["policy"] == str(out) and rows[0]["episode_steps"] == 4
 
     # A second run to the same --out replaces the checkpoint, whole, at every iteration.
