@@ -36,6 +36,8 @@ from agents.policy_model import FilePolicy
 from agents.potential_field_policy import PotentialFieldPolicy
 from agents.protocol import Policy
 from agents.random_policy import RandomPolicy
+from agents.residual_env import PaperCommandObservation
+from agents.residual_policy import ResidualActorCriticPolicy
 from agents.rllib_policy import RLlibPolicy
 from agents.safety import limit_step, safety_filter, saturate
 from agents.shielded import Shielded, wear_shield
@@ -47,6 +49,7 @@ __all__ = [
     "SUITE",
     "BenchmarkSuite",
     "FilePolicy",
+    "PaperCommandObservation",
     "Policy",
     "PolicySpec",
     "PotentialFieldConfig",
@@ -54,6 +57,7 @@ __all__ = [
     "PotentialFieldPolicy",
     "RLlibPolicy",
     "RandomPolicy",
+    "ResidualActorCriticPolicy",
     "SB3Policy",
     "ShieldConfig",
     "Shielded",

@@ -30,13 +30,18 @@ from agents.policy_file import (
     package_version,
 )
 
+#: The policy classes a policy file can hold (rebuilt from the manifest by name).
+POLICY_CLASSES = ("ActorCriticPolicy", "ResidualActorCriticPolicy")
+
 __all__ = [
+    "POLICY_CLASSES",
     "FilePolicy",
     "build_policy",
     "manifest_from_model",
     "model_tensors",
     "normalizer_from_json",
     "normalizer_to_json",
+    "policy_class",
 ]
 
 #: The largest network a policy file may describe (it is built before the weights are read).
@@ -130,9 +135,10 @@ def manifest_from_model(
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
     policy = model.policy
-    if type(policy).__name__ != "ActorCriticPolicy" or policy.use_sde:
+    if type(policy).__name__ not in POLICY_CLASSES or policy.use_sde:
         raise ValueError(
-            f"a policy file holds a PPO/A2C MlpPolicy without gSDE; got {type(policy).__name__}"
+            f"a policy file holds a PPO/A2C MlpPolicy (or a residual one) without gSDE; got "
+            f"{type(policy).__name__}"
         )
     if policy.features_extractor_class is not FlattenExtractor:
         raise ValueError(
@@ -182,7 +188,8 @@ def manifest_from_model(
         },
         "action": {"space": box_to_json(model.action_space)},
         "policy": {
-            "class": "ActorCriticPolicy",
+            "class": type(policy).__name__,
+            **_residual_settings(policy),
             "net_arch": {"pi": [int(w) for w in arch["pi"]], "vf": [int(w) for w in arch["vf"]]},
             "activation": _activation_name(policy.activation_fn),
             "log_std_init": float(policy.log_std_init),
@@ -196,6 +203,41 @@ def manifest_from_model(
         "num_timesteps": int(model.num_timesteps),
         "n_updates": int(getattr(model, "_n_updates", 0)),
     }
+
+
+def _residual_settings(policy: Any) -> dict[str, Any]:
+    """A residual policy's own settings (its command's index, its correction's bound)."""
+    if type(policy).__name__ != "ResidualActorCriticPolicy":
+        return {}
+    return {"command_index": int(policy.command_index), "max_correction": policy.max_correction}
+
+
+def policy_class(settings: dict[str, Any], what: str) -> tuple[type, dict[str, Any]]:
+    """The class a manifest's ``policy`` names (:data:`POLICY_CLASSES`) and its own arguments.
+
+    Raises
+    ------
+    ValueError
+        For a class a policy file cannot hold, naming it, or a residual policy's missing or
+        invalid settings.
+    """
+    name = settings.get("class") if isinstance(settings, dict) else None
+    if name not in POLICY_CLASSES:
+        raise ValueError(f"{what}: its policy class {name!r} is not one of {list(POLICY_CLASSES)}")
+    if name == "ActorCriticPolicy":
+        from stable_baselines3.common.policies import ActorCriticPolicy
+
+        return ActorCriticPolicy, {}
+    from agents.residual_policy import ResidualActorCriticPolicy
+
+    try:
+        extra = {
+            "command_index": int(settings["command_index"]),
+            "max_correction": float(settings["max_correction"]),
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: its residual policy's settings are missing ({exc})") from None
+    return ResidualActorCriticPolicy, extra
 
 
 def model_tensors(model: Any) -> dict[str, Any]:
@@ -216,12 +258,10 @@ def build_policy(file: PolicyFile) -> Any:
         If a setting is not one a policy file can hold, or the weights do not fit.
     """
     import torch
-    from stable_baselines3.common.policies import ActorCriticPolicy
 
     what = f"policy file {file.path!r}"
     settings = file.manifest.get("policy")
-    if not isinstance(settings, dict) or settings.get("class") != "ActorCriticPolicy":
-        raise ValueError(f"{what}: its policy is not an ActorCriticPolicy")
+    cls, extra = policy_class(settings, what)
     activation = settings.get("activation")
     if activation not in ACTIVATIONS:
         raise ValueError(f"{what}: activation {activation!r} is not one of {sorted(ACTIVATIONS)}")
@@ -233,7 +273,7 @@ def build_policy(file: PolicyFile) -> Any:
                 f"{what}: net_arch {arch} is outside 1..{_MAX_WIDTH} units and "
                 f"{_MAX_LAYERS} layers a network"
             )
-        policy = ActorCriticPolicy(
+        policy = cls(
             box_from_json(file.manifest["observation"]["space"], what),
             box_from_json(file.manifest["action"]["space"], what),
             lambda _: 0.0,
@@ -243,6 +283,7 @@ def build_policy(file: PolicyFile) -> Any:
             squash_output=bool(settings["squash_output"]),
             ortho_init=bool(settings["ortho_init"]),
             share_features_extractor=bool(settings["share_features_extractor"]),
+            **extra,
         )
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{what}: its manifest lacks {exc}") from None

@@ -32,7 +32,12 @@ from agents.policy_file import (
     read_policy_file,
     untrusted,
 )
-from agents.policy_model import manifest_from_model, model_tensors, normalizer_from_json
+from agents.policy_model import (
+    manifest_from_model,
+    model_tensors,
+    normalizer_from_json,
+    policy_class,
+)
 from snmm_swarm.output import write_atomic
 
 __all__ = [
@@ -222,7 +227,9 @@ def _resume_policy_file(
         raise ValueError(f"{where} was trained with --normalize; resume with --normalize")
     env = venv if stats is None else normalizer_from_json(stats, venv, where)  # training mode
     settings = manifest["policy"]
+    cls, extra = policy_class(settings, where)
     policy_kwargs = {
+        **extra,
         "net_arch": settings["net_arch"],
         "activation_fn": getattr(torch.nn, ACTIVATIONS[settings["activation"]]),
         "log_std_init": settings["log_std_init"],
@@ -232,7 +239,7 @@ def _resume_policy_file(
     hyper = manifest["hyperparameters"]
     try:
         model = PPO(
-            "MlpPolicy",
+            cls,
             env,
             device="cpu",
             verbose=0,

@@ -18,6 +18,7 @@ Two readings recur:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,18 +175,13 @@ class EgocentricObservation:
 
     def space(self, env: Any) -> gymnasium.spaces.Box:
         """``Box(low, high, (13 + 2 k_t + 2 k_n,), float32)``."""
-        slots = 2 * sum(self.slots(env))
-        v = VELOCITY_LIMIT
-        low = [-v, -v] + [-1.0] * 6 + [-1.0] * slots + [0.0] * 4 + [0.0]
-        high = [v, v] + [1.0] * 6 + [1.0] * slots + [1.0] * 4 + [1.0]
-        return gymnasium.spaces.Box(
-            np.array(low, dtype=np.float32), np.array(high, dtype=np.float32), dtype=np.float32
-        )
+        low, high = _egocentric_bounds(*self.slots(env))
+        return gymnasium.spaces.Box(low.copy(), high.copy(), dtype=np.float32)
 
     def __call__(self, env: Any, events: Any = None) -> np.ndarray:
         """Observations, shape (n, 13 + 2 k_t + 2 k_n), float32, clipped to the space."""
         k_trees, k_neighbours = self.slots(env)
-        space = env.observation_space(None)
+        low, high = _egocentric_bounds(k_trees, k_neighbours)  # its own, also when wrapped
         return egocentric_observations(
             env.positions,
             env.velocities,
@@ -198,9 +194,21 @@ class EgocentricObservation:
             pull=env.reference_pull(),
             progress=env.plan_progress(),
             sensed=env.sensing(),
-            low=space.low,
-            high=space.high,
+            low=low,
+            high=high,
         )
+
+
+@functools.lru_cache(maxsize=64)
+def _egocentric_bounds(k_trees: int, k_neighbours: int) -> tuple[np.ndarray, np.ndarray]:
+    """The space's low and high, float32, for k_t tree and k_n neighbour slots (read only)."""
+    slots = 2 * (k_trees + k_neighbours)
+    v = VELOCITY_LIMIT
+    low = [-v, -v] + [-1.0] * 6 + [-1.0] * slots + [0.0] * 4 + [0.0]
+    high = [v, v] + [1.0] * 6 + [1.0] * slots + [1.0] * 4 + [1.0]
+    low, high = np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+    low.flags.writeable = high.flags.writeable = False
+    return low, high
 
 
 def egocentric_observations(

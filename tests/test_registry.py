@@ -3,12 +3,14 @@
 import pytest
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
+import agents  # noqa: F401 - registers forest_residual_v1 before the ids are listed
 import swarm_env
 from swarm_env import forest_v0, forest_v1
 
 
 def test_registered_ids_are_the_package_versions():
-    assert swarm_env.registered_envs() == ("forest_v0", "forest_v1")
+    assert {"forest_v0", "forest_v1", "forest_residual_v1"} <= set(swarm_env.registered_envs())
+    assert list(swarm_env.registered_envs()) == sorted(swarm_env.registered_envs())
 
 
 @pytest.mark.parametrize("env_id", swarm_env.registered_envs())
