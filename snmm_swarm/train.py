@@ -70,6 +70,7 @@ from snmm_swarm.train_settings import (
     DEFAULT_OUT,
     ENGINES,
     RANDOM_FOREST,
+    RESIDUAL_ENV,
     EnvSettings,
     PPOSettings,
     env_kwargs,
@@ -134,11 +135,16 @@ def train(
     progress: bool = True,
     announce: bool = True,
     trust_pickle: bool = False,
+    torch_threads: int | None = None,
 ) -> tuple[Any, list[tuple[int, float, float]], bool]:
     """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
 
     ``trust_pickle`` lets ``resume`` be a foreign stable-baselines3 zip (or its
-    ``.vecnormalize.pkl``), which unpickles: only for files you trust.
+    ``.vecnormalize.pkl``), which unpickles: only for files you trust. torch's threads are
+    set by :func:`agents.set_torch_threads` (``torch_threads``, else the rule for one process:
+    every core, since rollouts and updates alternate in it). With ``ppo.cost_limit`` the
+    rewards are shaped by a Lagrange multiplier stepped after every rollout
+    (:mod:`snmm_swarm.lagrangian`); a resumed run starts its multiplier at 0 again.
 
     Returns
     -------
@@ -158,20 +164,31 @@ def train(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from agents.torch_threads import set_torch_threads
     from snmm_swarm.checkpoints import load_checkpoint, save_checkpoint, training_manifest
+    from snmm_swarm.lagrangian import LagrangeCallback, LagrangeMultiplier, LagrangianReward
     from snmm_swarm.output import remove_stale_temporaries
     from snmm_swarm.training_monitor import TrainingMonitor, stop_on_sigint
 
     check_int(timesteps, "timesteps", low=1)
+    set_torch_threads(torch_threads, workers=1)
     log = log_path(out) if log is None else Path(log)
     tb = None if tensorboard is None else str(tensorboard)
     remove_stale_temporaries(out)  # a killed run's half-written checkpoint
     vec = make_vec_env(env)
+    shaped = None
+    if ppo.cost_limit is not None:  # before VecNormalize: it normalises the shaped reward
+        shaped = LagrangianReward(vec, LagrangeMultiplier(ppo.cost_limit))
+    inner = vec if shaped is None else shaped
     manifest = training_manifest(env, ppo, timesteps=timesteps, seed=seed)
     try:
         if resume is not None:
             model, venv = load_checkpoint(
-                resume, vec, normalize=env.normalize, tensorboard_log=tb, trust_pickle=trust_pickle
+                resume,
+                inner,
+                normalize=env.normalize,
+                tensorboard_log=tb,
+                trust_pickle=trust_pickle,
             )
             done = int(model.num_timesteps)
             if done >= timesteps:
@@ -182,15 +199,12 @@ def train(
             model.set_random_seed(_resume_seed(seed, done))
             curve = read_curve(curve_path(Path(resume)))
         else:
-            venv = VecNormalize(vec) if env.normalize else vec
+            venv = VecNormalize(inner) if env.normalize else inner
+            policy, own = ppo.policy(vec.observation_space)
+            kwargs = ppo.kwargs(env.n_slots)
+            kwargs["policy_kwargs"] = {**kwargs["policy_kwargs"], **own}
             model = PPO(
-                "MlpPolicy",
-                venv,
-                seed=seed,
-                device="cpu",
-                verbose=0,
-                tensorboard_log=tb,
-                **ppo.kwargs(env.n_slots),
+                policy, venv, seed=seed, device="cpu", verbose=0, tensorboard_log=tb, **kwargs
             )
             done, curve = 0, []
         normalizer = venv if isinstance(venv, VecNormalize) else None
@@ -216,9 +230,10 @@ def train(
                 on_checkpoint=on_checkpoint,
                 manifest=manifest,
             )
+            callbacks = [monitor] if shaped is None else [monitor, LagrangeCallback(shaped)]
             model.learn(
                 total_timesteps=timesteps - done,
-                callback=monitor,
+                callback=callbacks,
                 reset_num_timesteps=resume is None,
                 tb_log_name="ppo",
             )
@@ -264,8 +279,16 @@ def command(
     num_env_runners: int = 0,
     address: str | None = None,
     trust_pickle: bool = False,
+    residual: bool = False,
+    max_correction: float = 0.5,
+    cost_limit: float | None = None,
+    torch_threads: int | None = None,
 ) -> Any:
     """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
+
+    ``residual`` trains :class:`agents.ResidualActorCriticPolicy` on
+    :data:`~snmm_swarm.train_settings.RESIDUAL_ENV` (the default env becomes that one; any
+    other is refused); ``cost_limit`` trains PPO-Lagrangian. Both are stable-baselines3 only.
 
     Returns the trained model. After Ctrl-C the final checkpoint, curve and figure are
     written and ``SystemExit(130)`` is raised. ``engine="rllib"`` hands every option to
@@ -281,8 +304,19 @@ def command(
     if engine == "rllib":
         from snmm_swarm.train_rllib import command as rllib_command
 
-        options.pop("engine")
+        for name in ("residual", "cost_limit"):
+            if options.pop(name) not in (False, None):
+                raise ValueError(f"{name} is an option of the stable-baselines3 engine, not rllib")
+        for name in ("engine", "max_correction", "torch_threads"):
+            options.pop(name)
         return rllib_command(**options)
+    if residual:
+        if env == DEFAULT_ENV:
+            env = options["env"] = RESIDUAL_ENV
+        if env != RESIDUAL_ENV:
+            raise ValueError(
+                f"--residual observes the paper's command in {RESIDUAL_ENV}; got --env {env}"
+            )
     require_learning_extra()
     env_settings = settings_from(EnvSettings, options)
     ppo = settings_from(PPOSettings, options)
@@ -301,6 +335,7 @@ def command(
             progress=not quiet,
             announce=not quiet,
             trust_pickle=trust_pickle,
+            torch_threads=torch_threads,
         ),
         steps=lambda model: model.num_timesteps,
         out=out,

@@ -110,6 +110,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="metres of free distance below which the closeness grows from 0 to 1",
     )
     p.add_argument(
+        "--residual",
+        action="store_true",
+        help="a residual policy: the paper's command (observed in forest_residual_v1) plus a "
+        "learned correction, zero at the start",
+    )
+    p.add_argument(
+        "--max-correction",
+        type=types.float_in(0.0, low_open=True),
+        default=0.5,
+        help="--residual: the largest change to each component of the command (action units)",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=types.float_in(0.0),
+        default=None,
+        help="PPO-Lagrangian: keep an agent's expected episode cost (its contact steps) under this",
+    )
+    p.add_argument(
+        "--torch-threads",
+        type=types.int_at_least(1),
+        default=None,
+        help="torch's threads (default: agents.set_torch_threads' rule, every core here)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -160,6 +184,8 @@ def _check_rllib(args: argparse.Namespace) -> None:
         ("--tensorboard", args.tensorboard is not None),
         ("--resume", args.resume is not None),
         ("--trust-pickle", args.trust_pickle),
+        ("--residual", args.residual),
+        ("--cost-limit", args.cost_limit is not None),
     ):
         if value:
             raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")

@@ -24,6 +24,7 @@ __all__ = [
     "DEFAULT_RLLIB_OUT",
     "ENGINES",
     "RANDOM_FOREST",
+    "RESIDUAL_ENV",
     "EnvSettings",
     "PPOSettings",
     "env_kwargs",
@@ -40,6 +41,8 @@ ENGINES = ("sb3", "rllib")
 DEFAULT_FIGURE = Path("results") / "train_ppo.png"
 #: The env id ``snmm-swarm train`` trains on unless ``--env`` names another registered one.
 DEFAULT_ENV = "forest_v1"
+#: The env a residual policy trains on: forest_v1 with the paper's command observed.
+RESIDUAL_ENV = "forest_residual_v1"
 #: ``--forest`` value for a new training layout at every reset (forest_v1 only).
 RANDOM_FOREST = "random"
 
@@ -161,7 +164,11 @@ class PPOSettings:
     ``n_steps`` is the rollout length per slot (a rollout holds ``n_steps * n_slots``
     agent-steps), split into minibatches of ``batch_size`` (None: a quarter of the rollout
     when it divides by 4, else all of it) for ``n_epochs`` passes. ``net_arch`` are the
-    hidden layer widths of both the policy and the value network.
+    hidden layer widths of both the policy and the value network. ``residual``: the
+    policy is :class:`agents.ResidualActorCriticPolicy` (the paper's command, observed in
+    :data:`RESIDUAL_ENV`, plus a correction of at most ``max_correction``); ``cost_limit``:
+    PPO-Lagrangian keeping the expected episode cost of an agent under it
+    (:mod:`snmm_swarm.lagrangian`).
     """
 
     n_steps: int = 128
@@ -172,9 +179,16 @@ class PPOSettings:
     gae_lambda: float = 0.95
     ent_coef: float = 0.0
     net_arch: tuple[int, ...] = (64, 64)
+    residual: bool = False
+    max_correction: float = 0.5
+    cost_limit: float | None = None
 
     def __post_init__(self) -> None:
         check_int(self.n_steps, "n_steps", low=1)
+        check_bool(self.residual, "residual")
+        check_float(self.max_correction, "max_correction", low=0.0, low_open=True)
+        if self.cost_limit is not None:
+            check_float(self.cost_limit, "cost_limit", low=0.0)
         if self.batch_size is not None:
             check_int(self.batch_size, "batch_size", low=1)
         check_int(self.n_epochs, "n_epochs", low=1)
@@ -205,8 +219,21 @@ class PPOSettings:
             )
         return self.batch_size
 
+    def policy(self, observation_space: Any) -> tuple[Any, dict[str, Any]]:
+        """The policy (class or SB3's name) and its own ``policy_kwargs`` for the observations."""
+        if not self.residual:
+            return "MlpPolicy", {}
+        from agents.residual_policy import ResidualActorCriticPolicy
+
+        # forest_residual_v1's last two columns are the paper's command (PaperCommandObservation)
+        index = int(observation_space.shape[0]) - 2
+        return ResidualActorCriticPolicy, {
+            "command_index": index,
+            "max_correction": self.max_correction,
+        }
+
     def kwargs(self, n_slots: int) -> dict[str, Any]:
-        """Keyword arguments of ``stable_baselines3.PPO``."""
+        """Keyword arguments of ``stable_baselines3.PPO`` (the policy's own: :meth:`policy`)."""
         arch = list(self.net_arch)
         return {
             "n_steps": self.n_steps,
