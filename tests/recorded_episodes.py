@@ -1,7 +1,10 @@
 """Two short recorded episodes (forest_v0 and forest_v1), the fixture of test_recorded_episodes.
 
 ``python tests/recorded_episodes.py`` rewrites ``tests/data/recorded_episodes.npz``; do that
-only when a change of the env's numbers is intended (and say so in the commit). Each episode:
+only when a change of the env's numbers is intended (and say so in the commit).
+``OPENBLAS_CORETYPE=Sandybridge python tests/recorded_episodes.py --spread`` prints the
+largest difference from the fixture under a forced kernel (how the test's tolerance was
+measured; set the variable in that command only, never in tests or CI). Each episode:
 20 agents, 60 steps, random actions from a fixed generator (no feedback from the
 observation to the actions, so a last-bit difference of another BLAS kernel stays a last-bit
 difference), with a reference (the planner's iterates go through BLAS). Stored: every
@@ -79,5 +82,17 @@ def write() -> None:
     print(f"{FIXTURE}: {FIXTURE.stat().st_size} bytes, kernel {arrays['kernel']}")
 
 
+def spread() -> None:
+    """Print the largest absolute difference of every stored array from the fixture."""
+    with np.load(FIXTURE) as data:
+        for name in EPISODES:
+            now = run(name)
+            for key in ("observations", "rewards", "positions"):
+                diff = np.abs(now[key].astype(np.float64) - data[f"{name}/{key}"]).max()
+                print(f"{blas_kernel()} {name} {key} {diff:.3g}")
+
+
 if __name__ == "__main__":
-    write()
+    import sys
+
+    spread() if "--spread" in sys.argv[1:] else write()

@@ -4,7 +4,7 @@ Under the OpenBLAS kernel the fixture was recorded with (threadpoolctl's ``archi
 every step's observations and rewards are bit-identical (one digest per step). Under another
 kernel the planner's iterates differ in their last bits, and so do the reference-pull
 columns and the progress rewards: they must agree within :data:`TOLERANCE`, measured by
-running this file with ``OPENBLAS_CORETYPE`` forced (see the constant).
+``OPENBLAS_CORETYPE=K python tests/recorded_episodes.py --spread`` (see the constant).
 """
 
 import numpy as np
