@@ -7,8 +7,8 @@ the last bits of ``a @ b``, ``np.linalg.inv`` or ``np.linalg.cholesky`` differ b
 machines. An iterative computation that accepts or rejects a step by comparing two values
 (the APF planners' descent) turns such differences into a different number of steps.
 
-The functions here form the same quantities from numpy's element-wise operations and
-its pairwise sums only, which round identically whatever BLAS kernel is loaded. They are
+The functions here form the same quantities from numpy's element-wise operations, its
+pairwise sums and its einsum only, which round identically whatever BLAS kernel is loaded. They are
 written for the plane (2 x 2 matrices), closed form:
 
     Σ = [[a, b], [b, c]],  det Σ = a c - b^2,
