@@ -113,6 +113,7 @@ METRICS: dict[str, tuple[str, str]] = {
     "tree_contacts": ("tree_contacts", "median"),
     "agent_contacts": ("agent_contacts", "median"),
     "final_w2": ("final_distance", "median"),
+    "safety_rate": ("safety_rate", "mean"),
 }
 
 
@@ -408,7 +409,9 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     For each metric of :data:`METRICS`: ``value`` reduces the episodes' values (success
     rate: the mean of ``success``; the others the median over episodes of the episode's
     ``episode_steps``, ``length_mean`` (path length averaged over agents),
-    ``tree_contacts``, ``agent_contacts``, ``final_distance`` (final W2 to the goal)). The
+    ``tree_contacts``, ``agent_contacts``, ``final_distance`` (final W2 to the goal)); the
+    safety rate is the mean over episodes of each episode's ``safety_rate`` (the fraction of
+    agents that never touched a tree or another agent). The
     spread is over layouts: the same reduction over each layout's episodes gives one value a
     layout, and ``layout_q25`` / ``layout_q75`` (numpy's linear percentiles, the IQR's ends),
     ``layout_min`` / ``layout_max`` are taken over those.

@@ -15,6 +15,8 @@ another) from the names a user types (:func:`env_arguments`, :func:`resolve_fore
 - ``success``: the env's test (95% of the agents within 3 standard deviations of the goal);
 - ``tree_contacts``, ``agent_contacts``: agent-steps spent touching a tree / another agent;
 - ``max_tree_penetration``: the deepest any agent went inside a tree, metres (>= 0);
+- ``safety_rate``: the fraction of agents that never touched a tree or another agent in the
+  episode (GCBF+'s safety rate), from each agent's contact counters at the end;
 - ``final_distance``: :func:`swarm_goal_distance` at the end, metres.
 
 A row also names its ``forest``, ``reference``, ``policy`` and ``seed`` (:data:`ROW_KEYS`).
@@ -53,7 +55,7 @@ DEFAULT_ENV = "forest_v0"
 #: Built-in policy names; anything else is the path of a trained policy file.
 POLICIES = ("baseline", "random")
 
-#: The keys every row has (a row also has ``max_tree_penetration``).
+#: The keys every row has (a row also has ``max_tree_penetration`` and ``safety_rate``).
 ROW_KEYS = (
     "forest",
     "reference",
@@ -268,7 +270,9 @@ def run_episode(
     Returns
     -------
     row : dict
-        The keys of :data:`ROW_KEYS` plus ``max_tree_penetration`` (m, >= 0).
+        The keys of :data:`ROW_KEYS` plus ``max_tree_penetration`` (m, >= 0) and
+        ``safety_rate`` (in [0, 1]: agents whose ``tree_contacts`` and ``agent_contacts``
+        are both 0 at the end, over all agents).
     snapshots : list of (t, positions (n_agents, 2), PlannedMixture or None)
     """
     from tqdm.auto import tqdm
@@ -312,6 +316,7 @@ def run_episode(
     if not snapshots or snapshots[-1][0] != env.t:
         keep()
     lengths = np.array([info["path_length"] for info in infos.values()])
+    touched = np.array([info["tree_contacts"] + info["agent_contacts"] for info in infos.values()])
     planned = env.planned_trajectory
     row = {
         "forest": forest_label or forest.name,
@@ -328,5 +333,6 @@ def run_episode(
         "agent_contacts": int(sum(info["agent_contacts"] for info in infos.values())),
         "final_distance": swarm_goal_distance(env.positions, forest.goal),
         "max_tree_penetration": float(penetration),
+        "safety_rate": float(np.mean(touched == 0)),
     }
     return row, snapshots

@@ -57,6 +57,7 @@ _LABELS = {
     "tree_contacts": "tree contacts",
     "agent_contacts": "agent contacts",
     "final_w2": "final W2 m",
+    "safety_rate": "safety rate",
 }
 
 
