@@ -27,6 +27,7 @@ from swarm_env.layouts import RandomForestSpec
 from swarm_env.learned_start import START_MODES
 from swarm_env.rewards import V0_REWARD_WEIGHTS, ProgressReward, RewardWeights
 from swarm_env.seam import EventDetector, Observation, Reward
+from swarm_env.shield import ShieldConfig
 from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, MAX_THREADS, SUBSTEPS
 
 __all__ = [
@@ -89,6 +90,7 @@ class EnvConfig:
     observation: Observation = ABSOLUTE
     reward: Reward = PROGRESS
     events: EventDetector = CONTACTS
+    shield: ShieldConfig | None = None
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -142,6 +144,10 @@ class EnvConfig:
                 f"an agent at max_speed={self.max_speed} with control_period="
                 f"{self.control_period} moves {step:.3g} m per physics step, "
                 f"more than agent_radius={self.agent_radius}: raise substeps"
+            )
+        if self.shield is not None and not isinstance(self.shield, ShieldConfig):
+            raise ValueError(
+                f"shield must be a swarm_env.shield.ShieldConfig or None; got {self.shield!r:.200}"
             )
         for name, protocol in (
             ("observation", Observation),

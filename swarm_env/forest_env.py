@@ -48,6 +48,7 @@ from swarm_env.scenario import (
     start_positions,
 )
 from swarm_env.sensing import TreeIndex
+from swarm_env.shield import shield_step
 from swarm_env.world import SwarmWorld
 
 __all__ = [
@@ -228,6 +229,10 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
       ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
 
     - ``observation``, ``reward``, ``events``: the scenario's parts (see Scenario).
+    - ``shield``: ``None`` (off, the default: every episode as before, bit for bit) or a
+      :class:`swarm_env.shield.ShieldConfig`: every step's velocity commands are projected
+      by the safety shield before the physics (:func:`swarm_env.shield.shield_step`, with
+      the step's own sensing), so a policy trained in the env learns with it.
 
     Invalid arguments raise a ``ValueError`` naming them, unknown ones too.
 
@@ -250,7 +255,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ## Version History
 
     * v0: first version; ``info["cost"]``, the scenario's parts as arguments,
-      ``forest="random"`` and ``forest_spec`` added without changing any episode.
+      ``forest="random"`` and ``forest_spec`` added without changing any episode;
+      ``shield`` added (off by default).
     """
 
     metadata = {  # noqa: RUF012 - PettingZoo's convention
@@ -476,6 +482,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         # The views of the step's start: the reward's D_t(x_t), formed lazily, and formed
         # once for two steps (it is the last step's D_{t+1}(x_{t+1})).
         start = self._here()
+        if self.config.shield is not None:
+            velocities = shield_step(self, velocities, self.config.shield)
         self.world.step(velocities)
         episode.moved(start.positions, self.world.positions)
         events = self._events(self, start)

@@ -55,6 +55,7 @@ __all__ = [
     "project",
     "project_one",
     "shield_actions",
+    "shield_step",
     "shield_velocities",
     "tree_constraints",
     "wall_constraints",
@@ -451,3 +452,41 @@ def shield_actions(
     changed = (v != u).any(axis=1)
     out[changed] = (v[changed] / max_speed).astype(np.float32)
     return out, changed
+
+
+def shield_step(env: Any, velocity: np.ndarray, config: ShieldConfig) -> np.ndarray:
+    """The env's checked velocities (n, 2) shielded at the step's start, before the physics.
+
+    What a forest env with ``shield=ShieldConfig(...)`` does to the commands of every step
+    (``EnvConfig.shield``): :func:`shield_velocities` with the env's state at the step's
+    start (``positions``, ``velocities``, ``sensing()``, the step's own sensing, formed once
+    and shared with the observation and the contacts), ``forest.bounds`` and ``config``
+    (``agent_radius``, ``control_period``, ``max_speed``). Rows already keeping their
+    clearance come back with the same bits.
+
+    Parameters
+    ----------
+    env : swarm_env.ForestEnv
+        A live env (the step's start).
+    velocity : ndarray, shape (n_agents, 2)
+        The step's velocities, m/s (``swarm_env.actions.velocity_array``'s).
+    config : ShieldConfig
+
+    Returns
+    -------
+    ndarray, shape (n_agents, 2)
+        The velocities the physics executes.
+    """
+    cfg = env.config
+    v, _ = shield_velocities(
+        velocity,
+        env.positions,
+        env.velocities,
+        env.sensing(),
+        env.forest.bounds,
+        agent_radius=cfg.agent_radius,
+        control_period=cfg.control_period,
+        max_speed=cfg.max_speed,
+        config=config,
+    )
+    return v
