@@ -36,6 +36,7 @@ import numpy as np
 from planners.validation import check_bool, check_int
 from swarm_env.forests import FORESTS, Forest
 from swarm_env.layouts import HELD_OUT_SEEDS, TRAINING_SEEDS, held_out_forest, training_forest
+from swarm_env.shield import ShieldConfig
 
 __all__ = [
     "EPISODE_SEEDS",
@@ -51,8 +52,10 @@ __all__ = [
     "SuiteLayout",
     "check_policy",
     "run_suite",
+    "start_worker",
     "summarise",
     "worker_policy",
+    "worker_pool",
 ]
 
 #: The suite's random layouts: (tree count, radius m, layout seed in HELD_OUT_SEEDS).
@@ -247,6 +250,23 @@ def worker_policy(policy: str, env: Any, trust_pickle: bool = False) -> Any:
     return _LOADED[0][1]
 
 
+def start_worker(policy: str, torch_threads: int | None, workers: int) -> int | None:
+    """Set torch's threads in this process by the rule, if ``policy`` runs torch.
+
+    :func:`agents.torch_threads.set_torch_threads` with ``torch_threads`` (None: the rule,
+    ``max(1, cores // workers)``) and ``workers`` the processes running the suite side by
+    side; every worker process calls it when it starts (the pool's initializer), the parent
+    too with ``workers=1``. Returns the threads set, or None for a policy without torch.
+    """
+    from agents.policies import uses_torch
+
+    if not uses_torch(policy):
+        return None
+    from agents.torch_threads import set_torch_threads
+
+    return set_torch_threads(torch_threads, workers=workers)
+
+
 def _episode(
     suite: BenchmarkSuite,
     index: int,
@@ -255,6 +275,7 @@ def _episode(
     n_agents: int,
     max_steps: int | None,
     trust_pickle: bool = False,
+    shield: ShieldConfig | None = None,
 ) -> dict[str, Any]:
     """One suite episode in a fresh env; its row (no timings, so reruns are equal)."""
     from agents.evaluation import run_episode
@@ -263,7 +284,7 @@ def _episode(
     env = _make_env(layout.build(), n_agents, max_steps)
     try:
         ready = worker_policy(policy, env, trust_pickle)
-        row, _ = run_episode(env, policy, seed, policy=ready, verbose=False)
+        row, _ = run_episode(env, policy, seed, policy=ready, verbose=False, shield=shield)
     finally:
         env.close()
     row.pop("planning_seconds")
@@ -299,6 +320,8 @@ def run_suite(
     ray: bool = False,
     address: str | None = None,
     trust_pickle: bool = False,
+    shield: ShieldConfig | None = None,
+    torch_threads: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run every episode of ``suite`` with one policy, in worker processes or as Ray tasks.
 
@@ -327,6 +350,14 @@ def run_suite(
     trust_pickle : bool
         Allow a pickle-based policy (an SB3 zip, an RLlib checkpoint): unpickling runs any
         code hidden in the file. Without it such a file is refused, unread, in one line.
+    shield : ShieldConfig, optional
+        The policy wears the safety shield in every episode (:func:`agents.shielded.wear_shield`);
+        the rows' ``policy`` is then ``policy + "+shield"``. None: off.
+    torch_threads : int >= 1, optional
+        torch's threads in every process running a torch policy (:func:`start_worker`, at
+        each worker's start); None: the rule of :mod:`agents.torch_threads` with ``workers``
+        processes side by side (1 thread a worker on 2 cores with 2 workers; with ``ray``,
+        one a task of one CPU).
 
     Returns
     -------
@@ -354,25 +385,49 @@ def run_suite(
     trust_pickle = check_bool(trust_pickle, "trust_pickle")
     if address is not None and not ray:
         raise ValueError(f"address is only used with ray=True; got address={address!r}")
+    if shield is not None and not isinstance(shield, ShieldConfig):
+        raise ValueError(f"shield must be a ShieldConfig or None; got {shield!r}")
+    if torch_threads is not None:
+        torch_threads = check_int(torch_threads, "torch_threads", low=1)
     episodes = suite.episodes()
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     bar = tqdm(total=len(episodes), disable=not progress, desc=suite.name, unit="episode")
-    args = (policy, n_agents, max_steps, trust_pickle)
+    args = (policy, n_agents, max_steps, trust_pickle, shield)
     if ray:
-        rows = _on_ray(suite, episodes, args, address, bar, quiet=not progress)
+        rows = _on_ray(
+            suite, episodes, args, address, bar, quiet=not progress, threads=torch_threads
+        )
     elif workers == 1:
+        start_worker(policy, torch_threads, 1)
         for i, s in episodes:
             rows[i, s] = _episode(suite, i, s, *args)
             bar.update(1)
     else:
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with worker_pool(policy, workers, torch_threads) as pool:
             futures = {pool.submit(_episode, suite, i, s, *args): (i, s) for i, s in episodes}
             for future in as_completed(futures):
                 rows[futures[future]] = future.result()
                 bar.update(1)
     bar.close()
     return [rows[key] for key in episodes]
+
+
+def worker_pool(policy: str, workers: int, torch_threads: int | None) -> ProcessPoolExecutor:
+    """The suite's ``workers`` spawned processes, each starting with :func:`start_worker`."""
+    return ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=start_worker,
+        initargs=(policy, torch_threads, workers),
+    )
+
+
+def _ray_episode(threads: int | None, *args: Any) -> dict[str, Any]:
+    """:func:`_episode` in a Ray task of one CPU: torch's threads set first (1 by the rule)."""
+    from agents.torch_threads import available_cores
+
+    start_worker(args[3], threads, available_cores())
+    return _episode(*args)
 
 
 def _on_ray(
@@ -383,14 +438,15 @@ def _on_ray(
     bar: Any,
     *,
     quiet: bool,
+    threads: int | None = None,
 ) -> dict[tuple[int, int], dict[str, Any]]:
     """Every episode as a Ray task (:func:`_episode` on one CPU); rows by (layout, seed)."""
     from agents.ray_session import ray_session
 
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     with ray_session(address, quiet=quiet) as ray:
-        task = ray.remote(num_cpus=1, max_retries=0)(_episode)
-        pending = {task.remote(suite, i, s, *args): (i, s) for i, s in episodes}
+        task = ray.remote(num_cpus=1, max_retries=0)(_ray_episode)
+        pending = {task.remote(threads, suite, i, s, *args): (i, s) for i, s in episodes}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:

@@ -37,6 +37,7 @@ __all__ = [
     "POLICIES",
     "REFERENCES",
     "ROW_KEYS",
+    "SHIELD_SUFFIX",
     "env_arguments",
     "make_env",
     "make_policy",
@@ -52,8 +53,11 @@ NO_REFERENCE = "none"
 REFERENCES: tuple[str, ...] = (*PLANNERS, NO_REFERENCE)
 #: The env :func:`make_env` builds unless told another: the paper's reproduction.
 DEFAULT_ENV = "forest_v0"
-#: Built-in policy names; anything else is the path of a trained policy file.
-POLICIES = ("baseline", "random")
+#: Built-in policy names built for each episode (``pretrained`` aside, registered names of
+#: :mod:`agents.policies`); anything else is ``pretrained`` or a trained policy file.
+POLICIES = ("baseline", "random", "orca", "hl")
+#: What a row's policy name gains when the policy wears the shield (``pretrained+shield``).
+SHIELD_SUFFIX = "+shield"
 
 #: The keys every row has (a row also has ``max_tree_penetration`` and ``safety_rate``).
 ROW_KEYS = (
@@ -241,6 +245,7 @@ def run_episode(
     forest_label: str | None = None,
     reference_label: str | None = None,
     trust_pickle: bool = False,
+    shield: Any = None,
 ) -> tuple[dict[str, Any], list[tuple[int, np.ndarray, PlannedMixture | None]]]:
     """Run one seeded episode and measure it.
 
@@ -266,6 +271,10 @@ def run_episode(
         The row's ``forest`` / ``reference`` (default: the env's forest name and reference).
     trust_pickle : bool
         Passed to :func:`make_policy` when it builds the policy.
+    shield : swarm_env.shield.ShieldConfig, optional
+        The policy wears the safety shield (:func:`agents.shielded.wear_shield`) with these
+        settings; the row's ``policy`` is then ``policy_name + "+shield"``. None: off, the
+        episode bit for bit as without it.
 
     Returns
     -------
@@ -280,6 +289,11 @@ def run_episode(
     observations, infos = env.reset(seed=seed)
     if policy is None:
         policy = make_policy(policy_name, env, seed, trust_pickle=trust_pickle)
+    if shield is not None:
+        from agents.shielded import wear_shield
+
+        policy = wear_shield(policy, env, shield)
+        policy_name = policy_name + SHIELD_SUFFIX
     forest = env.forest
     radius = env.config.agent_radius
     wanted = set(int(s) for s in snapshot_steps)

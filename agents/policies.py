@@ -2,15 +2,19 @@
 
 A name is a registered policy (:func:`registered_policies`: ``baseline``, the paper's
 potential-field controller; ``random``; ``pretrained``, the policy file shipped in the
-package) or else the path of a saved policy (:func:`agents.load_policy`: a policy file, or
-with ``trust_pickle`` a stable-baselines3 zip or an RLlib checkpoint directory). Every command
+package; ``orca`` and ``hl``, navground's ORCA and human-like behaviours on the paper's
+attraction, :class:`agents.navground_policy.NavgroundPolicy`, the ``orca`` extra) or else
+the path of a saved policy (:func:`agents.load_policy`: a policy file, or with
+``trust_pickle`` a stable-baselines3 zip or an RLlib checkpoint directory). Every command
 (evaluate, benchmark and its workers, the experiments) builds its policy with
 :func:`make_policy`, so a new kind of controller is one :func:`register_policy` call.
 
 :func:`policy_env_id` says which env a name was trained on without loading any weights (a
 policy file's manifest, read as JSON); :func:`reusable` says whether a built policy may act in
 many episodes (a loaded file: load it once per process) or must be built per episode (the
-random policy takes the episode's seed; the baseline binds the env it plans in).
+random policy takes the episode's seed; the baseline binds the env it plans in);
+:func:`uses_torch` whether it runs torch (then its process sets torch's threads by the rule
+of :mod:`agents.torch_threads`).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ __all__ = [
     "register_policy",
     "registered_policies",
     "reusable",
+    "uses_torch",
 ]
 
 
@@ -47,6 +52,8 @@ class PolicySpec:
     per_episode : bool
         Whether it must be built afresh for every episode (it takes the episode's seed or
         binds the env).
+    torch : bool
+        Whether it runs torch (a saved policy file always does).
     """
 
     name: str
@@ -54,6 +61,7 @@ class PolicySpec:
     summary: str
     env_id: Callable[[], str | None] | None = None
     per_episode: bool = True
+    torch: bool = False
 
 
 _REGISTRY: dict[str, PolicySpec] = {}
@@ -113,6 +121,12 @@ def reusable(name: str) -> bool:
     return spec is None or not spec.per_episode
 
 
+def uses_torch(name: str) -> bool:
+    """Whether a policy built for ``name`` runs torch (a file: yes; ``baseline``: no)."""
+    spec = _REGISTRY.get(name) if isinstance(name, str) else None
+    return spec is None or spec.torch
+
+
 def policy_env_id(name: str) -> str | None:
     """The env id a policy records, read from its manifest (no weights, never unpickled).
 
@@ -161,6 +175,15 @@ def _pretrained(env: Any, seed: int | None, trust_pickle: bool) -> Any:
     return load_policy(PRETRAINED, env)
 
 
+def _navground(behavior: str) -> Callable[[Any, int | None, bool], Any]:
+    def build(env: Any, seed: int | None, trust_pickle: bool) -> Any:
+        from agents.navground_policy import NavgroundConfig, NavgroundPolicy
+
+        return NavgroundPolicy(env, NavgroundConfig(behavior=behavior))
+
+    return build
+
+
 def _pretrained_env_id() -> str | None:
     from importlib import resources
 
@@ -183,5 +206,8 @@ register_policy(
         "the PPO policy file shipped in the package",
         env_id=_pretrained_env_id,
         per_episode=False,
+        torch=True,
     )
 )
+register_policy(PolicySpec("orca", _navground("orca"), "navground's ORCA (the orca extra)"))
+register_policy(PolicySpec("hl", _navground("hl"), "navground's HL (the orca extra)"))

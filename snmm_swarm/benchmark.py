@@ -2,9 +2,9 @@
 
 Usage::
 
-    snmm-swarm benchmark --policy baseline|random|pretrained|PATH [--trust-pickle] [--n-agents N]
-        [--suite forest-suite-v1|forest-validation-v1] [--json PATH] [--workers N] [--quiet]
-        [--ray [--address HOST:PORT]]
+    snmm-swarm benchmark --policy baseline|random|orca|hl|pretrained|PATH [--trust-pickle]
+        [--shield] [--n-agents N] [--suite forest-suite-v1|forest-validation-v1] [--json PATH]
+        [--workers N] [--torch-threads N] [--quiet] [--ray [--address HOST:PORT]]
 
 Every episode of :data:`agents.benchmark.SUITE` (``forest-suite-v1``: Forest-I, Forest-II
 and 22 random forests from held-out layout seeds, episode seeds 10**9 and 10**9 + 1,
@@ -13,12 +13,19 @@ processes with a progress bar over episodes. The table gives, for each metric, i
 over the episodes (success rate: the fraction of episodes; the others: the median over
 episodes), the interquartile range of the per-layout values and their minimum and maximum
 (:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
-``random``, ``pretrained`` (the policy shipped in the package), the path of a
+``random``, ``orca`` or ``hl`` (navground's behaviours, the ``orca`` extra:
+:class:`agents.NavgroundPolicy`), ``pretrained`` (the policy shipped in the package), the path of a
 stable-baselines3 zip or of an RLlib checkpoint directory (``snmm-swarm train --engine
 rllib``); a foreign file that unpickles loads only with ``--trust-pickle``. The suite
 fixes its env (``forest-suite-v1`` is defined on forest_v1), so this command takes no
 ``--env``. With ``--json PATH`` the suite, the settings, the summary and every row are
 written (atomically).
+
+``--shield``: the policy wears the safety shield in every episode (:class:`agents.Shielded`,
+``swarm_env.shield.ShieldConfig()``); the rows and the summary name it ``POLICY+shield``.
+``--torch-threads N``: torch's threads in each worker running a torch policy; by default the
+rule of :mod:`agents.torch_threads`, ``max(1, cores // workers)`` (1 a worker with the
+default 2 workers on 2 cores), set at each worker's start (Ray tasks: 1, one CPU a task).
 
 ``--ray`` runs the episodes as Ray tasks instead of ``--workers`` processes, one CPU each,
 on the cluster at ``--address`` (else ``RAY_ADDRESS``, else a local Ray): the rows are the
@@ -33,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +54,9 @@ from agents.benchmark import (
     run_suite,
     summarise,
 )
+from agents.evaluation import SHIELD_SUFFIX
 from snmm_swarm.output import write_json
+from swarm_env.shield import ShieldConfig
 
 __all__ = ["add_arguments", "command", "format_summary", "report", "run"]
 
@@ -109,6 +119,8 @@ def command(
     ray: bool = False,
     address: str | None = None,
     trust_pickle: bool = False,
+    shield: bool = False,
+    torch_threads: int | None = None,
 ) -> dict[str, Any]:
     """``snmm-swarm benchmark``: run the suite, print the summary, write the JSON.
 
@@ -119,6 +131,8 @@ def command(
         raise ValueError("argument --address: only with --ray")
     t0 = time.perf_counter()
     chosen = SUITES[suite]
+    config = ShieldConfig() if shield else None
+    label = policy + SHIELD_SUFFIX if shield else policy
     if policy not in ("baseline", "random"):
         # a file that does not fit fails before the pool starts
         check_policy(policy, n_agents, trust_pickle=trust_pickle)
@@ -131,14 +145,18 @@ def command(
         ray=ray,
         address=address,
         trust_pickle=trust_pickle,
+        shield=config,
+        torch_threads=torch_threads,
     )
     summary = summarise(rows)
-    print(f"{chosen.name} ({SUITE_ENV}, {n_agents} agents), policy {policy}")
+    print(f"{chosen.name} ({SUITE_ENV}, {n_agents} agents), policy {label}")
     print(format_summary(summary))
     if not quiet:
         where = "as Ray tasks" if ray else f"with {workers} worker(s)"
         print(f"({time.perf_counter() - t0:.1f} s {where})")
-    document = report(policy, n_agents, rows, summary, chosen)
+    document = report(label, n_agents, rows, summary, chosen)
+    document["shield"] = None if config is None else asdict(config)
+    document["torch_threads"] = torch_threads
     if json_path is not None:
         write_json(json_path, document, indent=1)
     return document
@@ -147,9 +165,16 @@ def command(
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``snmm-swarm benchmark`` options."""
     from snmm_swarm import arguments as types
-    from snmm_swarm.options import add_json, add_policy, add_quiet
+    from snmm_swarm.options import (
+        add_json,
+        add_policy,
+        add_quiet,
+        add_shield,
+        add_torch_threads,
+    )
 
     add_policy(p)
+    add_shield(p)
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument(
         "--suite",
@@ -159,6 +184,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     add_json(p, "write the results")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")
+    add_torch_threads(p, "--workers")
     p.add_argument(
         "--ray", action="store_true", help="run the episodes as Ray tasks (the distributed extra)"
     )

@@ -3,11 +3,12 @@
 Usage::
 
     snmm-swarm evaluate --forest forest-i --reference snmm-di --policy baseline
-        [--env ID] [--trust-pickle] [--episodes E] [--seed S] [--n-agents N]
-        [--max-steps T] [--json PATH] [--gif PATH] [--quiet]
+        [--env ID] [--trust-pickle] [--shield] [--torch-threads N] [--episodes E] [--seed S]
+        [--n-agents N] [--max-steps T] [--json PATH] [--gif PATH] [--quiet]
 
 ``--policy`` is ``baseline`` (the paper's potential-field controller,
-:class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`),
+:class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`), ``orca`` or
+``hl`` (navground's behaviours, :class:`agents.NavgroundPolicy`, the ``orca`` extra),
 ``pretrained`` (the policy shipped in the package) or the path of a trained policy file or
 RLlib checkpoint (e.g. from ``snmm-swarm train``), resolved by :func:`agents.make_policy`.
 ``--env`` is a registered env id; without it, the env the policy records
@@ -17,6 +18,11 @@ theirs), else forest_v0. A policy file from elsewhere that unpickles loads only 
 ``random-SEED`` or the path of a forest JSON written by ``Forest.save``. ``--reference`` is
 a registered planner (``snmm-di``, ``snmm-apf``, ``gmm-apf``) or ``none`` (the agents then
 follow the goal density directly). See :mod:`agents.evaluation` for the columns.
+
+``--shield``: the policy wears the safety shield (:class:`agents.Shielded`,
+``swarm_env.shield.ShieldConfig()``); rows name it ``POLICY+shield``. ``--torch-threads N``:
+torch's threads for a torch policy (default: the rule of :mod:`agents.torch_threads` for one
+process, every core).
 
 Episode ``e`` is seeded ``seed + e``. With ``--json PATH`` the rows are written as a list of
 objects with the keys of ``agents.evaluation.ROW_KEYS`` plus ``max_tree_penetration``;
@@ -30,7 +36,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from agents.evaluation import DEFAULT_ENV, POLICIES, make_env, make_policy, run_episode
+from agents.evaluation import DEFAULT_ENV, make_env, make_policy, run_episode
 from snmm_swarm.output import write_atomic, write_json
 
 __all__ = ["add_arguments", "command", "evaluate", "format_rows", "run"]
@@ -49,6 +55,8 @@ def evaluate(
     verbose: bool = True,
     env: str | None = None,
     trust_pickle: bool = False,
+    shield: bool = False,
+    torch_threads: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run ``episodes`` seeded episodes of one policy and return their rows.
 
@@ -72,17 +80,27 @@ def evaluate(
         A registered env id; None: :func:`env_for` the policy.
     trust_pickle : bool
         Let a foreign policy file unpickle (only for files you trust).
+    shield : bool
+        The policy wears the safety shield (``ShieldConfig()``); rows say ``POLICY+shield``.
+    torch_threads : int >= 1, optional
+        torch's threads if the policy runs torch; None: the rule for one process
+        (:func:`agents.set_torch_threads`).
 
     Raises
     ------
     ValueError
         For an unknown name, a policy file that does not fit, or an episode that cannot start.
     """
+    from agents.benchmark import start_worker
+    from agents.policies import reusable
     from swarm_env import write_gif
+    from swarm_env.shield import ShieldConfig
 
     env_id = env_for(policy) if env is None else env
     env = make_env(forest, reference, n_agents, max_steps, render=gif is not None, env_id=env_id)
-    ready = None if policy in POLICIES else make_policy(policy, env, trust_pickle=trust_pickle)
+    start_worker(policy, torch_threads, 1)
+    ready = make_policy(policy, env, trust_pickle=trust_pickle) if reusable(policy) else None
+    config = ShieldConfig() if shield else None
     rows = []
     for e in range(episodes):
         frames = [] if (gif is not None and e == 0) else None
@@ -94,6 +112,7 @@ def evaluate(
             frames=frames,
             verbose=verbose,
             forest_label=forest,
+            shield=config,
         )
         rows.append(row)
         if frames is not None:
@@ -118,7 +137,7 @@ def env_for(policy: str) -> str:
 def format_rows(rows: list[dict[str, Any]]) -> str:
     """A fixed-width table of evaluation rows."""
     head = (
-        f"{'forest':<10} {'reference':<9} {'policy':<10} {'seed':>4} {'Step':>5} "
+        f"{'forest':<10} {'reference':<9} {'policy':<16} {'seed':>4} {'Step':>5} "
         f"{'Time s':>7} {'Length m':>14} {'Success':>7} {'ep.steps':>8} {'tree c.':>8} "
         f"{'agent c.':>8} {'pen. mm':>7} {'dist m':>7}"
     )
@@ -126,9 +145,9 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         step = "-" if r["steps"] is None else str(r["steps"])
         secs = "-" if r["planning_seconds"] is None else f"{r['planning_seconds']:.2f}"
-        policy = r["policy"] if len(r["policy"]) <= 10 else "..." + r["policy"][-7:]
+        policy = r["policy"] if len(r["policy"]) <= 16 else "..." + r["policy"][-13:]
         lines.append(
-            f"{r['forest']:<10} {r['reference']:<9} {policy:<10} {r['seed']:>4} {step:>5} "
+            f"{r['forest']:<10} {r['reference']:<9} {policy:<16} {r['seed']:>4} {step:>5} "
             f"{secs:>7} {r['length_mean']:>6.2f} ± {r['length_std']:<5.2f} "
             f"{'yes' if r['success'] else 'no':>7} {r['episode_steps']:>8} "
             f"{r['tree_contacts']:>8} {r['agent_contacts']:>8} "
@@ -151,6 +170,8 @@ def command(
     quiet: bool = False,
     env: str | None = None,
     trust_pickle: bool = False,
+    shield: bool = False,
+    torch_threads: int | None = None,
 ) -> list[dict[str, Any]]:
     """``snmm-swarm evaluate``: run the episodes, print the table, write the JSON rows."""
     t0 = time.perf_counter()
@@ -166,6 +187,8 @@ def command(
         verbose=not quiet,
         env=env,
         trust_pickle=trust_pickle,
+        shield=shield,
+        torch_threads=torch_threads,
     )
     print(format_rows(rows))
     if not quiet:
@@ -179,7 +202,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The ``snmm-swarm evaluate`` options."""
     from agents.evaluation import REFERENCES
     from snmm_swarm import arguments as types
-    from snmm_swarm.options import add_env, add_forest, add_json, add_policy, add_quiet
+    from snmm_swarm.options import (
+        add_env,
+        add_forest,
+        add_json,
+        add_policy,
+        add_quiet,
+        add_shield,
+        add_torch_threads,
+    )
 
     add_env(
         p,
@@ -189,6 +220,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_forest(p, "forest-i")
     p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
     add_policy(p)
+    add_shield(p)
+    add_torch_threads(p, "1")
     p.add_argument("--episodes", type=types.int_at_least(1), default=1)
     p.add_argument("--seed", type=types.seed, default=0, help="seed of the first episode")
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)

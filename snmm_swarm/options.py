@@ -3,7 +3,8 @@
 A subcommand module's ``add_arguments(parser)`` calls these for the options it has in
 common with others, so that their names, types, defaults and help read alike everywhere:
 ``--env`` (a registered env id), ``--policy`` with ``--trust-pickle`` (the consent to
-unpickle a foreign policy file), ``--forest``, ``--json`` and ``--quiet``.
+unpickle a foreign policy file), ``--forest``, ``--json``, ``--quiet``, ``--shield`` (the
+policy wears the safety shield) and ``--torch-threads``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ __all__ = [
     "add_json",
     "add_policy",
     "add_quiet",
+    "add_shield",
+    "add_torch_threads",
     "add_trust_pickle",
     "checked_path",
     "options",
@@ -50,14 +53,15 @@ def add_trust_pickle(p: argparse.ArgumentParser) -> None:
 def add_policy(p: argparse.ArgumentParser) -> None:
     """``--policy NAME`` (any name ``agents.make_policy`` resolves) and ``--trust-pickle``.
 
-    ``types.suite_policy`` checks the name: ``baseline``, ``random``, ``pretrained`` or an
-    existing path.
+    ``types.suite_policy`` checks the name: ``baseline``, ``random``, ``orca``, ``hl``,
+    ``pretrained`` or an existing path.
     """
     p.add_argument(
         "--policy",
         type=types.suite_policy,
         default="baseline",
-        help="baseline, random, pretrained, a trained policy .zip or an RLlib checkpoint",
+        help="baseline, random, orca, hl (the orca extra), pretrained, a trained policy .zip "
+        "or an RLlib checkpoint",
     )
     add_trust_pickle(p)
 
@@ -75,6 +79,28 @@ def add_json(p: argparse.ArgumentParser, what: str) -> None:
 def add_quiet(p: argparse.ArgumentParser, what: str = "no progress lines or bars") -> None:
     """``--quiet``."""
     p.add_argument("--quiet", action="store_true", help=what)
+
+
+def add_shield(p: argparse.ArgumentParser) -> None:
+    """``--shield``: the policy wears the safety shield (``agents.Shielded``, default settings)."""
+    p.add_argument(
+        "--shield",
+        action="store_true",
+        help="the policy wears the safety shield (swarm_env.shield.ShieldConfig's defaults); "
+        "rows name it POLICY+shield",
+    )
+
+
+def add_torch_threads(p: argparse.ArgumentParser, workers: str) -> None:
+    """``--torch-threads N``: torch's threads a process (default: the rule, cores // workers)."""
+    p.add_argument(
+        "--torch-threads",
+        type=types.int_at_least(1),
+        default=None,
+        metavar="N",
+        help=f"torch's threads in each process running a torch policy (default: cores // "
+        f"{workers}, agents.set_torch_threads' rule)",
+    )
 
 
 def options(args: argparse.Namespace) -> dict[str, Any]:

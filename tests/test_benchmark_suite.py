@@ -244,8 +244,9 @@ def test_run_suite_checks_its_arguments():
             run_suite("baseline", **kwargs)
 
 
-def _row(forest, seed, success, steps, length, tree, agent, w2):
+def _row(forest, seed, success, steps, length, tree, agent, w2, safe=1.0):
     return {
+        "safety_rate": safe,
         "forest": forest,
         "seed": seed,
         "success": success,
@@ -259,11 +260,11 @@ def _row(forest, seed, success, steps, length, tree, agent, w2):
 
 def test_summarise_against_a_hand_computation():
     rows = [
-        _row("a", 0, True, 100, 20.0, 4, 10, 0.5),
-        _row("a", 1, False, 300, 26.0, 8, 30, 2.5),
-        _row("b", 0, True, 200, 22.0, 0, 20, 1.0),
-        _row("c", 0, True, 150, 21.0, 2, 0, 0.7),
-        _row("c", 1, True, 250, 23.0, 6, 40, 0.9),
+        _row("a", 0, True, 100, 20.0, 4, 10, 0.5, 0.9),
+        _row("a", 1, False, 300, 26.0, 8, 30, 2.5, 0.5),
+        _row("b", 0, True, 200, 22.0, 0, 20, 1.0, 0.8),
+        _row("c", 0, True, 150, 21.0, 2, 0, 0.7, 1.0),
+        _row("c", 1, True, 250, 23.0, 6, 40, 0.9, 0.6),
     ]
     s = summarise(rows)
     assert s["episodes"] == 5 and s["layouts"] == 3
@@ -296,6 +297,10 @@ def test_summarise_against_a_hand_computation():
     assert w["value"] == pytest.approx(0.9)
     assert (w["layout_min"], w["layout_max"]) == pytest.approx((0.8, 1.5))
     assert w["layout_q25"] == pytest.approx(0.9) and w["layout_q75"] == pytest.approx(1.25)
+    # safety rate: the mean over episodes, 3.8 / 5; per layout 0.7, 0.8, 0.8
+    r = s["safety_rate"]
+    assert r["value"] == pytest.approx(0.76)
+    assert (r["layout_min"], r["layout_max"]) == pytest.approx((0.7, 0.8))
     with pytest.raises(ValueError, match="at least one episode"):
         summarise([])
 
@@ -386,9 +391,13 @@ def test_the_command_prints_the_summary_and_writes_the_json(monkeypatch, tmp_pat
         "suite": SUITE,
         "ray": False,
         "address": None,
+        "trust_pickle": False,
+        "shield": None,
+        "torch_threads": None,
     }
     text = capsys.readouterr().out
     assert "forest-suite-v1" in text and "success rate" in text and "final W2 m" in text
+    assert "safety rate" in text
     document = json.loads(out.read_text())
     assert document["suite"] == "forest-suite-v1" and document["policy"] == "random"
     assert document["n_agents"] == 4 and len(document["layouts"]) == len(SUITE.layouts)
