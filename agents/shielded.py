@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
-from swarm_env.shield import ShieldConfig, shield_actions
+from swarm_env.shield import ShieldConfig, env_scene, shield_actions
 
 __all__ = ["Shielded", "shield_env_actions", "wear_shield"]
 
@@ -52,18 +52,7 @@ def shield_env_actions(
     changed : ndarray of bool, shape (n_agents,)
         The rows the shield replaced; the others hold the given values.
     """
-    cfg = env.config
-    return shield_actions(
-        actions,
-        env.positions,
-        env.velocities,
-        env.sensing(),
-        env.forest.bounds,
-        agent_radius=cfg.agent_radius,
-        control_period=cfg.control_period,
-        max_speed=cfg.max_speed,
-        config=config,
-    )
+    return shield_actions(actions, **env_scene(env), config=config)
 
 
 class Shielded:

@@ -52,6 +52,7 @@ from swarm_env.sensing import Sensed
 __all__ = [
     "ShieldConfig",
     "agent_constraints",
+    "env_scene",
     "project",
     "project_one",
     "shield_actions",
@@ -454,15 +455,33 @@ def shield_actions(
     return out, changed
 
 
+def env_scene(env: Any) -> dict[str, Any]:
+    """The keyword arguments of :func:`shield_velocities` / :func:`shield_actions` for an env now.
+
+    ``positions``, ``velocities``, ``sensed`` (``env.sensing()``: the step's own sensing,
+    formed once and shared with the observation and the contacts), ``bounds``
+    (``env.forest.bounds``) and ``agent_radius``, ``control_period``, ``max_speed`` from
+    ``env.config``.
+    """
+    cfg = env.config
+    return {
+        "positions": env.positions,
+        "velocities": env.velocities,
+        "sensed": env.sensing(),
+        "bounds": env.forest.bounds,
+        "agent_radius": cfg.agent_radius,
+        "control_period": cfg.control_period,
+        "max_speed": cfg.max_speed,
+    }
+
+
 def shield_step(env: Any, velocity: np.ndarray, config: ShieldConfig) -> np.ndarray:
     """The env's checked velocities (n, 2) shielded at the step's start, before the physics.
 
     What a forest env with ``shield=ShieldConfig(...)`` does to the commands of every step
     (``EnvConfig.shield``): :func:`shield_velocities` with the env's state at the step's
-    start (``positions``, ``velocities``, ``sensing()``, the step's own sensing, formed once
-    and shared with the observation and the contacts), ``forest.bounds`` and ``config``
-    (``agent_radius``, ``control_period``, ``max_speed``). Rows already keeping their
-    clearance come back with the same bits.
+    start (:func:`env_scene`). Rows already keeping their clearance come back with the same
+    bits.
 
     Parameters
     ----------
@@ -477,16 +496,5 @@ def shield_step(env: Any, velocity: np.ndarray, config: ShieldConfig) -> np.ndar
     ndarray, shape (n_agents, 2)
         The velocities the physics executes.
     """
-    cfg = env.config
-    v, _ = shield_velocities(
-        velocity,
-        env.positions,
-        env.velocities,
-        env.sensing(),
-        env.forest.bounds,
-        agent_radius=cfg.agent_radius,
-        control_period=cfg.control_period,
-        max_speed=cfg.max_speed,
-        config=config,
-    )
+    v, _ = shield_velocities(velocity, **env_scene(env), config=config)
     return v
