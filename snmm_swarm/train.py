@@ -267,6 +267,7 @@ def command(
     agent_contact_penalty: float = 0.1,
     clearance_penalty: float = 0.0,
     clearance_margin: float = 0.1,
+    shield: bool = False,
     out: Path = DEFAULT_OUT,
     log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,

@@ -110,6 +110,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="metres of free distance below which the closeness grows from 0 to 1",
     )
     p.add_argument(
+        "--shield",
+        action="store_true",
+        help="train with the safety shield in the env (swarm_env.shield), so the policy learns "
+        "with it",
+    )
+    p.add_argument(
         "--residual",
         action="store_true",
         help="a residual policy: the paper's command (observed in forest_residual_v1) plus a "

@@ -76,7 +76,9 @@ class EnvSettings:
     :data:`RANDOM_FOREST` (forest_v1 only) or a name ``swarm_env.make_forest`` reads;
     ``reference`` a planner name or ``"none"``; ``n_envs`` copies of ``n_agents`` agents,
     episodes of at most ``max_steps`` control periods; ``normalize`` wraps the VecEnv in
-    ``VecNormalize`` (observations and rewards).
+    ``VecNormalize`` (observations and rewards); ``shield`` trains with the env option
+    ``shield=ShieldConfig()`` (every command projected by the safety shield before the
+    physics, so the policy learns with it).
     """
 
     env: str = DEFAULT_ENV
@@ -90,6 +92,7 @@ class EnvSettings:
     agent_contact_penalty: float = 0.1
     clearance_penalty: float = 0.0
     clearance_margin: float = 0.1
+    shield: bool = False
 
     def __post_init__(self) -> None:
         from agents.evaluation import REFERENCES
@@ -107,6 +110,7 @@ class EnvSettings:
         check_int(self.max_steps, "max_steps", low=1)
         check_int(self.n_envs, "n_envs", low=1)
         check_bool(self.normalize, "normalize")
+        check_bool(self.shield, "shield")
         self.reward_weights()  # checks the penalties
 
     def reward_weights(self) -> Any:
@@ -134,6 +138,7 @@ class EnvSettings:
                 "clearance": self.clearance_penalty,
                 "clearance_margin": self.clearance_margin,
             },
+            "shield": self.shield,
         }
 
     @property
@@ -151,9 +156,11 @@ def env_kwargs(settings: EnvSettings) -> dict[str, Any]:
     Both engines build every env copy from these.
     """
     from agents.evaluation import env_arguments
+    from swarm_env.shield import ShieldConfig
 
     config = settings.env_config()
     config["reward_weights"] = settings.reward_weights()
+    config["shield"] = ShieldConfig() if settings.shield else None  # the env's own, in training
     return env_arguments(**config)
 
 

@@ -62,3 +62,20 @@ def test_a_cost_limit_trains_on_the_lagrangian_reward(tmp_path):
     assert isinstance(shaped, LagrangianReward)
     # 40 agents packed at the start touch each other: a limit of 0 raises the multiplier.
     assert shaped.multiplier.value > 0.0
+
+
+def test_train_shield_trains_with_the_env_option(tmp_path):
+    from swarm_env.shield import ShieldConfig
+
+    env = EnvSettings(n_agents=12, forest="forest-ii", max_steps=16, shield=True)
+    model, _, _ = train(
+        env,
+        PPOSettings(n_steps=16, n_epochs=1),
+        timesteps=192,
+        out=tmp_path / "s.zip",
+        progress=False,
+        announce=False,
+    )
+    copy = model.get_env().envs[0]
+    assert copy.config.shield == ShieldConfig()
+    assert _manifest(tmp_path / "s.zip")["env_config"]["shield"] is True
