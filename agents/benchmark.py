@@ -45,6 +45,7 @@ __all__ = [
     "SUITE",
     "SUITES",
     "SUITE_ENV",
+    "SUITE_ENVS",
     "SUITE_REFERENCE",
     "VALIDATION_LAYOUTS",
     "VALIDATION_SUITE",
@@ -53,6 +54,7 @@ __all__ = [
     "check_policy",
     "run_suite",
     "start_worker",
+    "suite_env",
     "summarise",
     "worker_policy",
     "worker_pool",
@@ -107,6 +109,9 @@ EPISODE_SEEDS = (HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + 1)
 SUITE_REFERENCE = "snmm-di"
 #: The env module (in ``swarm_env``) every episode runs in.
 SUITE_ENV = "forest_v1"
+#: The envs a suite episode may run in: forest_v1 and its observation variants (a policy file
+#: trained on one of them runs in it; the world, the layouts and the metrics are the same).
+SUITE_ENVS = ("forest_v1", "forest_residual_v1")
 
 #: Summary metrics: name -> (row key, how the episodes are reduced).
 METRICS: dict[str, tuple[str, str]] = {
@@ -208,14 +213,26 @@ VALIDATION_SUITE = BenchmarkSuite(
 SUITES: dict[str, BenchmarkSuite] = {s.name: s for s in (SUITE, VALIDATION_SUITE)}
 
 
-def _make_env(forest: Forest, n_agents: int, max_steps: int | None) -> Any:
-    from importlib import import_module
+def suite_env(policy: str) -> str:
+    """The env id a suite episode of ``policy`` runs in.
 
-    module = import_module(f"swarm_env.{SUITE_ENV}")
+    :data:`SUITE_ENV`, or the variant of it the policy records (one of :data:`SUITE_ENVS`:
+    the same world, layouts and rewards, another observation, e.g. ``forest_residual_v1``
+    for a residual policy).
+    """
+    from agents.policies import policy_env_id
+
+    recorded = policy_env_id(policy)
+    return recorded if recorded in SUITE_ENVS else SUITE_ENV
+
+
+def _make_env(forest: Forest, n_agents: int, max_steps: int | None, env_id: str = SUITE_ENV) -> Any:
+    import swarm_env
+
     kwargs: dict[str, Any] = {"n_agents": n_agents, "forest": forest, "reference": SUITE_REFERENCE}
     if max_steps is not None:
         kwargs["max_steps"] = max_steps
-    return module.parallel_env(**kwargs)
+    return swarm_env.make(env_id, **kwargs)
 
 
 #: This process's loaded policy: ((name, trust_pickle, file stat), policy). A worker process
@@ -281,14 +298,15 @@ def _episode(
     from agents.evaluation import run_episode
 
     layout = suite.layouts[index]
-    env = _make_env(layout.build(), n_agents, max_steps)
+    env_id = suite_env(policy)
+    env = _make_env(layout.build(), n_agents, max_steps, env_id)
     try:
         ready = worker_policy(policy, env, trust_pickle)
         row, _ = run_episode(env, policy, seed, policy=ready, verbose=False, shield=shield)
     finally:
         env.close()
     row.pop("planning_seconds")
-    return {"suite": suite.name, "env": SUITE_ENV, "layout": index, **row}
+    return {"suite": suite.name, "env": env_id, "layout": index, **row}
 
 
 def check_policy(policy: str, n_agents: int = 300, *, trust_pickle: bool = False) -> None:
@@ -301,7 +319,7 @@ def check_policy(policy: str, n_agents: int = 300, *, trust_pickle: bool = False
     """
     from agents.evaluation import make_policy
 
-    env = _make_env(SUITE.layouts[0].build(), n_agents, None)
+    env = _make_env(SUITE.layouts[0].build(), n_agents, None, suite_env(policy))
     try:
         env.reset(seed=0)
         make_policy(policy, env, 0, trust_pickle=trust_pickle)
