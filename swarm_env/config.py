@@ -21,10 +21,18 @@ from planners.registry import PLANNERS
 from planners.validation import check_bool, check_choice, check_float, check_int
 from swarm_env import reference as reference_module
 from swarm_env.absolute import AbsoluteObservation
+from swarm_env.disturbances import (
+    FailureConfig,
+    GoalShiftConfig,
+    MovingTreesConfig,
+    SensingNoiseConfig,
+    WindConfig,
+)
 from swarm_env.events import ContactEvents
 from swarm_env.forests import FORESTS, Forest
 from swarm_env.layouts import RandomForestSpec
 from swarm_env.learned_start import START_MODES
+from swarm_env.replanning import ReplanConfig
 from swarm_env.rewards import V0_REWARD_WEIGHTS, ProgressReward, RewardWeights
 from swarm_env.seam import EventDetector, Observation, Reward
 from swarm_env.world import AGENT_RADIUS, CONTROL_PERIOD, MAX_THREADS, SUBSTEPS
@@ -89,6 +97,13 @@ class EnvConfig:
     observation: Observation = ABSOLUTE
     reward: Reward = PROGRESS
     events: EventDetector = CONTACTS
+    replan_every: int = 0
+    replan: ReplanConfig | None = None
+    wind: WindConfig | None = None
+    failures: FailureConfig | None = None
+    moving_trees: MovingTreesConfig | None = None
+    sensing_noise: SensingNoiseConfig | None = None
+    goal_shift: GoalShiftConfig | None = None
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -143,6 +158,7 @@ class EnvConfig:
                 f"{self.control_period} moves {step:.3g} m per physics step, "
                 f"more than agent_radius={self.agent_radius}: raise substeps"
             )
+        self._check_closed_loop()
         for name, protocol in (
             ("observation", Observation),
             ("reward", Reward),
@@ -152,6 +168,41 @@ class EnvConfig:
                 raise ValueError(
                     f"{name} must be a swarm_env.seam.{protocol.__name__}; got "
                     f"{getattr(self, name)!r:.200}"
+                )
+
+    def _check_closed_loop(self) -> None:
+        put = object.__setattr__
+        put(self, "replan_every", check_int(self.replan_every, "replan_every", low=0))
+        if self.replan is not None and not isinstance(self.replan, ReplanConfig):
+            raise ValueError(
+                f"replan must be a swarm_env.replanning.ReplanConfig or None; got "
+                f"{self.replan!r:.200}"
+            )
+        if self.replan_every > 0 and self.reference is None:
+            raise ValueError(
+                f"replan_every={self.replan_every} re-plans the reference: it needs a reference"
+            )
+        for name, kind in (
+            ("wind", WindConfig),
+            ("failures", FailureConfig),
+            ("moving_trees", MovingTreesConfig),
+            ("sensing_noise", SensingNoiseConfig),
+            ("goal_shift", GoalShiftConfig),
+        ):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise ValueError(
+                    f"{name} must be a swarm_env.disturbances.{kind.__name__} or None; got "
+                    f"{value!r:.200}"
+                )
+        if self.wind is not None and self.wind.active:
+            top = self.max_speed + self.wind.top_speed
+            step = top * self.control_period / self.substeps
+            if step > self.agent_radius:
+                raise ValueError(
+                    f"wind={self.wind!r}: an agent at max_speed={self.max_speed} in a wind of up "
+                    f"to {self.wind.top_speed:.3g} m/s moves {step:.3g} m per physics step, more "
+                    f"than agent_radius={self.agent_radius}: raise substeps"
                 )
 
     @property

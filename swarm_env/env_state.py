@@ -2,7 +2,7 @@
 
 :class:`StateViews` is a mixin of :class:`~swarm_env.forest_env.ForestEnv`: read-only
 views of the running episode (``positions``, ``velocities``, ``reference``, ``state()``,
-``in_goal()``, ``sensing()``, ``reference_pull()``, ``target_distance()``,
+``in_goal()``, ``working()``, ``sensing()``, ``reference_pull()``, ``target_distance()``,
 ``components()``, ``plan_progress()``), computed from the env's ``world``, ``episode``,
 ``trajectory``, ``trees``, ``config``, ``forest``, ``_pull_field``, ``_goal_regions`` and
 ``_goal_components``; the env supplies those and ``_require_reset``, ``_reference_index``,
@@ -112,6 +112,11 @@ class StateViews:
         """Whether each agent lies in the goal region now, shape (n_agents,) of bool."""
         self._require_reset()
         return self._goal_regions.inside(self.world.positions)
+
+    def working(self) -> np.ndarray:
+        """The agents that have not failed (``failures=``), shape (n_agents,) of bool."""
+        self._require_reset()
+        return ~self.world.frozen
 
     def sensing(self) -> Sensed:
         """The nearest tree surfaces and other agents of every agent now.

@@ -31,7 +31,8 @@ class Events:
     in_goal : ndarray, shape (n,) of bool
         Inside the goal region now.
     success : bool
-        At least ``success_fraction`` of the agents in the goal region.
+        At least ``success_fraction`` of the working agents (those that have not failed)
+        in the goal region.
     start : object or None
         The env's views at the step's start (its positions and time; its
         ``target_distance()`` is D_t(x_t)); None at reset.
@@ -67,5 +68,9 @@ class ContactEvents:
         if n > 1:
             touching_agent = sensed.neighbour_distances[:, 0] <= 2.0 * r + CONTACT_TOLERANCE
         in_goal = env.in_goal()
-        success = bool(in_goal.mean() >= env.config.success_fraction)
+        working = env.working()  # failed agents leave the success count
+        if working.all():
+            success = bool(in_goal.mean() >= env.config.success_fraction)
+        else:
+            success = bool(working.any() and in_goal[working].mean() >= env.config.success_fraction)
         return Events(touching_tree, touching_agent, in_goal, success, start)

@@ -27,6 +27,7 @@ from pettingzoo import ParallelEnv
 from planners.validation import check_seed
 from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_array
+from swarm_env.closed_loop import closed_loop
 from swarm_env.config import RENDER_MODES, EnvConfig, configure, signature
 from swarm_env.egocentric import PlannedComponents
 from swarm_env.env_state import StateViews, state_space
@@ -165,7 +166,10 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
     ``in_goal`` (inside the goal region now), ``cost`` (this step's contacts as a float,
     Safety-Gymnasium's convention: 1 for touching a tree plus 1 for touching another agent,
     so 0, 1 or 2; it is this step's increment of ``tree_contacts + agent_contacts``, and 0 at
-    reset). ``state()`` is the global state
+    reset). With a closed loop (``replan_every`` > 0 or a disturbance on) also
+    ``replan_step`` (the step of the last re-plan, -1 before the first), ``replan_seconds``
+    (its wall time: fit, plan and re-time) and ``working`` (not failed); success then counts
+    the working agents only. ``state()`` is the global state
     ``[positions (n, 2), velocities (n, 2), t / max_steps]`` flattened, float32.
 
     ## Arrays
@@ -228,6 +232,15 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
       ``max_speed * control_period / substeps`` must not exceed ``agent_radius``.
 
     - ``observation``, ``reward``, ``events``: the scenario's parts (see Scenario).
+    - Closed loop (:mod:`swarm_env.closed_loop`; each off by default, and off is absent):
+      ``replan_every=K`` (needs a reference) re-fits the working agents' mixture every K
+      control periods and plans from it to the goal now (``replan``: a
+      :class:`~swarm_env.replanning.ReplanConfig`); ``wind`` (m/s, s), ``failures``
+      (fraction, control periods), ``moving_trees`` (fraction, m/s, m), ``sensing_noise``
+      (m), ``goal_shift`` (m, control periods): the configs of
+      :mod:`swarm_env.disturbances`, all drawn from ``np_random``. With wind,
+      ``(max_speed + wind.top_speed) * control_period / substeps`` must not exceed
+      ``agent_radius``.
 
     Invalid arguments raise a ``ValueError`` naming them, unknown ones too.
 
@@ -299,6 +312,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self._seeded = False
         self.world: SwarmWorld | None = None
         self.episode = Episode(config.n_agents)
+        self._loop = closed_loop(config)  # None: open loop, no disturbance
 
     @property
     def random_layouts(self) -> bool:
@@ -317,6 +331,8 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             raise RuntimeError("call reset() before using the environment")
 
     def _reference_index(self, t: int) -> int:
+        if self._loop is not None:
+            return self._loop.reference_index(t, self.trajectory.means.shape[0])
         return min(t, self.trajectory.means.shape[0] - 1)
 
     def _slots(self) -> tuple[int, int]:
@@ -395,11 +411,15 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         positions = start_positions(
             self.forest, self.trees, cfg.n_agents, cfg.agent_radius, self.np_random
         )
+        if self._loop is not None:
+            self._loop.begin(self)  # the layout's trees and goal, the reset's plan
+        start = self.forest
         if cfg.reference is not None and (self.trajectory is None or cfg.start == "learned"):
             self._reference_cache = None
             self._components_cache = None
+            start = planning_forest(self.forest, positions, self.np_random, cfg.start)
             self.planned_trajectory, self.trajectory, self._pull_field = reference_module.plan(
-                planning_forest(self.forest, positions, self.np_random, cfg.start),
+                start,
                 cfg.reference,
                 max_speed=cfg.max_speed if cfg.retime_speed is None else cfg.retime_speed,
                 dt=cfg.control_period,
@@ -419,12 +439,21 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         )
         self.agents = list(self.possible_agents)
         self.episode = episode = Episode(cfg.n_agents)
+        loop = self._loop
+        if loop is not None:
+            loop.reset(self, start.start)
         events = self._events(self)
         episode.record(events, step=False)
-        obs = self._observation(self, events)
+        obs = self._observation(self if loop is None else loop.observed_env(self), events)
         if self.render_mode == "human":
             self.render()
-        return obs, episode.info()
+        return obs, self._info()
+
+    def _info(self) -> dict[str, np.ndarray]:
+        info = self.episode.info()
+        if self._loop is not None:
+            info.update(self._loop.info(self))
+        return info
 
     # -- step -----------------------------------------------------------------------------
 
@@ -476,18 +505,27 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         # The views of the step's start: the reward's D_t(x_t), formed lazily, and formed
         # once for two steps (it is the last step's D_{t+1}(x_{t+1})).
         start = self._here()
+        loop = self._loop
+        if loop is not None:
+            velocities = loop.before_physics(self, velocities)
         self.world.step(velocities)
         episode.moved(start.positions, self.world.positions)
+        if loop is not None:
+            loop.after_physics(self)
         events = self._events(self, start)
         episode.record(events)
-        obs = self._observation(self, events)
-        rewards = self._reward(self, events)
+        rewards = self._reward(self, events)  # on the plan in force during the step
+        if loop is None:
+            obs = self._observation(self, events)
+        else:
+            loop.after_reward(self)  # a re-plan due now: the observation reads the new plan
+            obs = self._observation(loop.observed_env(self), events)
         truncated = episode.t >= self.config.max_steps and not events.success
         if events.success or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, events.success, truncated, episode.info()
+        return obs, rewards, events.success, truncated, self._info()
 
 
 ForestEnv.__signature__ = signature(ForestEnv.defaults)
