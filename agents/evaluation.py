@@ -284,7 +284,7 @@ def run_episode(
     def reference_now() -> PlannedMixture | None:
         if env.trajectory is None:
             return None
-        return PlannedMixture.from_trajectory(env.trajectory, env.t)
+        return PlannedMixture.from_trajectory(env.trajectory, env.plan_index())
 
     def keep() -> None:
         snapshots.append((env.t, np.array(env.positions), reference_now()))

@@ -66,7 +66,8 @@ class PotentialFieldPolicy:
         trajectory = getattr(self.env, "trajectory", None)
         if trajectory is None:
             return self._goal
-        return PlannedMixture.from_trajectory(trajectory, self.env.t)
+        index = getattr(self.env, "plan_index", None)  # a re-planned env's clock
+        return PlannedMixture.from_trajectory(trajectory, self.env.t if index is None else index())
 
     def act_arrays(self, observations: Any = None) -> np.ndarray:
         """Commands for every agent, row i for ``agent_i``: what ``env.step_arrays`` takes.

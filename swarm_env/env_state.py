@@ -3,7 +3,7 @@
 :class:`StateViews` is a mixin of :class:`~swarm_env.forest_env.ForestEnv`: read-only
 views of the running episode (``positions``, ``velocities``, ``reference``, ``state()``,
 ``in_goal()``, ``working()``, ``sensing()``, ``reference_pull()``, ``target_distance()``,
-``components()``, ``plan_progress()``), computed from the env's ``world``, ``episode``,
+``plan_index()``, ``components()``, ``plan_progress()``), computed from the env's ``world``, ``episode``,
 ``trajectory``, ``trees``, ``config``, ``forest``, ``_pull_field``, ``_goal_regions`` and
 ``_goal_components``; the env supplies those and ``_require_reset``, ``_reference_index``,
 ``_reference_cache``, ``_components_cache`` and ``_here_cache`` (None until first used).
@@ -159,12 +159,22 @@ class StateViews:
         self._require_reset()
         return self._here().target_distance()
 
+    def plan_index(self) -> int:
+        """The index of the plan in force now: ``t``, or ``t`` minus the last re-plan's step.
+
+        ``trajectory.at(plan_index())`` is the planned density now (``reference``); 0
+        without a plan.
+        """
+        if self.trajectory is None:
+            return 0
+        return self._reference_index(self.t)
+
     def plan_progress(self) -> float:
-        """``min(1, t / (T - 1))`` with T the re-timed plan's length; 1 without a plan."""
+        """``min(1, i / (T - 1))``, i the plan's index now, T its length; 1 without a plan."""
         if self.trajectory is None:
             return 1.0
         T = self.trajectory.means.shape[0]
-        return 1.0 if T <= 1 else min(1.0, self.t / (T - 1))
+        return 1.0 if T <= 1 else min(1.0, self.plan_index() / (T - 1))
 
     def components(self) -> PlannedComponents:
         """The planned density's components now (the goal's without a reference)."""

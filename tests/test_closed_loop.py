@@ -291,3 +291,17 @@ def test_moving_trees_start_where_the_layout_has_them_and_move():
 def test_bad_closed_loop_arguments_name_the_field(arguments, name):
     with pytest.raises(ValueError, match=name):
         swarm_env.make("forest_v0", n_agents=N, **arguments).reset_arrays(seed=0)
+
+
+def test_the_paper_controller_follows_the_plan_in_force_after_a_re_plan():
+    from agents import PotentialFieldPolicy
+
+    env = swarm_env.make("forest_v0", **BASE, replan_every=5)
+    env.reset_arrays(seed=2)
+    policy = PotentialFieldPolicy(env)
+    for a in _commands(7):
+        env.step_arrays(a)
+    assert env.plan_index() == 2  # two periods after the re-plan at step 5
+    followed = policy.reference()
+    np.testing.assert_array_equal(followed.means, env._loop.last.trajectory.means[2])
+    np.testing.assert_array_equal(followed.means, np.asarray(env.reference.means_))

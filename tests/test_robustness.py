@@ -1,0 +1,42 @@
+"""The robustness suite (agents.robustness): its cases, and one short episode's row."""
+
+import numpy as np
+import pytest
+
+from agents.benchmark import SUITE, VALIDATION_SUITE
+from agents.robustness import (
+    CONTROLLERS,
+    ROBUSTNESS_SUITE,
+    STRENGTHS,
+    disturbance,
+    robustness_episode,
+    summarise_robustness,
+)
+
+
+def test_the_suite_crosses_held_out_layouts_with_every_disturbance_at_two_strengths():
+    layouts = {c.layout for c in ROBUSTNESS_SUITE.cases}
+    assert 2 <= len(layouts) <= 3 and layouts <= set(SUITE.layouts)
+    assert not layouts & set(VALIDATION_SUITE.layouts)
+    assert ROBUSTNESS_SUITE.episode_seeds == SUITE.episode_seeds
+    assert len(ROBUSTNESS_SUITE.cases) == len(layouts) * 2 * len(STRENGTHS)
+    for name, (weak, strong) in STRENGTHS.items():
+        assert 0 < weak < strong
+        (config,) = disturbance(name, strong).values()
+        assert config.active
+    strong = ROBUSTNESS_SUITE.subset(disturbances=("wind",), strengths=(1,))
+    assert {c.strength for c in strong.cases} == {STRENGTHS["wind"][1]}
+    with pytest.raises(ValueError, match="disturbance"):
+        disturbance("hail", 1.0)
+
+
+def test_a_row_counts_safety_and_working_agents_from_the_episode():
+    case = ROBUSTNESS_SUITE.subset(disturbances=("failures",), strengths=(1,)).cases[0]
+    row = robustness_episode(case, 3, CONTROLLERS[1], n_agents=30, max_steps=40)
+    assert row["episode_steps"] == 40 and not row["success"]
+    assert 0.0 <= row["safety_rate"] <= 1.0 and 0.0 <= row["working_in_goal"] <= 1.0
+    assert row["replan_seconds"] > 0  # re-planned at 20 and 40
+    summary = summarise_robustness([row, {**row, "success": True, "final_w2": 0.0}])
+    (only,) = summary
+    assert only["episodes"] == 2 and only["success_rate"] == 0.5
+    np.testing.assert_allclose(only["final_w2"], row["final_w2"] / 2)
