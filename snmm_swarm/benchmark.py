@@ -48,6 +48,9 @@ from agents.benchmark import (
 )
 from snmm_swarm.output import write_json
 
+#: The robustness suite's name (agents.robustness.ROBUSTNESS_SUITE), run by its own runner.
+ROBUSTNESS = "forest-robustness-v1"
+
 __all__ = ["add_arguments", "command", "format_summary", "report", "run"]
 
 _LABELS = {
@@ -116,6 +119,14 @@ def command(
     """
     if address is not None and not ray:
         raise ValueError("argument --address: only with --ray")
+    if suite == ROBUSTNESS:  # its own runner: disturbances x controllers
+        from snmm_swarm.robustness import command as robustness
+
+        if ray:
+            raise ValueError(f"argument --ray: not with --suite {ROBUSTNESS}")
+        return robustness(
+            policy=policy, n_agents=n_agents, json_path=json_path, workers=workers, quiet=quiet
+        )
     t0 = time.perf_counter()
     chosen = SUITES[suite]
     if policy not in ("baseline", "random"):
@@ -152,9 +163,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
     p.add_argument(
         "--suite",
-        choices=SUITES,
+        choices=[*SUITES, ROBUSTNESS],
         default=SUITE.name,
-        help="the held-out suite (default) or the validation suite of training layouts",
+        help="the held-out suite (default), the validation suite of training layouts, or the "
+        "robustness suite (disturbances; paper's and learned controller, open and closed loop)",
     )
     add_json(p, "write the results")
     p.add_argument("--workers", type=types.int_at_least(1), default=2, help="worker processes")

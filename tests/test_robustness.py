@@ -40,3 +40,31 @@ def test_a_row_counts_safety_and_working_agents_from_the_episode():
     (only,) = summary
     assert only["episodes"] == 2 and only["success_rate"] == 0.5
     np.testing.assert_allclose(only["final_w2"], row["final_w2"] / 2)
+
+
+def test_the_command_knows_the_suite_by_its_name():
+    from snmm_swarm.benchmark import ROBUSTNESS
+    from snmm_swarm.robustness import format_ranking
+
+    assert ROBUSTNESS == ROBUSTNESS_SUITE.name
+    row = dict(disturbance="wind", strength=0.6, controller="paper open loop")
+    table = format_ranking(
+        [
+            {
+                **row,
+                **dict.fromkeys(
+                    [
+                        "success_rate",
+                        "episode_steps",
+                        "tree_contacts",
+                        "agent_contacts",
+                        "safety_rate",
+                        "final_w2",
+                        "working_in_goal",
+                    ],
+                    0.5,
+                ),
+            }
+        ]
+    )
+    assert "paper open loop" in table and "0.500" in table
