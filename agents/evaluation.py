@@ -15,6 +15,8 @@ another) from the names a user types (:func:`env_arguments`, :func:`resolve_fore
 - ``success``: the env's test (95% of the agents within 3 standard deviations of the goal);
 - ``tree_contacts``, ``agent_contacts``: agent-steps spent touching a tree / another agent;
 - ``max_tree_penetration``: the deepest any agent went inside a tree, metres (>= 0);
+- ``safety_rate``: the fraction of agents that never touched a tree or another agent in the
+  episode (GCBF+'s safety rate), from each agent's contact counters at the end;
 - ``final_distance``: :func:`swarm_goal_distance` at the end, metres.
 
 A row also names its ``forest``, ``reference``, ``policy`` and ``seed`` (:data:`ROW_KEYS`).
@@ -35,6 +37,7 @@ __all__ = [
     "POLICIES",
     "REFERENCES",
     "ROW_KEYS",
+    "SHIELD_SUFFIX",
     "env_arguments",
     "make_env",
     "make_policy",
@@ -50,10 +53,13 @@ NO_REFERENCE = "none"
 REFERENCES: tuple[str, ...] = (*PLANNERS, NO_REFERENCE)
 #: The env :func:`make_env` builds unless told another: the paper's reproduction.
 DEFAULT_ENV = "forest_v0"
-#: Built-in policy names; anything else is the path of a trained policy file.
-POLICIES = ("baseline", "random")
+#: Built-in policy names built for each episode (``pretrained`` aside, registered names of
+#: :mod:`agents.policies`); anything else is ``pretrained`` or a trained policy file.
+POLICIES = ("baseline", "random", "orca", "hl")
+#: What a row's policy name gains when the policy wears the shield (``pretrained+shield``).
+SHIELD_SUFFIX = "+shield"
 
-#: The keys every row has (a row also has ``max_tree_penetration``).
+#: The keys every row has (a row also has ``max_tree_penetration`` and ``safety_rate``).
 ROW_KEYS = (
     "forest",
     "reference",
@@ -239,6 +245,7 @@ def run_episode(
     forest_label: str | None = None,
     reference_label: str | None = None,
     trust_pickle: bool = False,
+    shield: Any = None,
 ) -> tuple[dict[str, Any], list[tuple[int, np.ndarray, PlannedMixture | None]]]:
     """Run one seeded episode and measure it.
 
@@ -264,11 +271,17 @@ def run_episode(
         The row's ``forest`` / ``reference`` (default: the env's forest name and reference).
     trust_pickle : bool
         Passed to :func:`make_policy` when it builds the policy.
+    shield : swarm_env.shield.ShieldConfig, optional
+        The policy wears the safety shield (:func:`agents.shielded.wear_shield`) with these
+        settings; the row's ``policy`` is then ``policy_name + "+shield"``. None: off, the
+        episode bit for bit as without it.
 
     Returns
     -------
     row : dict
-        The keys of :data:`ROW_KEYS` plus ``max_tree_penetration`` (m, >= 0).
+        The keys of :data:`ROW_KEYS` plus ``max_tree_penetration`` (m, >= 0) and
+        ``safety_rate`` (in [0, 1]: agents whose ``tree_contacts`` and ``agent_contacts``
+        are both 0 at the end, over all agents).
     snapshots : list of (t, positions (n_agents, 2), PlannedMixture or None)
     """
     from tqdm.auto import tqdm
@@ -276,6 +289,11 @@ def run_episode(
     observations, infos = env.reset(seed=seed)
     if policy is None:
         policy = make_policy(policy_name, env, seed, trust_pickle=trust_pickle)
+    if shield is not None:
+        from agents.shielded import wear_shield
+
+        policy = wear_shield(policy, env, shield)
+        policy_name = policy_name + SHIELD_SUFFIX
     forest = env.forest
     radius = env.config.agent_radius
     wanted = set(int(s) for s in snapshot_steps)
@@ -312,6 +330,7 @@ def run_episode(
     if not snapshots or snapshots[-1][0] != env.t:
         keep()
     lengths = np.array([info["path_length"] for info in infos.values()])
+    touched = np.array([info["tree_contacts"] + info["agent_contacts"] for info in infos.values()])
     planned = env.planned_trajectory
     row = {
         "forest": forest_label or forest.name,
@@ -328,5 +347,6 @@ def run_episode(
         "agent_contacts": int(sum(info["agent_contacts"] for info in infos.values())),
         "final_distance": swarm_goal_distance(env.positions, forest.goal),
         "max_tree_penetration": float(penetration),
+        "safety_rate": float(np.mean(touched == 0)),
     }
     return row, snapshots

@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from snmm_swarm.checkpoints import normalization_path
 from snmm_swarm.options import add_env, add_trust_pickle, checked_path
 from snmm_swarm.output import check_output_file
 from snmm_swarm.train_settings import (
@@ -111,6 +110,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="metres of free distance below which the closeness grows from 0 to 1",
     )
     p.add_argument(
+        "--residual",
+        action="store_true",
+        help="a residual policy: the paper's command (observed in forest_residual_v1) plus a "
+        "learned correction, zero at the start",
+    )
+    p.add_argument(
+        "--max-correction",
+        type=types.float_in(0.0, low_open=True),
+        default=0.5,
+        help="--residual: the largest change to each component of the command (action units)",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=types.float_in(0.0),
+        default=None,
+        help="PPO-Lagrangian: keep an agent's expected episode cost (its contact steps) under this",
+    )
+    p.add_argument(
+        "--torch-threads",
+        type=types.int_at_least(1),
+        default=None,
+        help="torch's threads (default: agents.set_torch_threads' rule, every core here)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -161,6 +184,8 @@ def _check_rllib(args: argparse.Namespace) -> None:
         ("--tensorboard", args.tensorboard is not None),
         ("--resume", args.resume is not None),
         ("--trust-pickle", args.trust_pickle),
+        ("--residual", args.residual),
+        ("--cost-limit", args.cost_limit is not None),
     ):
         if value:
             raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")
@@ -191,8 +216,6 @@ def check_arguments(args: argparse.Namespace) -> None:
 
         checked_path(check_checkpoint_target, out, "--out")
     checked_path(check_output_file, curve_path(out), "--out")
-    if args.normalize:
-        checked_path(check_output_file, normalization_path(out), "--out")
     if args.log is None:
         args.log = checked_path(check_output_file, log_path(out), "--out")
     if args.resume is not None and not Path(args.resume).is_file():

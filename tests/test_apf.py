@@ -54,11 +54,41 @@ def test_snmm_apf_reaches_the_goal_through_the_trees(snmm_plan):
     assert plan.means[-1, :, 0].min() > 8.0
 
 
-def test_default_settings_give_the_plans_of_before(snmm_plan):
-    # Step counts and final distances of the default plans on the small three-tree layout,
-    # recorded from the planners before the settings became one object.
-    assert snmm_plan.n_steps == 2779
-    assert snmm_plan.final_distance == pytest.approx(0.009996618111957194, rel=1e-9)
+# Golden values of the default plans on the small three-tree layout, and how far another
+# machine may move them. The descent goes through no BLAS (planners.fixed_order): every
+# OpenBLAS kernel runnable on the machine that recorded them (AMD EPYC, AVX2: Haswell,
+# Sandybridge, Nehalem, Prescott) gives these values bit for bit. Another machine computes
+# exp and log with other last bits (glibc without FMA; numpy's AVX-512 exp and log), and
+# the accept/reject steps of the descent turn last bits into a different stopping step.
+# The tolerances cover the spreads measured (benchmarks/bench_kernels.py, BENCHMARKS.md)
+# under such last-bit perturbations: glibc's exp/log without FMA here (SNMM-APF 2775,
+# GMM-APF 2799) and, before the descent left BLAS, the OpenBLAS kernels (SNMM-APF 2768..2779
+# over five kernels on an AVX-512 machine, GMM-APF 2793..2801 over four here). Largest
+# spreads: 11 steps, 5.6e-6 in the final distance, 1.4e-3 m in a mean at step 1000 (6.2e-3 m
+# at step 500).
+GOLDEN = {
+    "snmm-apf": {"n_steps": 2777, "final_distance": 0.00999612829461389},
+    "gmm-apf": {"n_steps": 2799, "final_distance": 0.009998172566333438},
+}
+GOLDEN_MEANS_1000 = {
+    "snmm-apf": [[10.009063763242654, 3.6882639619786817], [9.979041078861703, 4.319916749053575]],
+    "gmm-apf": [[10.007810408483873, 3.6857296311742114], [9.980599537777938, 4.323404908427323]],
+}
+STEP_TOLERANCE = 30  # about 3x the largest spread seen
+DISTANCE_TOLERANCE = 2e-5  # 3.5x
+MEAN_TOLERANCE = 1e-2  # metres: 7x at step 1000, 1.6x the largest seen at any step
+
+
+def check_golden(plan):
+    golden = GOLDEN[plan.planner]
+    assert abs(plan.n_steps - golden["n_steps"]) <= STEP_TOLERANCE, plan.n_steps
+    assert plan.final_distance == pytest.approx(golden["final_distance"], abs=DISTANCE_TOLERANCE)
+    means = GOLDEN_MEANS_1000[plan.planner]
+    np.testing.assert_allclose(plan.means[1000], means, rtol=0, atol=MEAN_TOLERANCE)
+
+
+def test_default_settings_give_the_golden_plan(snmm_plan):
+    check_golden(snmm_plan)
     explicit = plan_snmm_apf(START, GOAL, APFSettings(max_steps=3000), verbose=False)
     np.testing.assert_array_equal(explicit.means, snmm_plan.means)
 
@@ -72,9 +102,7 @@ def test_snmm_apf_is_deterministic(snmm_plan):
 def test_gmm_apf_repulsion_lowers_the_mass_over_trees():
     with_rep = plan_gmm_apf(START, GOAL, verbose=False)
     without = plan_gmm_apf(START, GOAL, APFSettings(gamma_rep=0.0), verbose=False)
-    # The default plan, recorded as for SNMM-APF above.
-    assert with_rep.n_steps == 2797
-    assert with_rep.final_distance == pytest.approx(0.009995805862215762, rel=1e-9)
+    check_golden(with_rep)
     assert with_rep.planner == "gmm-apf" and not with_rep.skewed
     assert with_rep.converged and without.converged
     assert with_rep.obstacle_mass().max() < without.obstacle_mass().max()
