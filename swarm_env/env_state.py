@@ -5,8 +5,9 @@ views of the running episode (``positions``, ``velocities``, ``reference``, ``st
 ``in_goal()``, ``working()``, ``sensing()``, ``reference_pull()``, ``target_distance()``,
 ``plan_index()``, ``components()``, ``plan_progress()``), computed from the env's
 ``world``, ``episode``, ``trajectory``, ``trees``, ``config``, ``forest``, ``_pull_field``,
-``_goal_regions`` and ``_goal_components``; the env supplies those and ``_require_reset``, ``_reference_index``,
-``_reference_cache``, ``_components_cache`` and ``_here_cache`` (None until first used).
+``_goal_regions`` and ``_goal_components``; the env supplies those and ``_require_reset``,
+``_reference_index``, ``_reference_cache``, ``_components_cache`` and ``_here_cache``
+(None until first used).
 What a step needs at the agents' positions now (the sensing, the reference pull, the target
 distance) is formed once per step and reset (:class:`Here`) and shared by the observation,
 the events, the reward and a controller.
