@@ -72,8 +72,8 @@ CONTROLLERS: tuple[tuple[str, str, int], ...] = (
 #: wind speed (m/s, gusts of a third of it), failing fraction, moving-tree fraction (0.3 m/s),
 #: sensing noise (m), goal shift (m).
 STRENGTHS: dict[str, tuple[float, float]] = {
-    "wind": (0.3, 0.6),
-    "failures": (0.1, 0.3),
+    "wind": (0.6, 1.2),
+    "failures": (0.3, 0.6),
     "moving_trees": (0.2, 0.5),
     "sensing_noise": (0.05, 0.2),
     "goal_shift": (2.0, 4.0),
