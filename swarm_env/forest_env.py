@@ -414,11 +414,11 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
             self._seeded = True
         self._next_forest()
         cfg = self.config
+        if self._loop is not None:
+            self._loop.begin(self)  # the layout's trees and goal, the reset's plan
         positions = start_positions(
             self.forest, self.trees, cfg.n_agents, cfg.agent_radius, self.np_random
         )
-        if self._loop is not None:
-            self._loop.begin(self)  # the layout's trees and goal, the reset's plan
         start = self.forest
         if cfg.reference is not None and (self.trajectory is None or cfg.start == "learned"):
             self._reference_cache = None

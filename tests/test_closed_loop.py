@@ -305,3 +305,13 @@ def test_the_paper_controller_follows_the_plan_in_force_after_a_re_plan():
     followed = policy.reference()
     np.testing.assert_array_equal(followed.means, env._loop.last.trajectory.means[2])
     np.testing.assert_array_equal(followed.means, np.asarray(env.reference.means_))
+
+
+def test_a_reset_after_a_disturbed_episode_is_a_fresh_reset():
+    played = swarm_env.make("forest_v0", **BASE, **ALL_ON)
+    played.reset_arrays(seed=0)
+    for a in _commands(24):  # trees moved, agents failed, the goal moved, two re-plans
+        played.step_arrays(a)
+    assert played._loop.last is not None
+    fresh = swarm_env.make("forest_v0", **BASE, **ALL_ON)
+    _assert_same(_episode(played, seed=5, steps=12), _episode(fresh, seed=5, steps=12))
