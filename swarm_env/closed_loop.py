@@ -80,6 +80,7 @@ class ClosedLoop:
         self.disturbances = disturbances
         self.replanning = replanning
         self.last: Replan | None = None
+        self.skipped = 0
         self.goal = None
         self._previous = None
 
@@ -93,6 +94,7 @@ class ClosedLoop:
         if self.last is not None:
             self.last = None
             env.trajectory = None
+        self.skipped = 0
         self.goal = None
         self._set_goal(env, env.forest.goal)
         if self.disturbances.moving_trees is not None:
@@ -121,7 +123,9 @@ class ClosedLoop:
     def after_reward(self, env: Any) -> None:
         """Re-plan at step ``env.t`` if one is due (after the reward, before the observation).
 
-        Skipped (the plan kept) when fewer agents work than the fit has components.
+        Skipped (the plan kept) when fewer agents work than the fit has components, and when
+        the fit or the planner refuses (a ValueError: e.g. a fitted component that went flat,
+        mostly outside the workspace); ``skipped`` counts the latter in the episode.
         """
         t = env.t
         if env.trajectory is None or not self.replanning.due(t):
@@ -131,20 +135,24 @@ class ClosedLoop:
         if int(working.sum()) < K:
             return
         cfg = env.config
-        record = replan(
-            env.world.positions[working],
-            self.disturbances.occupancy_now(env.world),
-            self.goal,
-            self._previous,
-            t,
-            env.np_random,
-            reference=cfg.reference,
-            max_speed=cfg.max_speed if cfg.retime_speed is None else cfg.retime_speed,
-            dt=cfg.control_period,
-            sigmas=GOAL_REGION_SIGMAS,
-            planner_kwargs=cfg.planner_kwargs,
-            config=self.replanning,
-        )
+        try:
+            record = replan(
+                env.world.positions[working],
+                self.disturbances.occupancy_now(env.world),
+                self.goal,
+                self._previous,
+                t,
+                env.np_random,
+                reference=cfg.reference,
+                max_speed=cfg.max_speed if cfg.retime_speed is None else cfg.retime_speed,
+                dt=cfg.control_period,
+                sigmas=GOAL_REGION_SIGMAS,
+                planner_kwargs=cfg.planner_kwargs,
+                config=self.replanning,
+            )
+        except ValueError:
+            self.skipped += 1
+            return
         self.last, self._previous = record, record.start
         env.planned_trajectory = record.planned
         env.trajectory = record.trajectory
@@ -164,13 +172,14 @@ class ClosedLoop:
         return self.disturbances.working(env.world)
 
     def info(self, env: Any) -> dict[str, np.ndarray]:
-        """Info arrays, each (n,): ``replan_step``, ``replan_seconds``, ``working``."""
+        """Info arrays, each (n,): ``replan_step``, ``replan_seconds``, ``working``, skips."""
         n = env.n_agents
         step, seconds = (-1, 0.0) if self.last is None else (self.last.t, self.last.seconds)
         return {
             "replan_step": np.full(n, step, dtype=np.int64),
             "replan_seconds": np.full(n, seconds),
             "working": self.working(env),
+            "replan_skipped": np.full(n, self.skipped, dtype=np.int64),
         }
 
     def observed_env(self, env: Any) -> Any:

@@ -23,7 +23,7 @@ from swarm_env.replanning import ReplanConfig
 N = 40
 STEPS = 25
 BASE = dict(n_agents=N, forest="forest-ii", reference="snmm-di")
-LOOP_KEYS = ("replan_step", "replan_seconds", "working")
+LOOP_KEYS = ("replan_step", "replan_seconds", "working", "replan_skipped")
 
 
 def _commands(steps, seed=5):
@@ -315,3 +315,20 @@ def test_a_reset_after_a_disturbed_episode_is_a_fresh_reset():
     assert played._loop.last is not None
     fresh = swarm_env.make("forest_v0", **BASE, **ALL_ON)
     _assert_same(_episode(played, seed=5, steps=12), _episode(fresh, seed=5, steps=12))
+
+
+def test_a_re_plan_the_fit_or_planner_refuses_keeps_the_plan_and_is_counted(monkeypatch):
+    import swarm_env.closed_loop as closed_loop
+
+    def refuse(*args, **kwargs):
+        raise ValueError("start component 1 has free mass 0.000989 < 1e-3")
+
+    monkeypatch.setattr(closed_loop, "replan", refuse)
+    env = swarm_env.make("forest_v0", **BASE, replan_every=5)
+    plain = swarm_env.make("forest_v0", **BASE)
+    a, b = _episode(env, steps=12), _episode(plain, steps=12)
+    for x, y in zip(a[1:], b[1:], strict=True):  # the episode of the open loop
+        for u, v in zip(x[:3], y[:3], strict=True):
+            np.testing.assert_array_equal(u, v)
+    info = a[-1][3]
+    assert (info["replan_step"] == -1).all() and (info["replan_skipped"] == 2).all()
