@@ -70,7 +70,10 @@ CONTROLLERS: tuple[tuple[str, str, int], ...] = (
 )
 #: Each disturbance's two strengths (weak, strong), in the units of its config's first field:
 #: wind speed (m/s, gusts of a third of it), failing fraction, moving-tree fraction (0.3 m/s),
-#: sensing noise (m), goal shift (m).
+#: sensing noise (m), goal shift (m). Chosen with the paper's controller open loop on
+#: validation layouts (300 agents, seed 7): wind 0.6 and failures 0.3 succeeded on 3/3
+#: layouts, a 4 m goal shift on 0/3; wind 1.2 and failures 0.6 on 0/2. Moving trees and
+#: sensing noise were not calibrated. Wind 1.2 m/s is faster than the agents (1 m/s).
 STRENGTHS: dict[str, tuple[float, float]] = {
     "wind": (0.6, 1.2),
     "failures": (0.3, 0.6),
