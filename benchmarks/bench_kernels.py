@@ -84,8 +84,14 @@ def _kernel_loaded() -> str:
 
 
 def _golden() -> dict[str, Any]:
-    sys.path.insert(0, str(ROOT / "tests"))
-    from small_forest import GOAL, START
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "small_forest", ROOT / "tests" / "small_forest.py"
+    )
+    small_forest = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(small_forest)
+    GOAL, START = small_forest.GOAL, small_forest.START
 
     from planners import plan_gmm_apf, plan_snmm_apf
 
@@ -347,8 +353,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _write(path: Path, configs, skipped, seconds, results) -> None:
     """The JSON document so far (rewritten after every run, atomically)."""
-    sys.path.insert(0, str(ROOT))
-    from snmm_swarm.output import write_json
+    from snmm_swarm.output import write_json  # the package is installed (make test, make demo)
 
     doc = {
         "configs": {

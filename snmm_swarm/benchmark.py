@@ -14,12 +14,13 @@ over the episodes (success rate: the fraction of episodes; the others: the media
 episodes), the interquartile range of the per-layout values and their minimum and maximum
 (:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
 ``random``, ``orca`` or ``hl`` (navground's behaviours, the ``orca`` extra:
-:class:`agents.NavgroundPolicy`), ``pretrained`` (the policy shipped in the package), the path of a
-stable-baselines3 zip or of an RLlib checkpoint directory (``snmm-swarm train --engine
-rllib``); a foreign file that unpickles loads only with ``--trust-pickle``. The suite
-fixes its env (``forest-suite-v1`` is defined on forest_v1), so this command takes no
-``--env``. With ``--json PATH`` the suite, the settings, the summary and every row are
-written (atomically).
+:class:`agents.navground_policy.NavgroundPolicy`), ``pretrained`` (the policy shipped in the
+package), the path of a policy file, a stable-baselines3 zip or an RLlib checkpoint directory
+(``snmm-swarm train --engine rllib``); a foreign file that unpickles loads only with
+``--trust-pickle``. The suite fixes its env (``forest-suite-v1`` is defined on forest_v1; a
+policy file trained on a variant of it, such as ``forest_residual_v1``, runs in that
+variant), so this command takes no ``--env``. With ``--json PATH`` the suite, the settings,
+the summary and every row are written (atomically).
 
 ``--shield``: the policy wears the safety shield in every episode (:class:`agents.Shielded`,
 ``swarm_env.shield.ShieldConfig()``); the rows and the summary name it ``POLICY+shield``.

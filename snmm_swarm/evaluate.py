@@ -8,7 +8,8 @@ Usage::
 
 ``--policy`` is ``baseline`` (the paper's potential-field controller,
 :class:`agents.PotentialFieldPolicy`), ``random`` (:class:`agents.RandomPolicy`), ``orca`` or
-``hl`` (navground's behaviours, :class:`agents.NavgroundPolicy`, the ``orca`` extra),
+``hl`` (navground's behaviours, :class:`agents.navground_policy.NavgroundPolicy`, the ``orca``
+extra),
 ``pretrained`` (the policy shipped in the package) or the path of a trained policy file or
 RLlib checkpoint (e.g. from ``snmm-swarm train``), resolved by :func:`agents.make_policy`.
 ``--env`` is a registered env id; without it, the env the policy records
