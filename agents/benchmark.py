@@ -468,7 +468,13 @@ def _on_ray(
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
             for ref in done:
-                rows[pending.pop(ref)] = ray.get(ref)
+                try:
+                    rows[pending.pop(ref)] = ray.get(ref)
+                except ray.exceptions.RayTaskError as exc:  # the task's own one-line error
+                    cause = getattr(exc, "cause", None)
+                    if isinstance(cause, ValueError):
+                        raise ValueError(str(cause)) from None
+                    raise
                 bar.update(1)
     return rows
 

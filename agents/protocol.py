@@ -30,8 +30,9 @@ What a policy reads beyond the observations:
 - ``PotentialFieldPolicy`` the env's global state, because the KDE attraction needs every
   agent's position (including those not in ``observations``) and the planned density now:
   ``env.positions`` (all agents, ``env.possible_agents`` order) and ``env.possible_agents``
-  (to map names to rows), ``env.trajectory`` at ``env.t`` (the re-timed plan and the control
-  period reached; the forest's goal when ``env.trajectory`` is None), ``env.forest``
+  (to map names to rows), ``env.trajectory`` at ``env.plan_index()`` (the re-timed plan in
+  force and the control period it has reached: ``t``, or the steps since the last re-plan in
+  a closed loop; the forest's goal when ``env.trajectory`` is None), ``env.forest``
   (``trees``, ``bounds``, ``occupancy``, ``goal``: the map the controller avoids and its
   quadrature grid) and ``env.config.agent_radius``, ``max_speed`` and ``control_period``
   (the agents' discs, the speed a command of norm 1 means, and the period the safety filter

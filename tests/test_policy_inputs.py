@@ -58,7 +58,7 @@ def test_potential_field_policy_reads_only_the_documented_env_state():
     policy = PotentialFieldPolicy(env)
     actions = policy(dict(list(observations.items())[1:]))
     assert list(actions) == real.agents[1:]
-    documented = {"positions", "trajectory", "t", "forest", "config", "possible_agents"}
+    documented = {"positions", "trajectory", "plan_index", "forest", "config", "possible_agents"}
     assert set(env.seen) == documented | {"sensing"}  # sensing: the step's, if it has one
     assert set(env.seen["forest"].seen) == {"trees", "bounds", "occupancy", "goal"}
     assert set(env.seen["config"].seen) == {"agent_radius", "max_speed", "control_period"}

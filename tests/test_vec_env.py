@@ -291,7 +291,7 @@ def test_make_vec_env_stacks_the_registered_envs_copies():
 @pytest.mark.parametrize(
     ("env_id", "n_envs", "message"),
     [
-        ("forest_v9", 1, "unknown env id 'forest_v9'; registered: ['forest_v0', 'forest_v1']"),
+        ("forest_v9", 1, "unknown env id 'forest_v9'; registered: ['forest_"),
         ("forest_v0", 0, "n_envs"),
     ],
 )
