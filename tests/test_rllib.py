@@ -121,7 +121,7 @@ def test_the_env_creator_builds_by_registered_id_and_names_them_for_another():
 
     env = make_env({ENV_KEY: "forest_v0", "n_agents": 3, "forest": "forest-i"})
     assert env.par_env.metadata["name"] == "forest_v0"
-    with pytest.raises(ValueError, match=r"unknown env id 'forest_v7'; registered: \[.*'forest_v0'"):
+    with pytest.raises(ValueError, match=r"unknown env id 'forest_v7'; registered: \[.*forest_v0"):
         make_env({ENV_KEY: "forest_v7", "n_agents": 3})
 
 
