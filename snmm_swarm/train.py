@@ -88,15 +88,27 @@ from snmm_swarm.training_curve import (
 __all__ = ["add_arguments", "command", "make_vec_env", "run", "train"]
 
 
-def make_vec_env(settings: EnvSettings) -> Any:
+def env_worker_count(requested: int | None, n_envs: int) -> int:
+    """The processes that step the env copies: ``requested``, else one a core, at most
+    ``n_envs``, and none (this process) for a single copy or a single core."""
+    if requested is not None:
+        return check_int(requested, "env_workers", low=0)
+    from agents.torch_threads import available_cores
+
+    workers = min(n_envs, available_cores())
+    return workers if workers > 1 else 0
+
+
+def make_vec_env(settings: EnvSettings, workers: int = 0) -> Any:
     """The env copies as one :class:`swarm_env.vec_env.SwarmVecEnv` (not yet seeded).
 
     Seeding is the VecEnv's (``vec.seed(s)``, as ``PPO(seed=s)`` calls it): copy j resets
-    with ``s + j``. With ``normalize``, the caller wraps it in ``VecNormalize``.
+    with ``s + j``. With ``normalize``, the caller wraps it in ``VecNormalize``. ``workers``
+    >= 1 steps the copies in that many processes (:mod:`swarm_env.vec_workers`).
     """
     from swarm_env.vec_env import make_vec_env as stack
 
-    return stack(settings.env, settings.n_envs, **env_kwargs(settings))
+    return stack(settings.env, settings.n_envs, workers=workers, **env_kwargs(settings))
 
 
 def _last_log_line(path: Path) -> dict[str, Any]:
@@ -136,13 +148,16 @@ def train(
     announce: bool = True,
     trust_pickle: bool = False,
     torch_threads: int | None = None,
+    env_workers: int | None = None,
 ) -> tuple[Any, list[tuple[int, float, float]], bool]:
     """Train (or continue) PPO with checkpoints to ``out``; see the module docstring.
 
     ``trust_pickle`` lets ``resume`` be a foreign stable-baselines3 zip (or its
     ``.vecnormalize.pkl``), which unpickles: only for files you trust. torch's threads are
     set by :func:`agents.set_torch_threads` (``torch_threads``, else the rule for one process:
-    every core, since rollouts and updates alternate in it). With ``ppo.cost_limit`` the
+    every core, since rollouts and updates alternate in it). The env copies step in
+    ``env_workers`` processes (:func:`env_worker_count`' rule by default: one a core, at most
+    ``env.n_envs``; the same rollout bit for bit). With ``ppo.cost_limit`` the
     rewards are shaped by a Lagrange multiplier stepped after every rollout
     (:mod:`snmm_swarm.lagrangian`); a resumed run starts its multiplier at 0 again.
 
@@ -175,7 +190,7 @@ def train(
     log = log_path(out) if log is None else Path(log)
     tb = None if tensorboard is None else str(tensorboard)
     remove_stale_temporaries(out)  # a killed run's half-written checkpoint
-    vec = make_vec_env(env)
+    vec = make_vec_env(env, env_worker_count(env_workers, env.n_envs))
     shaped = None
     if ppo.cost_limit is not None:  # before VecNormalize: it normalises the shaped reward
         shaped = LagrangianReward(vec, LagrangeMultiplier(ppo.cost_limit))
@@ -268,6 +283,7 @@ def command(
     clearance_penalty: float = 0.0,
     clearance_margin: float = 0.1,
     shield: bool = False,
+    layout_reuse: int = 1,
     out: Path = DEFAULT_OUT,
     log: Path | None = None,
     figure: Path = DEFAULT_FIGURE,
@@ -284,6 +300,7 @@ def command(
     max_correction: float = 0.5,
     cost_limit: float | None = None,
     torch_threads: int | None = None,
+    env_workers: int | None = None,
 ) -> Any:
     """``snmm-swarm train``: train, checkpoint, then write the curve figure and its JSON.
 
@@ -308,7 +325,7 @@ def command(
         for name in ("residual", "cost_limit"):
             if options.pop(name) not in (False, None):
                 raise ValueError(f"{name} is an option of the stable-baselines3 engine, not rllib")
-        for name in ("engine", "max_correction", "torch_threads"):
+        for name in ("engine", "max_correction", "torch_threads", "env_workers"):
             options.pop(name)
         return rllib_command(**options)
     if residual:
@@ -337,6 +354,7 @@ def command(
             announce=not quiet,
             trust_pickle=trust_pickle,
             torch_threads=torch_threads,
+            env_workers=env_workers,
         ),
         steps=lambda model: model.num_timesteps,
         out=out,

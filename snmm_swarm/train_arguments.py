@@ -140,6 +140,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="torch's threads (default: agents.set_torch_threads' rule, every core here)",
     )
     p.add_argument(
+        "--layout-reuse",
+        type=types.int_at_least(1),
+        default=1,
+        help="--forest random: episodes on each drawn layout (and its plan) before a new one",
+    )
+    p.add_argument(
+        "--env-workers",
+        type=types.int_at_least(0),
+        default=None,
+        help="processes stepping the env copies, the same rollout bit for bit (default: one a "
+        "core, at most --n-envs; 0 steps them in this process)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         default=None,
@@ -192,6 +205,7 @@ def _check_rllib(args: argparse.Namespace) -> None:
         ("--trust-pickle", args.trust_pickle),
         ("--residual", args.residual),
         ("--cost-limit", args.cost_limit is not None),
+        ("--env-workers", args.env_workers is not None),
     ):
         if value:
             raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")

@@ -78,7 +78,8 @@ class EnvSettings:
     episodes of at most ``max_steps`` control periods; ``normalize`` wraps the VecEnv in
     ``VecNormalize`` (observations and rewards); ``shield`` trains with the env option
     ``shield=ShieldConfig()`` (every command projected by the safety shield before the
-    physics, so the policy learns with it).
+    physics, so the policy learns with it); ``layout_reuse`` episodes on each random layout
+    (the env argument: a layout drawn and planned serves that many resets).
     """
 
     env: str = DEFAULT_ENV
@@ -93,6 +94,7 @@ class EnvSettings:
     clearance_penalty: float = 0.0
     clearance_margin: float = 0.1
     shield: bool = False
+    layout_reuse: int = 1
 
     def __post_init__(self) -> None:
         from agents.evaluation import REFERENCES
@@ -111,6 +113,12 @@ class EnvSettings:
         check_int(self.n_envs, "n_envs", low=1)
         check_bool(self.normalize, "normalize")
         check_bool(self.shield, "shield")
+        check_int(self.layout_reuse, "layout_reuse", low=1)
+        if self.layout_reuse != 1 and self.forest != RANDOM_FOREST:
+            raise ValueError(
+                f"layout_reuse is for --forest {RANDOM_FOREST}; got {self.layout_reuse} with "
+                f"--forest {self.forest}"
+            )
         self.reward_weights()  # checks the penalties
 
     def reward_weights(self) -> Any:
@@ -139,6 +147,7 @@ class EnvSettings:
                 "clearance_margin": self.clearance_margin,
             },
             "shield": self.shield,
+            "layout_reuse": self.layout_reuse,
         }
 
     @property

@@ -77,6 +77,7 @@ class EnvConfig:
     n_agents: int = 300
     forest: str | Forest = "forest-i"
     forest_spec: RandomForestSpec | None = None
+    layout_reuse: int = 1
     reference: str | None = None
     max_steps: int | None = None
     max_cycles: int | None = None
@@ -239,6 +240,13 @@ class EnvConfig:
                 f"forest must be one of {list(FORESTS)}, {RANDOM!r} or a Forest; got "
                 f"{self.forest!r:.200}"
             )
+        reuse = check_int(self.layout_reuse, "layout_reuse", low=1)
+        if reuse != 1 and not self.random_layouts:
+            raise ValueError(
+                f"layout_reuse is only used with forest={RANDOM!r}; got layout_reuse={reuse} "
+                f"with forest={self.forest!r:.200}"
+            )
+        object.__setattr__(self, "layout_reuse", reuse)
         spec = self.forest_spec
         if spec is not None and not self.random_layouts:
             raise ValueError(

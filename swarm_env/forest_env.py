@@ -214,6 +214,10 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
       ``RandomForestSpec()``; only with ``"random"``), as forest_v1 does by default. The
       observation's space must not change with the layout (forest_v0's holds the tree
       count and the workspace: a layout that changes them is refused at reset).
+      ``layout_reuse=R`` (only with ``"random"``; default 1) keeps each drawn layout, and its
+      plan, for R episodes in a row (new start positions each time): the reset's cost (a
+      layout drawn and planned, about 70 steps' worth at 100 agents) over R episodes. A reset
+      with a seed draws anew.
     - ``reference``: ``None`` or a name of :data:`planners.PLANNERS` (``"snmm-di"``,
       ``"snmm-apf"``, ``"gmm-apf"``). The planner runs at the first reset with
       ``planner_kwargs``; plans are cached per process by layout and parameters.
@@ -316,6 +320,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
 
         self.np_random, self._np_random_seed = seeding.np_random(None)
         self._seeded = False
+        self._layout_uses = 0  # episodes on the drawn layout (layout_reuse)
         self.world: SwarmWorld | None = None
         self.episode = Episode(config.n_agents)
         self._loop = closed_loop(config)  # None: open loop, no disturbance
@@ -373,8 +378,12 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self._here_cache = None  # StateViews' views now
 
     def _next_forest(self) -> None:
-        """With ``forest="random"``, draw this episode's layout from ``self.np_random``."""
+        """With ``forest="random"``, draw this episode's layout from ``self.np_random``
+        (every ``layout_reuse``-th episode since the last seeded reset; see the manual)."""
         if not self.config.random_layouts:
+            return
+        uses, self._layout_uses = self._layout_uses, self._layout_uses + 1
+        if uses % self.config.layout_reuse:
             return
         forest = sample_training_forest(self.config.forest_spec, self.np_random)
         self._check_forest(forest)
@@ -412,6 +421,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         if seed is not None or not self._seeded:
             self.np_random, self._np_random_seed = seeding.np_random(check_seed(seed))
             self._seeded = True
+            self._layout_uses = 0
         self._next_forest()
         cfg = self.config
         if self._loop is not None:

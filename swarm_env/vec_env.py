@@ -44,6 +44,7 @@ from typing import Any
 
 import gymnasium
 import numpy as np
+from planners.validation import check_int
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
@@ -62,11 +63,17 @@ class SwarmVecEnv(VecEnv):
     envs : sequence of env or of zero-argument callables returning one
         The copies, in slot order (a callable is called once, so each copy is its own
         object). All must share the observation and action spaces and the render mode.
+    workers : int, default 0
+        0 steps the copies here; ``W >= 1`` builds and steps them in ``W`` worker processes
+        (:mod:`swarm_env.vec_workers`), for which ``envs`` must be picklable zero-argument
+        callables. The rollout is the same bit for bit.
 
     Attributes
     ----------
-    envs : list
-        The copies (unwrapped).
+    envs : list or None
+        The copies (unwrapped); None when they live in workers.
+    n_copies : int
+        The env copies.
     offsets : ndarray, shape (n_copies + 1,), int
         Copy j holds the slots ``offsets[j]:offsets[j + 1]``.
     step_info : dict of str to ndarray, each shape (num_envs,)
@@ -81,44 +88,61 @@ class SwarmVecEnv(VecEnv):
         differ.
     """
 
-    def __init__(self, envs: Sequence[Any | Callable[[], Any]]) -> None:
-        made = [env() if callable(env) and not hasattr(env, "step_arrays") else env for env in envs]
-        made = [getattr(env, "unwrapped", env) for env in made]
-        if not made:
+    def __init__(self, envs: Sequence[Any | Callable[[], Any]], *, workers: int = 0) -> None:
+        from swarm_env.vec_workers import LocalCopies, WorkerCopies
+
+        workers = check_int(workers, "workers", low=0)
+        if not envs:
             raise ValueError("envs must hold at least one env copy; got none")
-        if len({id(env) for env in made}) != len(made):
-            raise ValueError("envs must be distinct objects; the same env was given twice")
-        for j, env in enumerate(made):
-            if not hasattr(env, "step_arrays") or not hasattr(env, "reset_arrays"):
+        if workers:
+            if not all(callable(env) and not hasattr(env, "step_arrays") for env in envs):
+                raise ValueError("workers > 0 needs envs as zero-argument callables (factories)")
+            self._copies_backend: Any = WorkerCopies(envs, workers)
+            self.envs = None
+        else:
+            made = [
+                env() if callable(env) and not hasattr(env, "step_arrays") else env
+                for env in envs
+            ]
+            made = [getattr(env, "unwrapped", env) for env in made]
+            if len({id(env) for env in made}) != len(made):
+                raise ValueError("envs must be distinct objects; the same env was given twice")
+            for j, env in enumerate(made):
+                if not hasattr(env, "step_arrays") or not hasattr(env, "reset_arrays"):
+                    raise ValueError(
+                        f"envs[{j}] ({type(env).__name__}) has no step_arrays/reset_arrays"
+                    )
+            self._copies_backend = LocalCopies(made)
+            self.envs = made
+        self.workers = workers
+        described = self._copies_backend.describe()
+        observation_space = described[0]["observation_space"]
+        action_space = described[0]["action_space"]
+        for j, d in enumerate(described[1:], start=1):
+            if d["observation_space"] != observation_space:
+                self._copies_backend.close()
                 raise ValueError(
-                    f"envs[{j}] ({type(env).__name__}) has no step_arrays/reset_arrays"
-                )
-        self.envs = made
-        first = made[0].possible_agents[0]
-        observation_space = made[0].observation_space(first)
-        action_space = made[0].action_space(first)
-        for j, env in enumerate(made[1:], start=1):
-            agent = env.possible_agents[0]
-            if env.observation_space(agent) != observation_space:
-                raise ValueError(
-                    f"envs[{j}]'s observation space {env.observation_space(agent)} differs "
+                    f"envs[{j}]'s observation space {d['observation_space']} differs "
                     f"from envs[0]'s {observation_space}"
                 )
-            if env.action_space(agent) != action_space:
+            if d["action_space"] != action_space:
+                self._copies_backend.close()
                 raise ValueError(
-                    f"envs[{j}]'s action space {env.action_space(agent)} differs from "
+                    f"envs[{j}]'s action space {d['action_space']} differs from "
                     f"envs[0]'s {action_space}"
                 )
-        sizes = [int(env.n_agents) for env in made]
+        sizes = [d["n_agents"] for d in described]
+        self.n_copies = len(described)
         self.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        self._copy_of_slot = np.repeat(np.arange(len(made)), sizes)
+        self._copy_of_slot = np.repeat(np.arange(self.n_copies), sizes)
         n = int(self.offsets[-1])
-        if len({getattr(env, "render_mode", None) for env in made}) > 1:
+        if len({d["render_mode"] for d in described}) > 1:
+            self._copies_backend.close()
             raise ValueError("envs must share one render_mode")
         super().__init__(n, observation_space, action_space)
         self._obs = np.zeros((n, *observation_space.shape), dtype=observation_space.dtype)
         self._returns = np.zeros(n)
-        self._lengths = np.zeros(len(made), dtype=np.int64)
+        self._lengths = np.zeros(self.n_copies, dtype=np.int64)
         self._actions: np.ndarray | None = None
         self._t_start = time.time()
         self.step_info: dict[str, np.ndarray] = {}
@@ -143,11 +167,12 @@ class SwarmVecEnv(VecEnv):
         -------
         ndarray, shape (num_envs, obs_dim), float32
         """
+        firsts = [int(self.offsets[j]) for j in range(self.n_copies)]
+        results = self._copies_backend.reset(
+            [self._seeds[f] for f in firsts], [self._options[f] or None for f in firsts]
+        )
         infos = []
-        for j, env in enumerate(self.envs):
-            first = int(self.offsets[j])
-            options = self._options[first] or None
-            obs, info = env.reset_arrays(seed=self._seeds[first], options=options)
+        for j, (obs, info) in enumerate(results):
             self._obs[self._slots(j)] = obs
             infos.append(info)
         self._returns[:] = 0.0
@@ -183,17 +208,17 @@ class SwarmVecEnv(VecEnv):
         dones = np.zeros(n, dtype=bool)
         infos: list[dict[str, Any]] = [{} for _ in range(n)]
         step_infos = []
-        for j, env in enumerate(self.envs):
+        results = self._copies_backend.step([actions[self._slots(j)] for j in range(self.n_copies)])
+        for j, (obs, rew, terminated, truncated, info, reset) in enumerate(results):
             slots = self._slots(j)
-            obs, rew, terminated, truncated, info = env.step_arrays(actions[slots])
             rewards[slots] = rew
             self._returns[slots] += rew
             self._lengths[j] += 1
             step_infos.append(info)
-            if terminated or truncated:
+            if reset is not None:
                 dones[slots] = True
                 self._finish(j, obs, info, terminated, truncated, infos)
-                obs, reset_info = env.reset_arrays()
+                obs, reset_info = reset
                 self._store_reset_infos(j, reset_info)
             self._obs[slots] = obs
         self.step_info = _concat(step_infos)
@@ -232,9 +257,8 @@ class SwarmVecEnv(VecEnv):
             self.reset_infos[first + k] = slot_info
 
     def close(self) -> None:
-        """Close every copy."""
-        for env in self.envs:
-            env.close()
+        """Close every copy (and stop the workers)."""
+        self._copies_backend.close()
 
     # -- attributes and methods: slots map to their copies --------------------------------
 
@@ -250,19 +274,23 @@ class SwarmVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """The attribute of each slot's copy, one entry per slot."""
-        return [getattr(self.envs[j], attr_name) for j in self._copies(indices)]
+        values = {
+            j: self._copies_backend.call(j, "get", attr_name, (), {})
+            for j in self._distinct_copies(indices)
+        }
+        return [values[j] for j in self._copies(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set the attribute once on each copy that holds one of the slots."""
         for j in self._distinct_copies(indices):
-            setattr(self.envs[j], attr_name, value)
+            self._copies_backend.call(j, "set", attr_name, (value,), {})
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs
     ) -> list[Any]:
         """Call the method once per copy holding one of the slots; its result for each slot."""
         results = {
-            j: getattr(self.envs[j], method_name)(*method_args, **method_kwargs)
+            j: self._copies_backend.call(j, "method", method_name, method_args, method_kwargs)
             for j in self._distinct_copies(indices)
         }
         return [results[j] for j in self._copies(indices)]
@@ -276,27 +304,40 @@ class SwarmVecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         """One frame per copy (not per slot: a copy's slots share its picture)."""
         if self.render_mode != "rgb_array":
-            return [None for _ in self.envs]
-        return [env.render() for env in self.envs]
+            return [None for _ in range(self.n_copies)]
+        return [
+            self._copies_backend.call(j, "method", "render", (), {}) for j in range(self.n_copies)
+        ]
 
 
-def make_vec_env(env_id: str, n_envs: int = 1, **config: Any) -> SwarmVecEnv:
+def make_vec_env(env_id: str, n_envs: int = 1, *, workers: int = 0, **config: Any) -> SwarmVecEnv:
     """``n_envs`` copies of ``swarm_env.make(env_id, **config)`` as one :class:`SwarmVecEnv`.
 
     Not yet seeded: ``vec.seed(s)`` (as ``PPO(seed=s)`` calls it) makes copy j reset with
     ``s + j``. For SB3: ``PPO("MlpPolicy", make_vec_env("forest_v0", 2, n_agents=20))``.
 
+    ``workers=W`` (>= 1) steps the copies in ``W`` worker processes
+    (:mod:`swarm_env.vec_workers`; the same rollout bit for bit); 0, the default, steps them
+    in this process. The arguments are checked here, by building the first copy, before any
+    worker starts.
+
     Raises
     ------
     ValueError
-        For an unknown env id (naming the registered ones), ``n_envs < 1``, or an argument
-        the env refuses.
+        For an unknown env id (naming the registered ones), ``n_envs < 1``, ``workers < 0``,
+        or an argument the env refuses.
     """
-    from planners.validation import check_int
-    from swarm_env.registry import make
+    from functools import partial
+
+    from swarm_env.registry import env_spec
 
     check_int(n_envs, "n_envs", low=1)
-    return SwarmVecEnv([make(env_id, **config) for _ in range(n_envs)])
+    check_int(workers, "workers", low=0)
+    spec = env_spec(env_id)
+    if not workers:
+        return SwarmVecEnv([spec.make(**config) for _ in range(n_envs)])
+    spec.make(**config).close()  # refused arguments are refused here, in one line
+    return SwarmVecEnv([partial(spec.make, **config) for _ in range(n_envs)], workers=workers)
 
 
 def _concat(infos: Iterable[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -300,9 +300,32 @@ def test_fixed_forests_stay_fixed():
     assert env.forest.name == "forest-ii"
 
 
+def test_layout_reuse_keeps_each_layout_and_its_plan_for_that_many_episodes():
+    env = small_env(layout_reuse=3)
+    names, plans, starts = [], [], []
+    for i in range(7):
+        env.reset(seed=5) if i == 0 else env.reset()
+        names.append(env.forest.name)
+        plans.append(env.trajectory)
+        starts.append(env.positions.copy())
+    assert names[0:3] == [names[0]] * 3 and names[3:6] == [names[3]] * 3
+    assert len({names[0], names[3], names[6]}) == 3
+    assert plans[0] is plans[1] is plans[2] and plans[3] is not plans[2]
+    assert not np.array_equal(starts[0], starts[1])  # new start positions each episode
+    first = small_env()  # reuse 1 (the default): the same first layout from the same seed
+    first.reset(seed=5)
+    assert first.forest.name == names[0]
+    env.reset()  # the eighth episode, second on the third layout ...
+    env.reset(seed=5)  # ... but a seeded reset draws anew, as the first did
+    assert env.forest.name == names[0]
+    np.testing.assert_array_equal(env.positions, starts[0])
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"forest": "forest-i", "layout_reuse": 2}, "layout_reuse is only used"),
+        ({"layout_reuse": 0}, "layout_reuse"),
         ({"forest": "forest-i", "forest_spec": RandomForestSpec()}, "forest_spec"),
         ({"forest_spec": {"n_trees": (1, 2)}}, "forest_spec must be"),
         ({"forest": "forest-iii"}, "forest"),
