@@ -89,8 +89,11 @@ __all__ = ["add_arguments", "command", "make_vec_env", "run", "train"]
 
 
 def env_worker_count(requested: int | None, n_envs: int) -> int:
-    """The processes that step the env copies: ``requested``, else one a core, at most
-    ``n_envs``, and none (this process) for a single copy or a single core."""
+    """The processes that step the env copies (``train --env-workers``).
+
+    ``requested``, else one a core, at most ``n_envs``; none (this process) for a single
+    copy or a single core.
+    """
     if requested is not None:
         return check_int(requested, "env_workers", low=0)
     from agents.torch_threads import available_cores

@@ -9,8 +9,9 @@ and the step's events are arguments it is built from, the episode's running stat
 :mod:`swarm_env.scenario`'s, the physics :mod:`swarm_env.world`'s. This module holds the
 episode on arrays (``reset_arrays``, ``step_arrays``); mixins add the per-agent dicts of
 ``reset`` / ``step`` and the spaces (:mod:`swarm_env.parallel_api`), the read-only views
-(:mod:`swarm_env.env_state`), and ``render`` / ``close`` / pickling
-(:mod:`swarm_env.render_support`).
+(:mod:`swarm_env.env_state`), ``render`` / ``close`` / pickling
+(:mod:`swarm_env.render_support`), and the layout an episode runs on
+(:mod:`swarm_env.env_layout`).
 """
 
 from __future__ import annotations
@@ -29,14 +30,13 @@ from swarm_env import reference as reference_module
 from swarm_env.actions import velocity_array
 from swarm_env.closed_loop import closed_loop
 from swarm_env.config import RENDER_MODES, EnvConfig, configure, signature
-from swarm_env.egocentric import PlannedComponents
+from swarm_env.env_layout import LayoutSupport
 from swarm_env.env_state import StateViews, state_space
 from swarm_env.episode import Episode
-from swarm_env.forests import Forest, make_forest
-from swarm_env.layouts import RandomForestSpec, sample_training_forest
+from swarm_env.forests import make_forest
+from swarm_env.layouts import sample_training_forest
 from swarm_env.learned_start import planning_forest
 from swarm_env.parallel_api import PerAgentDicts
-from swarm_env.reference import Regions
 from swarm_env.render_support import RenderSupport
 from swarm_env.scenario import (
     AGENT_CONTACT_PENALTY,
@@ -48,7 +48,6 @@ from swarm_env.scenario import (
     check_start_capacity,
     start_positions,
 )
-from swarm_env.sensing import TreeIndex
 from swarm_env.shield import shield_step
 from swarm_env.world import SwarmWorld
 
@@ -69,7 +68,7 @@ __all__ = [
 PLACEHOLDER_SEED = 0
 
 
-class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
+class ForestEnv(PerAgentDicts, StateViews, RenderSupport, LayoutSupport, ParallelEnv):
     r"""A swarm of disc agents crossing a forest from a start distribution to a goal.
 
     ## Description
@@ -325,17 +324,7 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         self.episode = Episode(config.n_agents)
         self._loop = closed_loop(config)  # None: open loop, no disturbance
 
-    @property
-    def random_layouts(self) -> bool:
-        """``forest="random"``: a new layout at every reset."""
-        return self.config.random_layouts
-
-    @property
-    def forest_spec(self) -> RandomForestSpec | None:
-        """The ranges random layouts are drawn from (None for a fixed layout)."""
-        return self.config.forest_spec
-
-    # -- checks, the layout, the plan's clock ---------------------------------------------
+    # -- checks, the plan's clock ------------------------------------------------------------
 
     def _require_reset(self) -> None:
         if self.world is None:
@@ -351,51 +340,6 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, ParallelEnv):
         if slots is None:
             return self.config.n_tree_obs, self.config.n_neighbour_obs
         return slots(self)
-
-    def _check_forest(self, forest: Forest) -> None:
-        if self.config.agent_radius > forest.agent_radius:
-            raise ValueError(
-                f"agent_radius={self.config.agent_radius} is larger than the radius "
-                f"{forest.agent_radius} the forest {forest.name!r} was checked for"
-            )
-
-    def _set_forest(self, forest: Forest) -> None:
-        """Make ``forest`` the env's layout: its tree index, goal region, no plan yet."""
-        self.forest: Forest = forest
-        self.trees = TreeIndex.from_trees(
-            forest.trees, forest.bounds, k=max(self.config.n_tree_obs, 1)
-        )
-        goal = forest.goal
-        self._goal_regions = Regions(goal.means_, goal.covariances_, GOAL_REGION_SIGMAS)
-        self._goal_components = PlannedComponents.from_parameters(
-            goal.weights_, goal.means_, goal.covariances_, goal.log_normalizers_
-        )
-        self.planned_trajectory = None
-        self.trajectory = None
-        self._pull_field = None
-        self._reference_cache = None
-        self._components_cache = None
-        self._here_cache = None  # StateViews' views now
-
-    def _next_forest(self) -> None:
-        """With ``forest="random"``, draw this episode's layout from ``self.np_random``
-        (every ``layout_reuse``-th episode since the last seeded reset; see the manual)."""
-        if not self.config.random_layouts:
-            return
-        uses, self._layout_uses = self._layout_uses, self._layout_uses + 1
-        if uses % self.config.layout_reuse:
-            return
-        forest = sample_training_forest(self.config.forest_spec, self.np_random)
-        self._check_forest(forest)
-        self.close()  # a figure drawn for the previous layout
-        self._set_forest(forest)
-        if self._observation.space(self) != self._observation_space:
-            raise ValueError(
-                f"the observation {self._observation!r:.100} has another space on the layout "
-                f"{forest.name!r} than on the first: it cannot be used with forest='random'"
-            )
-        if self._slots() != (self.k_trees, self.k_neighbours):
-            self.k_trees, self.k_neighbours = self._slots()
 
     # -- reset ----------------------------------------------------------------------------
 

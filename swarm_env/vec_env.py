@@ -44,13 +44,14 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from planners.validation import check_int
 from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnv,
     VecEnvIndices,
     VecEnvObs,
     VecEnvStepReturn,
 )
+
+from planners.validation import check_int
 
 __all__ = ["SwarmVecEnv", "make_vec_env"]
 
@@ -101,8 +102,7 @@ class SwarmVecEnv(VecEnv):
             self.envs = None
         else:
             made = [
-                env() if callable(env) and not hasattr(env, "step_arrays") else env
-                for env in envs
+                env() if callable(env) and not hasattr(env, "step_arrays") else env for env in envs
             ]
             made = [getattr(env, "unwrapped", env) for env in made]
             if len({id(env) for env in made}) != len(made):

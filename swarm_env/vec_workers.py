@@ -29,6 +29,7 @@ own and one import of the package).
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import traceback
 from collections.abc import Callable, Sequence
@@ -70,21 +71,26 @@ class LocalCopies:
         self.envs = list(envs)
 
     def describe(self) -> list[dict[str, Any]]:
+        """:func:`describe` of each copy, in copy order."""
         return [describe(env) for env in self.envs]
 
     def reset(self, seeds: Sequence[int | None], options: Sequence[Any]) -> list[Any]:
+        """Reset copy j with ``seeds[j]`` and ``options[j]``; ``(obs, info)`` of each."""
         return [
             env.reset_arrays(seed=s, options=o)
             for env, s, o in zip(self.envs, seeds, options, strict=True)
         ]
 
     def step(self, actions: Sequence[np.ndarray]) -> list[CopyStep]:
+        """Step copy j with ``actions[j]`` (its rows); a :data:`CopyStep` of each."""
         return [step_copy(env, a) for env, a in zip(self.envs, actions, strict=True)]
 
     def call(self, j: int, kind: str, name: str, args: tuple, kwargs: dict) -> Any:
+        """Copy j's attribute ``name`` (``kind`` "get"), set it ("set") or call it."""
         return _call(self.envs[j], kind, name, args, kwargs)
 
     def close(self) -> None:
+        """Close every copy."""
         for env in self.envs:
             env.close()
 
@@ -106,12 +112,15 @@ def split_copies(n_copies: int, workers: int) -> list[range]:
     """
     workers = max(1, min(int(workers), int(n_copies)))
     bounds = np.linspace(0, n_copies, workers + 1).round().astype(int)
-    return [range(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [range(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
 
 
 def _context() -> Any:
-    """fork where the platform has it (Linux: a worker starts in milliseconds, as torch's
-    DataLoader workers do), else spawn (macOS, Windows: the package imported again)."""
+    """The start method: fork where the platform has it, else spawn.
+
+    fork on Linux (a worker starts in milliseconds, as torch's DataLoader workers do); spawn
+    on macOS and Windows (each worker imports the package again).
+    """
     if "fork" in multiprocessing.get_all_start_methods():
         return multiprocessing.get_context("fork")
     return multiprocessing.get_context("spawn")
@@ -221,24 +230,29 @@ class WorkerCopies:
         return replies
 
     def describe(self) -> list[dict[str, Any]]:
+        """:func:`describe` of each copy, in copy order (sent by the workers at start)."""
         return list(self._descriptions)
 
     def reset(self, seeds: Sequence[int | None], options: Sequence[Any]) -> list[Any]:
+        """:meth:`LocalCopies.reset`, each group in its worker, side by side."""
         requests = [
             ("reset", ([seeds[j] for j in g], [options[j] for j in g])) for g in self.groups
         ]
         return [item for reply in self._all(requests) for item in reply]
 
     def step(self, actions: Sequence[np.ndarray]) -> list[CopyStep]:
+        """:meth:`LocalCopies.step`, each group in its worker, side by side."""
         requests = [("step", [actions[j] for j in g]) for g in self.groups]
         return [item for reply in self._all(requests) for item in reply]
 
     def call(self, j: int, kind: str, name: str, args: tuple, kwargs: dict) -> Any:
+        """:meth:`LocalCopies.call` on copy j, in its worker (the value comes back pickled)."""
         g = next(i for i, group in enumerate(self.groups) if j in group)
         self._conns[g].send(("call", (j - self.groups[g].start, kind, name, args, kwargs)))
         return self._receive(g)
 
     def close(self) -> None:
+        """Close every copy and stop the workers (those that do not stop are terminated)."""
         for conn in self._conns:
             try:
                 conn.send(("close", None))
