@@ -64,7 +64,10 @@ class PlannedMixture:
         """The density of a re-timed trajectory after ``t`` control periods (held at the end).
 
         ``mean_velocities`` is the forward difference (μ(t+1) - μ(t)) / (time(t+1) - time(t))
-        when the trajectory carries ``times``, zero once the plan has ended.
+        when the trajectory carries ``times``, zero once the plan has ended. A
+        :class:`planners.DensityTrajectory` validated its iterates when it was built, so
+        they are not checked again (the controller reads one every control period); the
+        arrays are the ones the checks would give, bit for bit (tests/test_planned_mixture.py).
         """
         T = trajectory.means.shape[0]
         k = min(int(t), T - 1)
@@ -76,6 +79,16 @@ class PlannedMixture:
                 velocities = (trajectory.means[k + 1] - trajectory.means[k]) / span
             else:
                 velocities = np.zeros_like(trajectory.means[k])
+        from planners.trajectory import DensityTrajectory
+
+        if type(trajectory) is DensityTrajectory and isinstance(trajectory.skewed, bool):
+            return cls._checked_already(
+                trajectory.weights[k],
+                trajectory.means[k],
+                trajectory.covariances[k],
+                trajectory.skewed,
+                velocities,
+            )
         return cls(
             trajectory.weights[k],
             trajectory.means[k],
@@ -83,6 +96,28 @@ class PlannedMixture:
             skewed=trajectory.skewed,
             mean_velocities=velocities,
         )
+
+    @classmethod
+    def _checked_already(
+        cls,
+        weights: np.ndarray,
+        means: np.ndarray,
+        covariances: np.ndarray,
+        skewed: bool,
+        velocities: np.ndarray | None,
+    ) -> PlannedMixture:
+        """The instance ``__post_init__`` would make from parameters already checked."""
+        self = object.__new__(cls)
+        C = np.array(covariances, dtype=np.float64)
+        for name, value in (
+            ("weights", np.array(weights, dtype=np.float64).reshape(-1)),
+            ("means", np.array(means, dtype=np.float64)),
+            ("covariances", 0.5 * (C + np.swapaxes(C, 1, 2))),  # as check_covariances
+            ("skewed", skewed),
+            ("mean_velocities", None if velocities is None else np.array(velocities, float)),
+        ):
+            object.__setattr__(self, name, value)
+        return self
 
     @classmethod
     def from_mixture(cls, mixture: Any) -> PlannedMixture:

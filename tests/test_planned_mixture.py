@@ -52,3 +52,30 @@ def test_planned_mixture_rejects_a_covariance_that_is_not_positive_definite():
 
     with pytest.raises(ValueError, match=r"covariances\[1\] is not positive definite"):
         PlannedMixture([0.5, 0.5], [[1.0, 1.0], [2.0, 2.0]], [np.eye(2), [[1.0, 2.0], [2.0, 1.0]]])
+
+
+def test_from_trajectory_skips_no_check_it_would_pass_and_gives_the_same_bits():
+    """from_trajectory of a DensityTrajectory (checked when built) is the checked instance."""
+    from planners import PlannedMixture
+    from swarm_env import forest_v0
+
+    env = forest_v0.parallel_env(n_agents=5, reference="snmm-di")
+    env.reset(seed=0)
+    trajectory = env.trajectory
+    T = trajectory.means.shape[0]
+    for t in (0, 1, T // 2, T - 2, T - 1, T + 5):
+        fast = PlannedMixture.from_trajectory(trajectory, t)
+        k = min(t, T - 1)
+        checked = PlannedMixture(
+            trajectory.weights[k],
+            trajectory.means[k],
+            trajectory.covariances[k],
+            skewed=trajectory.skewed,
+            mean_velocities=fast.mean_velocities,
+        )
+        for name in ("weights", "means", "covariances", "mean_velocities"):
+            a, b = getattr(fast, name), getattr(checked, name)
+            assert a.dtype == b.dtype and a.shape == b.shape
+            assert a.tobytes() == b.tobytes(), name
+            assert a.flags.writeable and not np.shares_memory(a, trajectory.means)
+        assert fast.skewed is checked.skewed
