@@ -17,6 +17,7 @@ from planners.validation import check_float, check_int
 from snmm_swarm.output import check_output_dir, check_output_file
 
 __all__ = [
+    "agent_count",
     "figure_file",
     "float_in",
     "forest_name",
@@ -54,6 +55,29 @@ def int_at_least(low: int) -> Callable[[str], int]:
             raise _refuse(exc) from None
 
     parse.__name__ = f"int_at_least_{low}"
+    return parse
+
+
+def agent_count(low: int = 1) -> Callable[[str], int]:
+    """A ``type=`` for an agent count: an integer in ``[low, snmm_swarm.limits.MAX_AGENTS]``.
+
+    The hard cap; :func:`snmm_swarm.limits.check_memory` then checks the count, with the
+    options that multiply it, against the machine's memory.
+    """
+    from snmm_swarm.limits import MAX_AGENTS
+
+    at_least = int_at_least(low)
+
+    def parse(text: str) -> int:
+        n = at_least(text)
+        if n > MAX_AGENTS:
+            raise argparse.ArgumentTypeError(
+                f"{n} agents exceed the limit of {MAX_AGENTS} agents in one process "
+                "(snmm_swarm.limits.MAX_AGENTS)"
+            )
+        return n
+
+    parse.__name__ = f"agent_count_{low}"
     return parse
 
 

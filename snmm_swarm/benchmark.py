@@ -187,7 +187,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     add_policy(p)
     add_shield(p)
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--n-agents", type=types.agent_count(1), default=300)
     p.add_argument(
         "--suite",
         choices=[*SUITES, ROBUSTNESS],
@@ -211,7 +211,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """``snmm-swarm benchmark`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm benchmark`` from its parsed arguments (the memory checked first)."""
+    from snmm_swarm.limits import pool_processes
+    from snmm_swarm.options import check_swarm_memory, options
 
+    if args.ray:  # a task a CPU, wherever the cluster has them: this machine holds one
+        processes = 1
+    else:
+        episodes = len(SUITES[args.suite].episodes()) if args.suite in SUITES else args.workers
+        processes = pool_processes(args.workers, episodes)
+    check_swarm_memory(args.n_agents, processes=processes, processes_option="--workers")
     return command(**options(args))

@@ -225,7 +225,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_torch_threads(p, "1")
     p.add_argument("--episodes", type=types.int_at_least(1), default=1)
     p.add_argument("--seed", type=types.seed, default=0, help="seed of the first episode")
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--n-agents", type=types.agent_count(1), default=300)
     p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
     add_json(p, "write the rows")
     p.add_argument("--gif", type=types.gif_file, help="draw the first episode into this .gif")
@@ -233,7 +233,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """``snmm-swarm evaluate`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm evaluate`` from its parsed arguments (the memory checked first)."""
+    from snmm_swarm.options import check_swarm_memory, options
 
+    check_swarm_memory(args.n_agents)
     return command(**options(args))

@@ -26,6 +26,7 @@ __all__ = [
     "add_shield",
     "add_torch_threads",
     "add_trust_pickle",
+    "check_swarm_memory",
     "checked_path",
     "options",
 ]
@@ -114,3 +115,17 @@ def checked_path(check: Callable[[Path], Path], path: Path, argument: str) -> Pa
         return check(path)
     except ValueError as exc:
         raise ValueError(f"argument {argument}: {exc}") from None
+
+
+def check_swarm_memory(
+    n_agents: int, *, processes: int = 1, processes_option: str | None = None
+) -> None:
+    """Refuse, before any work, ``processes`` processes of ``n_agents`` agents too big to fit.
+
+    :func:`snmm_swarm.limits.check_memory` on :func:`snmm_swarm.limits.agents_demand`: one
+    line naming ``--n-agents`` (and ``processes_option``), the estimate and the memory
+    available.
+    """
+    from snmm_swarm.limits import agents_demand, check_memory
+
+    check_memory(agents_demand(n_agents, processes=processes, processes_option=processes_option))

@@ -31,11 +31,17 @@ __all__ = ["add_arguments", "check_arguments"]
 
 def _net_arch(text: str) -> tuple[int, ...]:
     from snmm_swarm.arguments import int_at_least
+    from snmm_swarm.limits import check_net_arch
 
     parts = [p for p in text.replace(" ", "").split(",") if p]
     if not parts:
         raise argparse.ArgumentTypeError(f"must be widths like 64,64; got {text!r}")
-    return tuple(int_at_least(1)(p) for p in parts)
+    widths = tuple(int_at_least(1)(p) for p in parts)
+    try:
+        check_net_arch(widths, argument=None)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return widths
 
 
 def _train_forest(text: str) -> str:
@@ -60,7 +66,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "or a forest .json",
     )
     p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=20, help="per env copy")
+    p.add_argument("--n-agents", type=types.agent_count(1), default=20, help="per env copy")
     p.add_argument("--n-envs", type=types.int_at_least(1), default=1, help="env copies")
     p.add_argument("--max-steps", type=types.int_at_least(1), default=400)
     p.add_argument(
@@ -197,8 +203,41 @@ def _check_rllib(args: argparse.Namespace) -> None:
             raise ValueError(f"argument {option}: only with --engine sb3 (not rllib)")
 
 
+def _check_memory(args: argparse.Namespace) -> None:
+    """The env copies, the network and the rollout against the memory available.
+
+    Every sampler (this process, or each RLlib env runner) steps ``--n-envs`` copies of
+    ``--n-agents`` agents; PPO's rollout holds ``--n-steps`` rows of every agent; the
+    minibatch is ``--batch-size`` (default a quarter of the rollout).
+    """
+    from snmm_swarm.limits import (
+        agents_demand,
+        check_memory,
+        minibatch_demand,
+        network_demand,
+        rollout_demand,
+    )
+
+    samplers = max(args.num_env_runners, 1) if args.engine == "rllib" else 1
+    slots = args.n_agents * args.n_envs * samplers
+    rollout = args.n_steps * slots
+    batch = min(args.batch_size or max(1, rollout // 4), rollout)
+    check_memory(
+        agents_demand(
+            args.n_agents,
+            copies=args.n_envs,
+            copies_option="--n-envs",
+            processes=samplers,
+            processes_option="--num-env-runners",
+        ),
+        network_demand(args.net_arch),
+        minibatch_demand(batch, args.net_arch, default=args.batch_size is None),
+        rollout_demand(args.n_steps, slots),
+    )
+
+
 def check_arguments(args: argparse.Namespace) -> None:
-    """Checks across options, before any work: derived paths, the extra, TensorBoard.
+    """Checks across options, before any work: derived paths, memory, the extra, TensorBoard.
 
     Raises
     ------
@@ -235,6 +274,7 @@ def check_arguments(args: argparse.Namespace) -> None:
             f"argument --seed: {args.seed} + {copies} env copies reaches seed {last_seed}, "
             f"outside the training seeds {TRAINING_SEEDS} (the held-out suite's seeds lie above)"
         )
+    _check_memory(args)
     if args.engine == "rllib":
         require_distributed_extra()
     else:

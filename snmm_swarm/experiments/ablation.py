@@ -228,7 +228,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--forest", type=types.forest_name, default="forest-i")
     p.add_argument("--reference", choices=REFERENCES, default="snmm-di")
     p.add_argument("--seed", type=types.seed, default=0)
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--n-agents", type=types.agent_count(1), default=300)
     p.add_argument("--max-steps", type=types.int_at_least(1), default=None)
     add_json(p, "write the rows")
     p.add_argument("--figure", type=types.figure_file, default="results/ablation.png")
@@ -237,7 +237,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """``snmm-swarm ablation`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm ablation`` from its parsed arguments (the memory checked first)."""
+    from snmm_swarm.options import check_swarm_memory, options
 
+    check_swarm_memory(args.n_agents)
     return command(**options(args))

@@ -363,7 +363,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--forest", type=types.forest_name, default="forest-i")
     p.add_argument("--reference", choices=list(PLANNERS), default="snmm-di")
     p.add_argument("--seed", type=types.seed, default=0)
-    p.add_argument("--n-agents", type=types.int_at_least(1), default=300)
+    p.add_argument("--n-agents", type=types.agent_count(1), default=300)
     p.add_argument("--max-steps", type=types.int_at_least(1), default=MAX_STEPS)
     positive = types.float_in(0.0, low_open=True)
     p.add_argument(
@@ -391,7 +391,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """``snmm-swarm paper-controller-sweep`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm paper-controller-sweep`` from its parsed arguments (memory checked first)."""
+    from snmm_swarm.limits import pool_processes
+    from snmm_swarm.options import check_swarm_memory, options
 
+    axes = (args.bandwidths or BANDWIDTHS, args.gains or GAINS, args.speeds or SPEEDS)
+    runs = len(axes[0]) * len(axes[1]) * len(axes[2])
+    check_swarm_memory(
+        args.n_agents, processes=pool_processes(args.workers, runs), processes_option="--workers"
+    )
     return command(**options(args))

@@ -278,7 +278,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--quick", action="store_true", help="only Forest-I with SNMM-DI")
     p.add_argument("--seed", type=types.seed, default=0)
-    p.add_argument("--n-agents", type=types.int_at_least(2), default=300, help="300 in the paper")
+    p.add_argument("--n-agents", type=types.agent_count(2), default=300, help="300 in the paper")
     p.add_argument(
         "--nominal-start",
         action="store_true",
@@ -289,7 +289,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> list[dict[str, Any]]:
-    """``snmm-swarm table-i`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm table-i`` from its parsed arguments (the memory checked first)."""
+    from snmm_swarm.options import check_swarm_memory, options
 
+    check_swarm_memory(args.n_agents)
     return command(**options(args))

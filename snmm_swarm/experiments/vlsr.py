@@ -138,9 +138,10 @@ def run_swarm(
     from agents import PotentialFieldPolicy
     from agents.evaluation import make_env, swarm_goal_distance
     from planners.validation import check_int
+    from snmm_swarm.limits import MAX_AGENTS
     from swarm_env import scaled_forest
 
-    n = check_int(n_agents, "n_agents", low=2)
+    n = check_int(n_agents, "n_agents", low=2, high=MAX_AGENTS)
     frames = check_int(frames, "frames", low=1)
     budget = default_max_steps(n) if max_steps is None else check_int(max_steps, "max_steps", low=1)
 
@@ -317,7 +318,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from snmm_swarm import arguments as types
     from snmm_swarm.options import add_env, add_quiet
 
-    p.add_argument("--n-agents", type=types.int_at_least(2), default=10_000)
+    p.add_argument("--n-agents", type=types.agent_count(2), default=10_000)
     p.add_argument("--seed", type=types.seed, default=0, help="the episode's seed")
     p.add_argument("--forest-seed", type=types.seed, default=0, help="the layout's seed")
     p.add_argument(
@@ -335,7 +336,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    """``snmm-swarm vlsr`` from its parsed arguments."""
-    from snmm_swarm.options import options
+    """``snmm-swarm vlsr`` from its parsed arguments (the memory checked first)."""
+    from snmm_swarm.options import check_swarm_memory, options
 
+    check_swarm_memory(args.n_agents)
     return command(**options(args))
