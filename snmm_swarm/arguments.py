@@ -22,9 +22,11 @@ __all__ = [
     "float_in",
     "forest_name",
     "gif_file",
+    "input_file",
     "int_at_least",
     "output_dir",
     "output_file",
+    "path",
     "policy_name",
     "ray_address",
     "seed",
@@ -111,6 +113,25 @@ def float_in(
     return parse
 
 
+def path(text: str) -> Path:
+    """A ``type=`` for a path checked later (e.g. with other options): refuses only ``""``.
+
+    ``Path("")`` is the current directory, so an empty argument would otherwise be taken
+    for it.
+    """
+    if text == "":
+        raise argparse.ArgumentTypeError("empty path")
+    return Path(text)
+
+
+def input_file(text: str) -> Path:
+    """A ``type=`` for a file to read: not empty, not a directory (whether it exists: later)."""
+    found = path(text)
+    if found.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory, not a file")
+    return found
+
+
 def output_file(text: str) -> Path:
     """A ``type=`` for a result file: writable, not a directory, its directory creatable."""
     try:
@@ -163,11 +184,24 @@ def forest_name(text: str) -> str:
     """
     from swarm_env.forests import parse_forest_name
 
+    if text == "":
+        raise argparse.ArgumentTypeError(
+            "empty path (give forest-i, forest-ii, random-SEED or a .json)"
+        )
     try:
         parse_forest_name(text)
     except ValueError as exc:
+        if Path(text).is_dir():
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is a directory, not a forest .json file"
+            ) from None
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def _check_policy_text(text: str) -> None:
+    if text == "":  # Path("") is the current directory, which would pass for a checkpoint
+        raise argparse.ArgumentTypeError("empty path (give a policy name or a file)")
 
 
 def policy_name(text: str) -> str:
@@ -175,6 +209,7 @@ def policy_name(text: str) -> str:
     from agents.evaluation import POLICIES
     from agents.policies import registered_policies
 
+    _check_policy_text(text)
     if text in registered_policies() or Path(text).is_file() or Path(text).is_dir():
         return text
     raise argparse.ArgumentTypeError(
@@ -191,6 +226,7 @@ def suite_policy(text: str) -> str:
     from agents.evaluation import POLICIES
     from agents.loading import NO_PRETRAINED, PRETRAINED, pretrained_resource
 
+    _check_policy_text(text)
     if text == PRETRAINED:
         if not pretrained_resource().is_file():
             raise argparse.ArgumentTypeError(NO_PRETRAINED)

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from snmm_swarm.arguments import output_file
+from snmm_swarm.arguments import path as input_path
 from snmm_swarm.options import add_trust_pickle
 
 __all__ = ["add_arguments", "command", "convert_policy", "run"]
@@ -102,8 +103,10 @@ def convert_policy(
             f"{str(source)!r} is an RLlib checkpoint: its network is RLlib's module, which a "
             "policy file does not hold; load it with --trust-pickle instead"
         )
+    if source.is_dir():
+        raise ValueError(f"{str(source)!r} is a directory, not a stable-baselines3 zip")
     if not source.is_file():
-        raise ValueError(f"{str(source)!r} does not exist (or is not a file)")
+        raise ValueError(f"{str(source)!r} does not exist")
     if is_policy_file(source):
         raise ValueError(f"{str(source)!r} is already a policy file: nothing to convert")
     if env_id is not None:
@@ -138,7 +141,9 @@ def convert_policy(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``snmm-swarm convert-policy``."""
-    parser.add_argument("source", metavar="IN", help="a stable-baselines3 PPO/A2C zip")
+    parser.add_argument(
+        "source", metavar="IN", type=input_path, help="a stable-baselines3 PPO/A2C zip"
+    )
     parser.add_argument(
         "out", metavar="OUT", type=output_file, help="the policy file to write (checked first)"
     )

@@ -64,8 +64,8 @@ def _directory_problem(directory: Path) -> str | None:
 def check_output_file(path: str | os.PathLike) -> Path:
     """A path a result file can be written to, checked before any work.
 
-    The path must not be an existing directory, an existing file there must be writable,
-    and its directory must exist as a writable directory or be creatable (its nearest
+    The path must not be empty or an existing directory, an existing file there must be
+    writable, and its directory must exist as a writable directory or be creatable (its nearest
     existing ancestor is a writable directory). Nothing is left behind.
 
     Raises
@@ -73,8 +73,10 @@ def check_output_file(path: str | os.PathLike) -> Path:
     ValueError
         Naming the path and what is wrong with it.
     """
+    if str(path) == "":  # Path("") would be the current directory
+        raise ValueError("empty path")
     path = Path(path)
-    if str(path) in ("", "."):
+    if str(path) == ".":
         raise ValueError(f"{str(path)!r} is not a file name")
     if path.is_dir():
         raise ValueError(f"{str(path)!r} is a directory, not a file")
@@ -89,13 +91,16 @@ def check_output_file(path: str | os.PathLike) -> Path:
 def check_output_dir(path: str | os.PathLike) -> Path:
     """A directory result files can be written into, checked before any work.
 
-    It must exist as a writable directory or be creatable. Nothing is left behind.
+    It must exist as a writable directory or be creatable. Nothing is left behind. An empty
+    path is refused (``Path("")`` would be the current directory).
 
     Raises
     ------
     ValueError
         Naming the path and what is wrong with it.
     """
+    if str(path) == "":
+        raise ValueError("empty path")
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{str(path)!r} is not a directory")

@@ -147,7 +147,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--out",
-        type=Path,
+        type=types.path,
         default=None,
         help=f"the checkpoint: a zip (default {DEFAULT_OUT}), with --engine rllib a directory "
         f"(default {DEFAULT_RLLIB_OUT})",
@@ -166,7 +166,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=10,
         help="save --out every this many rollouts (0: only at the end)",
     )
-    p.add_argument("--resume", metavar="CHECKPOINT", type=Path, default=None, help="continue a run")
+    p.add_argument(
+        "--resume", metavar="CHECKPOINT", type=types.input_file, default=None, help="continue a run"
+    )
     add_trust_pickle(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar or lines")
     p.add_argument(
