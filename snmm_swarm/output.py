@@ -154,7 +154,9 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     removed if ``write`` fails; the target is untouched until ``write`` has returned. Stale
     temporaries of the same target (a killed earlier write) are removed first
     (:func:`remove_stale_temporaries`). The
-    file gets the permissions of a newly created file (``0o666`` minus the umask).
+    file gets the permissions of a newly created file (``0o666`` minus the umask). An
+    ``OSError`` (a full disk, a read-only file system, a quota) is raised again as one line
+    naming ``path``, its errno kept.
 
     Parameters
     ----------
@@ -170,9 +172,14 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     """
     path = Path(path)
     directory = path.parent
-    directory.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    fd, name = tempfile.mkstemp(dir=directory, prefix=_temporary_prefix(path), suffix=path.suffix)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path)
+        fd, name = tempfile.mkstemp(
+            dir=directory, prefix=_temporary_prefix(path), suffix=path.suffix
+        )
+    except OSError as exc:
+        raise _naming(exc, path) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -181,10 +188,25 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _naming(exc, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """``exc`` as one line naming the target file (a full disk's error names none).
+
+    The errno is kept (``ENOSPC``, ``EDQUOT``, ``EROFS``, ...), so callers can still tell
+    them apart; the message says the file is unchanged, since the target is replaced only
+    once the whole temporary file is written.
+    """
+    reason = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+    message = f"cannot write {str(path)!r}: {reason} (the file is unchanged)"
+    return OSError(exc.errno, message) if exc.errno is not None else OSError(message)
 
 
 def write_json(

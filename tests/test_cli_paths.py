@@ -7,7 +7,9 @@ an option added later is covered too.
 """
 
 import argparse
+import errno
 import importlib
+import os
 from pathlib import Path
 
 import pytest
@@ -143,3 +145,59 @@ def test_the_library_checks_refuse_an_empty_string():
             check("")
     with pytest.raises(argparse.ArgumentTypeError, match="empty path"):
         types.path("")
+
+
+# -- a full disk ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT, errno.EROFS])
+def test_a_full_disk_names_the_file_and_leaves_it_unchanged(tmp_path, code):
+    from snmm_swarm.output import write_atomic
+
+    target = tmp_path / "results.json"
+    target.write_text("previous")
+
+    def full(tmp):
+        tmp.write_text("half")
+        raise OSError(code, os.strerror(code))
+
+    with pytest.raises(OSError) as info:
+        write_atomic(target, full)
+    text = str(info.value)
+    assert info.value.errno == code and "\n" not in text
+    assert text == f"[Errno {code}] cannot write {str(target)!r}: {os.strerror(code)} " + (
+        "(the file is unchanged)"
+    )
+    assert info.value.__cause__ is None and info.value.__suppress_context__
+    assert target.read_text() == "previous" and sorted(tmp_path.iterdir()) == [target]
+
+
+def test_a_full_disk_when_the_temporary_file_is_made_names_the_file(tmp_path, monkeypatch):
+    import tempfile
+
+    from snmm_swarm.output import write_atomic
+
+    def full(**kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(tempfile, "mkstemp", full)
+    with pytest.raises(OSError, match=r"cannot write .*out\.json.*No space left on device"):
+        write_atomic(tmp_path / "out.json", lambda tmp: tmp.write_text("x"))
+
+
+def test_the_command_reports_a_full_disk_in_one_line(tmp_path, monkeypatch, capsys):
+    from matplotlib.figure import Figure
+
+    def full(self, fname, **kwargs):
+        Path(fname).write_bytes(b"half a png")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    figure = tmp_path / "plan.png"
+    assert main(["plan", "--quiet", "--figure", str(figure)]) == 2
+    err = capsys.readouterr().err
+    assert err == (
+        f"snmm-swarm plan: error: [Errno {errno.ENOSPC}] cannot write {str(figure)!r}: No space "
+        "left on device (the file is unchanged)\n"
+    )
+    assert list(tmp_path.iterdir()) == []  # the temporary file removed
