@@ -43,6 +43,7 @@ from agents.policy_file import (
     untrusted,
 )
 from agents.policy_model import FilePolicy, build_policy
+from agents.reasons import exception_reason
 from planners.validation import check_bool, check_choice
 
 __all__ = [
@@ -243,7 +244,7 @@ def sb3_kind(path: str | Path, *, trust_pickle: bool = False) -> str:
             f"its class needs {exc.name or exc} (not a stable-baselines3 algorithm)"
         ) from None
     except Exception as exc:  # SB3 raises many kinds on a foreign or damaged file
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(
             f"policy file {str(path)!r} could not be loaded as a stable-baselines3 zip: "
             f"{type(exc).__name__}: {reason}"
@@ -282,7 +283,7 @@ def _load_sb3_zip(path: Path, env: Any, algorithm: str | None) -> SB3Policy:
     try:
         model = cls.load(path, device="cpu")
     except Exception as exc:  # SB3 raises many kinds on a foreign or damaged file
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(
             f"policy file {str(path)!r} could not be loaded as a stable-baselines3 "
             f"{kind.upper()} model: {type(exc).__name__}: {reason}"

@@ -29,6 +29,7 @@ from agents.policy_file import (
     json_numbers,
     package_version,
 )
+from agents.reasons import exception_reason
 
 #: The policy classes a policy file can hold (rebuilt from the manifest by name).
 POLICY_CLASSES = ("ActorCriticPolicy", "ResidualActorCriticPolicy")
@@ -290,7 +291,7 @@ def build_policy(file: PolicyFile) -> Any:
     try:
         policy.load_state_dict(file.section("policy"), strict=True)
     except RuntimeError as exc:
-        reason = " ".join(str(exc).split())
+        reason = exception_reason(exc)
         raise ValueError(f"{what}: the weights do not fit the network ({reason})") from None
     policy.set_training_mode(False)
     return policy

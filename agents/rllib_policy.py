@@ -35,6 +35,7 @@ import numpy as np
 
 from agents._observations import live_agents
 from agents.policy_file import check_spaces, untrusted
+from agents.reasons import exception_reason
 
 __all__ = [
     "MARKER",
@@ -213,7 +214,7 @@ def load_rllib_policy(
     try:
         module = RLModule.from_checkpoint(directory)
     except Exception as exc:  # RLlib raises many kinds on a damaged or foreign checkpoint
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{where} could not be loaded: {type(exc).__name__}: {reason}") from None
     module.eval()
     check_spaces(module.observation_space, module.action_space, env, where)

@@ -38,6 +38,7 @@ from agents.policy_model import (
     normalizer_from_json,
     policy_class,
 )
+from agents.reasons import exception_reason
 from snmm_swarm.output import write_atomic
 
 __all__ = [
@@ -250,7 +251,7 @@ def _resume_policy_file(
         model.policy.load_state_dict(file.section("policy"), strict=True)
         model.policy.optimizer.load_state_dict(_optimizer_state(file))
     except (TypeError, ValueError, RuntimeError, KeyError) as exc:
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{where}: its weights do not fit its settings ({reason})") from None
     model.num_timesteps = int(manifest["num_timesteps"])
     model._n_updates = int(manifest.get("n_updates", 0))
@@ -282,15 +283,21 @@ def _resume_sb3_zip(
         policy = data["policy_class"]
         saved = {name: data[name] for name in ("observation_space", "action_space")}
     except Exception as exc:  # SB3 raises many kinds for a foreign or damaged zip
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{where}: not a loadable PPO checkpoint ({reason})") from None
     if getattr(policy, "__name__", "") != "ActorCriticPolicy":
         raise ValueError(f"{where}: not a PPO MlpPolicy checkpoint (policy {policy!r})")
     for name, space in saved.items():
         if space != getattr(venv, name):
             theirs, ours = getattr(space, "shape", "?"), getattr(venv, name).shape
+            what = name.replace("_", " ")
+            if theirs == ours:  # the bounds or the dtype: named, the arrays never printed
+                raise ValueError(
+                    f"{where}: its {what} {_difference(space, getattr(venv, name))}; resume "
+                    "with the --env and settings it was trained with"
+                )
             raise ValueError(
-                f"{where}: its {name.replace('_', ' ')} of shape {theirs} differs from this "
+                f"{where}: its {what} of shape {theirs} differs from this "
                 f"env's {ours}; resume with the --env it was trained on"
             )
     stats = normalization_path(path)
@@ -306,9 +313,32 @@ def _resume_sb3_zip(
     try:
         model = PPO.load(path, env=env, device="cpu", tensorboard_log=tensorboard_log)
     except Exception as exc:
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{where}: not a loadable PPO checkpoint ({reason})") from None
     return model, env
+
+
+def _difference(theirs: Any, ours: Any) -> str:
+    """How two spaces of one shape differ, in a few words (type, dtype, or which bounds)."""
+    if type(theirs) is not type(ours):
+        return f"is a {type(theirs).__name__}, this env's a {type(ours).__name__}"
+    if getattr(theirs, "dtype", None) != getattr(ours, "dtype", None):
+        return f"has dtype {theirs.dtype}, this env's {ours.dtype}"
+    try:
+        low_a, high_a, low_b, high_b = (
+            np.asarray(x, dtype=np.float64).ravel()
+            for x in (theirs.low, theirs.high, ours.low, ours.high)
+        )
+        differ = np.flatnonzero((low_a != low_b) | (high_a != high_b))
+    except (AttributeError, TypeError, ValueError):
+        return f"of shape {ours.shape} differs from this env's"
+    if differ.size == 0:
+        return f"of shape {ours.shape} differs from this env's"
+    i = int(differ[0])
+    return (
+        f"of shape {ours.shape} differs from this env's in {differ.size} of its {low_a.size} "
+        f"bounds (entry {i}: {low_a[i]:g}..{high_a[i]:g}, this env's {low_b[i]:g}..{high_b[i]:g})"
+    )
 
 
 def _load_vecnormalize(stats: Path, venv: Any) -> Any:
@@ -319,7 +349,7 @@ def _load_vecnormalize(stats: Path, venv: Any) -> Any:
     try:
         env = VecNormalize.load(str(stats), venv)
     except Exception as exc:  # a pickle fails in many ways: EOFError, UnpicklingError, ...
-        reason = " ".join(str(exc).split()) or "empty or truncated"
+        reason = exception_reason(exc, empty="empty or truncated")
         raise ValueError(f"{what} cannot be read ({type(exc).__name__}: {reason})") from None
     if not isinstance(env, VecNormalize):
         raise ValueError(f"{what} holds a {type(env).__name__}, not VecNormalize statistics")

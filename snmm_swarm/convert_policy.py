@@ -25,6 +25,7 @@ import pickle
 from pathlib import Path
 from typing import Any
 
+from agents.reasons import exception_reason
 from snmm_swarm.arguments import output_file
 from snmm_swarm.arguments import path as input_path
 from snmm_swarm.options import add_trust_pickle
@@ -46,7 +47,7 @@ def _normalizer(path: Path) -> Any:
         with stats.open("rb") as f:
             normalizer = pickle.load(f)  # the user passed --trust-pickle
     except Exception as exc:  # a pickle fails in many ways: EOFError, UnpicklingError, ...
-        reason = " ".join(str(exc).split()) or "empty or truncated"
+        reason = exception_reason(exc, empty="empty or truncated")
         raise ValueError(f"{what} cannot be read ({type(exc).__name__}: {reason})") from None
     if not isinstance(normalizer, VecNormalize):
         raise ValueError(f"{what} holds a {type(normalizer).__name__}, not VecNormalize")
@@ -130,7 +131,7 @@ def convert_policy(
     try:
         model = getattr(stable_baselines3, kind.upper()).load(source, device="cpu")
     except Exception as exc:  # SB3 raises many kinds on a foreign or damaged file
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{str(source)!r} could not be loaded: {reason}") from None
     manifest = manifest_from_model(
         model, _normalizer(source), env_id=env_id, env_config=env_config, command=command
