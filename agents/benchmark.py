@@ -327,6 +327,19 @@ def check_policy(policy: str, n_agents: int = 300, *, trust_pickle: bool = False
         env.close()
 
 
+def _check_capacity(suite: BenchmarkSuite, n_agents: int) -> None:
+    """Refuse, before any worker starts, more agents than the first layout's start holds.
+
+    :func:`swarm_env.scenario.check_start_capacity` on ``suite.layouts[0]`` (the suites'
+    layouts share one start region; every episode's env checks its own again).
+    """
+    from swarm_env.config import EnvConfig
+    from swarm_env.scenario import check_start_capacity
+
+    if suite.layouts:
+        check_start_capacity(suite.layouts[0].build(), n_agents, EnvConfig().agent_radius)
+
+
 def run_suite(
     policy: str,
     *,
@@ -407,6 +420,7 @@ def run_suite(
         raise ValueError(f"shield must be a ShieldConfig or None; got {shield!r}")
     if torch_threads is not None:
         torch_threads = check_int(torch_threads, "torch_threads", low=1)
+    _check_capacity(suite, n_agents)
     episodes = suite.episodes()
     rows: dict[tuple[int, int], dict[str, Any]] = {}
     bar = tqdm(total=len(episodes), disable=not progress, desc=suite.name, unit="episode")

@@ -183,3 +183,15 @@ def test_format_bytes():
     assert limits.format_bytes(512) == "512 B"
     assert limits.format_bytes(1536) == "1.5 KiB"
     assert limits.format_bytes(26.8 * GIB) == "26.8 GiB"
+
+
+def test_benchmark_refuses_more_agents_than_the_start_holds_before_the_pool(monkeypatch, capsys):
+    import agents.benchmark as benchmark
+
+    def no_pool(*args, **kwargs):
+        raise AssertionError("the pool started")
+
+    monkeypatch.setattr(benchmark, "worker_pool", no_pool)
+    assert main(["benchmark", "--n-agents", "5000", "--workers", "2", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "could not place 5000 agents" in err and "at most 2937 agents" in err

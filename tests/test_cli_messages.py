@@ -117,3 +117,16 @@ def test_exception_reason_folds_cuts_and_names_the_empty():
     array = RuntimeError(f"weights {np.linspace(0.0, 1.0, 50)} do not fit")
     assert exception_reason(array) == "weights [...] do not fit"
     assert exception_reason(ValueError("shape (3,) and [1, 2]")) == "shape (3,) and [1, 2]"
+
+
+@pytest.mark.parametrize("content", [b"", b"\x80\x04\x95truncated"], ids=["empty", "truncated"])
+def test_a_broken_normalisation_file_through_the_command(zips, capsys, tmp_path, content):
+    from snmm_swarm.checkpoints import normalization_path
+
+    resume = tmp_path / "v0.zip"
+    resume.write_bytes((zips / "v0.zip").read_bytes())
+    normalization_path(resume).write_bytes(content)
+    argv = ["train", *V0_ARGS, *TINY, "--trust-pickle", "--normalize", "--resume", str(resume)]
+    err = _one_short_line(capsys, [*argv, "--out", str(tmp_path / "o.zip")])
+    assert f"normalisation file {str(normalization_path(resume))!r} cannot be read" in err
+    assert not (tmp_path / "o.zip").exists()
