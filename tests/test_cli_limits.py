@@ -6,12 +6,10 @@ line on stderr naming the argument, its value and the limit, exit status 2, and 
 subcommand's ``command`` never called.
 """
 
-import importlib
-
 import pytest
 
 from snmm_swarm import limits
-from snmm_swarm.cli import SUBCOMMANDS, main
+from snmm_swarm.cli import main
 
 GIB = 1024**3
 #: Subcommand -> what it needs besides --n-agents to get past parsing.
@@ -24,20 +22,6 @@ AGENT_COMMANDS = {
     "paper-controller-sweep": [],
     "vlsr": [],
 }
-
-
-@pytest.fixture
-def never_run(monkeypatch):
-    """Every subcommand's ``command`` replaced by one that fails the test if called."""
-    calls = []
-
-    def refuse(*args, **kwargs):
-        calls.append(kwargs)
-        raise AssertionError("the work started")
-
-    for module_name in SUBCOMMANDS.values():
-        monkeypatch.setattr(importlib.import_module(module_name), "command", refuse)
-    return calls
 
 
 @pytest.fixture

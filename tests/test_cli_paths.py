@@ -8,14 +8,13 @@ an option added later is covered too.
 
 import argparse
 import errno
-import importlib
 import os
 from pathlib import Path
 
 import pytest
 
 from snmm_swarm import arguments as types
-from snmm_swarm.cli import SUBCOMMANDS, build_parser, main
+from snmm_swarm.cli import build_parser, main
 from snmm_swarm.train_arguments import _train_forest
 
 #: The ``type=`` functions that take a path (or a name that may be one).
@@ -42,19 +41,6 @@ def _path_options():
             if action.type in PATH_TYPES:
                 found.append((name, action, positionals))
     return found
-
-
-@pytest.fixture
-def never_run(monkeypatch):
-    calls = []
-
-    def refuse(*args, **kwargs):
-        calls.append(kwargs)
-        raise AssertionError("the work started")
-
-    for module_name in SUBCOMMANDS.values():
-        monkeypatch.setattr(importlib.import_module(module_name), "command", refuse)
-    return calls
 
 
 def test_the_path_options_are_found():
