@@ -16,7 +16,7 @@ Any of them can wear the safety shield (``Shielded(policy, env, ShieldConfig())`
 
 from agents.attraction import attraction_gradient, kde_on_grid, kde_window
 from agents.avoidance import avoidance_gradient, avoidance_potential, nearest_surface
-from agents.benchmark import SUITE, BenchmarkSuite, run_suite, summarise
+from agents.benchmark import SUITE, BenchmarkSuite, run_suite
 from agents.config import PotentialFieldConfig
 from agents.controller import PotentialFieldController
 from agents.evaluation import (
@@ -41,6 +41,7 @@ from agents.residual_policy import ResidualActorCriticPolicy
 from agents.rllib_policy import RLlibPolicy
 from agents.safety import limit_step, safety_filter, saturate
 from agents.shielded import Shielded, wear_shield
+from agents.suite_summary import summarise
 from agents.torch_threads import set_torch_threads
 from swarm_env.shield import ShieldConfig
 

@@ -19,8 +19,8 @@ names the suite and the env.
 
 :func:`run_suite` runs every (layout, seed) episode, each in a fresh env, in parallel
 worker processes; the rows come back sorted by layout then seed and are the same for any
-number of workers. :func:`summarise` reduces them to one number a metric and its spread
-over layouts.
+number of workers. :func:`summarise` (:mod:`agents.suite_summary`) reduces them to one
+number a metric and its spread over layouts.
 """
 
 from __future__ import annotations
@@ -31,8 +31,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
+from agents.suite_summary import METRICS, summarise
 from planners.validation import check_bool, check_int
 from swarm_env.forests import FORESTS, Forest
 from swarm_env.layouts import HELD_OUT_SEEDS, TRAINING_SEEDS, held_out_forest, training_forest
@@ -112,17 +111,6 @@ SUITE_ENV = "forest_v1"
 #: The envs a suite episode may run in: forest_v1 and its observation variants (a policy file
 #: trained on one of them runs in it; the world, the layouts and the metrics are the same).
 SUITE_ENVS = ("forest_v1", "forest_residual_v1")
-
-#: Summary metrics: name -> (row key, how the episodes are reduced).
-METRICS: dict[str, tuple[str, str]] = {
-    "success_rate": ("success", "mean"),
-    "episode_steps": ("episode_steps", "median"),
-    "path_length": ("length_mean", "median"),
-    "tree_contacts": ("tree_contacts", "median"),
-    "agent_contacts": ("agent_contacts", "median"),
-    "final_w2": ("final_distance", "median"),
-    "safety_rate": ("safety_rate", "mean"),
-}
 
 
 @dataclass(frozen=True)
@@ -491,61 +479,6 @@ def _on_ray(
                     raise
                 bar.update(1)
     return rows
-
-
-def _reduce(values: np.ndarray, how: str) -> float:
-    return float(np.mean(values) if how == "mean" else np.median(values))
-
-
-def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """The suite's summary: each metric over episodes, and its spread over layouts.
-
-    For each metric of :data:`METRICS`: ``value`` reduces the episodes' values (success
-    rate: the mean of ``success``; the others the median over episodes of the episode's
-    ``episode_steps``, ``length_mean`` (path length averaged over agents),
-    ``tree_contacts``, ``agent_contacts``, ``final_distance`` (final W2 to the goal)); the
-    safety rate is the mean over episodes of each episode's ``safety_rate`` (the fraction of
-    agents that never touched a tree or another agent). The
-    spread is over layouts: the same reduction over each layout's episodes gives one value a
-    layout, and ``layout_q25`` / ``layout_q75`` (numpy's linear percentiles, the IQR's ends),
-    ``layout_min`` / ``layout_max`` are taken over those.
-
-    Parameters
-    ----------
-    rows : list of dict
-        Rows of :func:`run_suite` (each needs ``forest`` and the metrics' keys).
-
-    Returns
-    -------
-    dict
-        ``episodes``, ``layouts`` (counts) and, per metric name, a dict with ``value``,
-        ``layout_q25``, ``layout_q75``, ``layout_min``, ``layout_max``.
-
-    Raises
-    ------
-    ValueError
-        If ``rows`` is empty.
-    """
-    if not rows:
-        raise ValueError("rows must hold at least one episode; got none")
-    layouts: dict[str, list[dict[str, Any]]] = {}
-    for row in rows:
-        layouts.setdefault(row["forest"], []).append(row)
-    summary: dict[str, Any] = {"episodes": len(rows), "layouts": len(layouts)}
-    for metric, (key, how) in METRICS.items():
-        values = np.array([float(r[key]) for r in rows])
-        per_layout = np.array(
-            [_reduce(np.array([float(r[key]) for r in group]), how) for group in layouts.values()]
-        )
-        q25, q75 = np.percentile(per_layout, [25.0, 75.0])
-        summary[metric] = {
-            "value": _reduce(values, how),
-            "layout_q25": float(q25),
-            "layout_q75": float(q75),
-            "layout_min": float(per_layout.min()),
-            "layout_max": float(per_layout.max()),
-        }
-    return summary
 
 
 def _check_table(layouts: tuple[tuple[int, float, int], ...]) -> None:

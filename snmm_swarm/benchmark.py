@@ -12,7 +12,7 @@ forest_v1 with an SNMM-DI reference and its default ``max_steps``) runs in ``--w
 processes with a progress bar over episodes. The table gives, for each metric, its value
 over the episodes (success rate: the fraction of episodes; the others: the median over
 episodes), the interquartile range of the per-layout values and their minimum and maximum
-(:func:`agents.benchmark.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
+(:func:`agents.suite_summary.summarise`). ``--policy`` is ``baseline`` (the paper's controller),
 ``random``, ``orca`` or ``hl`` (navground's behaviours, the ``orca`` extra:
 :class:`agents.navground_policy.NavgroundPolicy`), ``pretrained`` (the policy shipped in the
 package), the path of a policy file, a stable-baselines3 zip or an RLlib checkpoint directory
@@ -46,16 +46,15 @@ from pathlib import Path
 from typing import Any
 
 from agents.benchmark import (
-    METRICS,
     SUITE,
     SUITE_ENV,
     SUITES,
     BenchmarkSuite,
     check_policy,
     run_suite,
-    summarise,
 )
 from agents.evaluation import SHIELD_SUFFIX
+from agents.suite_summary import METRICS, summarise
 from snmm_swarm.output import write_json
 from swarm_env.shield import ShieldConfig
 
@@ -76,7 +75,7 @@ _LABELS = {
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """A fixed-width table of :func:`agents.benchmark.summarise`'s output."""
+    """A fixed-width table of :func:`agents.suite_summary.summarise`'s output."""
     head = f"{'metric':<15} {'value':>10} {'layout IQR':>21} {'layout min..max':>21}"
     lines = [head, "-" * len(head)]
     for metric in METRICS:
