@@ -55,8 +55,8 @@ MAX_AGENTS = 1_000_000
 MAX_NET_WIDTH = 65_536
 #: The most hidden layers a network may have.
 MAX_NET_DEPTH = 64
-#: Bytes an agent costs at least: half the growth of ``snmm-swarm vlsr``'s peak RSS per
-#: agent (BENCHMARKS.md's scale table), so that the estimate stays a lower bound.
+#: Bytes an agent costs at least: about half of what ``snmm-swarm vlsr``'s peak RSS grows by
+#: per agent (BENCHMARKS.md's scale table), so that the estimate stays a lower bound.
 AGENT_BYTES = 16 * 1024
 #: Bytes a process costs at least before its first agent (imports, the interpreter).
 PROCESS_BYTES = 256 * 1024**2
