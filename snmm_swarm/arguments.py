@@ -43,8 +43,8 @@ def _refuse(exc: ValueError) -> argparse.ArgumentTypeError:
     )
 
 
-def int_at_least(low: int) -> Callable[[str], int]:
-    """A ``type=`` for an integer >= ``low`` (``1.5``, ``True``, ``1e3`` are refused)."""
+def int_at_least(low: int, high: int | None = None) -> Callable[[str], int]:
+    """A ``type=`` for an integer >= ``low`` (and <= ``high``; ``1.5``, ``1e3`` are refused)."""
 
     def parse(text: str) -> int:
         try:
@@ -52,7 +52,7 @@ def int_at_least(low: int) -> Callable[[str], int]:
         except ValueError:
             value = text
         try:
-            return check_int(value, "value", low=low)
+            return check_int(value, "value", low=low, high=high)
         except ValueError as exc:
             raise _refuse(exc) from None
 

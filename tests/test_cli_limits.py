@@ -179,3 +179,9 @@ def test_benchmark_refuses_more_agents_than_the_start_holds_before_the_pool(monk
     assert main(["benchmark", "--n-agents", "5000", "--workers", "2", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert "could not place 5000 agents" in err and "at most 2937 agents" in err
+
+
+def test_experiment_a_fits_no_more_components_than_samples(never_run, capsys):
+    err = _refusal(capsys, ["experiment-a", "--max-components", "1000000"])
+    assert "argument --max-components: must be an integer >= 1 and <= 300; got 1000000" in err
+    assert never_run == []

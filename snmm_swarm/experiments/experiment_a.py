@@ -270,7 +270,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--figure", type=types.figure_file, default="results/experiment_a.png")
     p.add_argument("--dpi", type=types.int_at_least(1), default=100, help="figure resolution")
     p.add_argument(
-        "--max-components", type=types.int_at_least(1), default=5, help="fit N_C = 1..this"
+        "--max-components",
+        type=types.int_at_least(1, N_SAMPLES),  # no more components than samples
+        default=5,
+        help=f"fit N_C = 1..this (at most the {N_SAMPLES} samples)",
     )
     p.add_argument(
         "--no-em",
