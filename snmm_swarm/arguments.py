@@ -17,13 +17,16 @@ from planners.validation import check_float, check_int
 from snmm_swarm.output import check_output_dir, check_output_file
 
 __all__ = [
+    "agent_count",
     "figure_file",
     "float_in",
     "forest_name",
     "gif_file",
+    "input_file",
     "int_at_least",
     "output_dir",
     "output_file",
+    "path",
     "policy_name",
     "ray_address",
     "seed",
@@ -40,8 +43,8 @@ def _refuse(exc: ValueError) -> argparse.ArgumentTypeError:
     )
 
 
-def int_at_least(low: int) -> Callable[[str], int]:
-    """A ``type=`` for an integer >= ``low`` (``1.5``, ``True``, ``1e3`` are refused)."""
+def int_at_least(low: int, high: int | None = None) -> Callable[[str], int]:
+    """A ``type=`` for an integer >= ``low`` (and <= ``high``; ``1.5``, ``1e3`` are refused)."""
 
     def parse(text: str) -> int:
         try:
@@ -49,11 +52,34 @@ def int_at_least(low: int) -> Callable[[str], int]:
         except ValueError:
             value = text
         try:
-            return check_int(value, "value", low=low)
+            return check_int(value, "value", low=low, high=high)
         except ValueError as exc:
             raise _refuse(exc) from None
 
     parse.__name__ = f"int_at_least_{low}"
+    return parse
+
+
+def agent_count(low: int = 1) -> Callable[[str], int]:
+    """A ``type=`` for an agent count: an integer in ``[low, snmm_swarm.limits.MAX_AGENTS]``.
+
+    The hard cap; :func:`snmm_swarm.limits.check_memory` then checks the count, with the
+    options that multiply it, against the machine's memory.
+    """
+    from snmm_swarm.limits import MAX_AGENTS
+
+    at_least = int_at_least(low)
+
+    def parse(text: str) -> int:
+        n = at_least(text)
+        if n > MAX_AGENTS:
+            raise argparse.ArgumentTypeError(
+                f"{n} agents exceed the limit of {MAX_AGENTS} agents in one process "
+                "(snmm_swarm.limits.MAX_AGENTS)"
+            )
+        return n
+
+    parse.__name__ = f"agent_count_{low}"
     return parse
 
 
@@ -85,6 +111,25 @@ def float_in(
 
     parse.__name__ = "float_in"
     return parse
+
+
+def path(text: str) -> Path:
+    """A ``type=`` for a path checked later (e.g. with other options): refuses only ``""``.
+
+    ``Path("")`` is the current directory, so an empty argument would otherwise be taken
+    for it.
+    """
+    if text == "":
+        raise argparse.ArgumentTypeError("empty path")
+    return Path(text)
+
+
+def input_file(text: str) -> Path:
+    """A ``type=`` for a file to read: not empty, not a directory (whether it exists: later)."""
+    found = path(text)
+    if found.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory, not a file")
+    return found
 
 
 def output_file(text: str) -> Path:
@@ -139,11 +184,24 @@ def forest_name(text: str) -> str:
     """
     from swarm_env.forests import parse_forest_name
 
+    if text == "":
+        raise argparse.ArgumentTypeError(
+            "empty path (give forest-i, forest-ii, random-SEED or a .json)"
+        )
     try:
         parse_forest_name(text)
     except ValueError as exc:
+        if Path(text).is_dir():
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is a directory, not a forest .json file"
+            ) from None
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def _check_policy_text(text: str) -> None:
+    if text == "":  # Path("") is the current directory, which would pass for a checkpoint
+        raise argparse.ArgumentTypeError("empty path (give a policy name or a file)")
 
 
 def policy_name(text: str) -> str:
@@ -151,6 +209,7 @@ def policy_name(text: str) -> str:
     from agents.evaluation import POLICIES
     from agents.policies import registered_policies
 
+    _check_policy_text(text)
     if text in registered_policies() or Path(text).is_file() or Path(text).is_dir():
         return text
     raise argparse.ArgumentTypeError(
@@ -167,6 +226,7 @@ def suite_policy(text: str) -> str:
     from agents.evaluation import POLICIES
     from agents.loading import NO_PRETRAINED, PRETRAINED, pretrained_resource
 
+    _check_policy_text(text)
     if text == PRETRAINED:
         if not pretrained_resource().is_file():
             raise argparse.ArgumentTypeError(NO_PRETRAINED)

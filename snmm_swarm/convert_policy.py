@@ -25,7 +25,9 @@ import pickle
 from pathlib import Path
 from typing import Any
 
+from agents.reasons import exception_reason
 from snmm_swarm.arguments import output_file
+from snmm_swarm.arguments import path as input_path
 from snmm_swarm.options import add_trust_pickle
 
 __all__ = ["add_arguments", "command", "convert_policy", "run"]
@@ -45,7 +47,7 @@ def _normalizer(path: Path) -> Any:
         with stats.open("rb") as f:
             normalizer = pickle.load(f)  # the user passed --trust-pickle
     except Exception as exc:  # a pickle fails in many ways: EOFError, UnpicklingError, ...
-        reason = " ".join(str(exc).split()) or "empty or truncated"
+        reason = exception_reason(exc, empty="empty or truncated")
         raise ValueError(f"{what} cannot be read ({type(exc).__name__}: {reason})") from None
     if not isinstance(normalizer, VecNormalize):
         raise ValueError(f"{what} holds a {type(normalizer).__name__}, not VecNormalize")
@@ -102,8 +104,10 @@ def convert_policy(
             f"{str(source)!r} is an RLlib checkpoint: its network is RLlib's module, which a "
             "policy file does not hold; load it with --trust-pickle instead"
         )
+    if source.is_dir():
+        raise ValueError(f"{str(source)!r} is a directory, not a stable-baselines3 zip")
     if not source.is_file():
-        raise ValueError(f"{str(source)!r} does not exist (or is not a file)")
+        raise ValueError(f"{str(source)!r} does not exist")
     if is_policy_file(source):
         raise ValueError(f"{str(source)!r} is already a policy file: nothing to convert")
     if env_id is not None:
@@ -127,7 +131,7 @@ def convert_policy(
     try:
         model = getattr(stable_baselines3, kind.upper()).load(source, device="cpu")
     except Exception as exc:  # SB3 raises many kinds on a foreign or damaged file
-        reason = " ".join(str(exc).split()) or type(exc).__name__
+        reason = exception_reason(exc)
         raise ValueError(f"{str(source)!r} could not be loaded: {reason}") from None
     manifest = manifest_from_model(
         model, _normalizer(source), env_id=env_id, env_config=env_config, command=command
@@ -138,7 +142,9 @@ def convert_policy(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``snmm-swarm convert-policy``."""
-    parser.add_argument("source", metavar="IN", help="a stable-baselines3 PPO/A2C zip")
+    parser.add_argument(
+        "source", metavar="IN", type=input_path, help="a stable-baselines3 PPO/A2C zip"
+    )
     parser.add_argument(
         "out", metavar="OUT", type=output_file, help="the policy file to write (checked first)"
     )

@@ -64,8 +64,8 @@ def _directory_problem(directory: Path) -> str | None:
 def check_output_file(path: str | os.PathLike) -> Path:
     """A path a result file can be written to, checked before any work.
 
-    The path must not be an existing directory, an existing file there must be writable,
-    and its directory must exist as a writable directory or be creatable (its nearest
+    The path must not be empty or an existing directory, an existing file there must be
+    writable, and its directory must exist as a writable directory or be creatable (its nearest
     existing ancestor is a writable directory). Nothing is left behind.
 
     Raises
@@ -73,8 +73,10 @@ def check_output_file(path: str | os.PathLike) -> Path:
     ValueError
         Naming the path and what is wrong with it.
     """
+    if str(path) == "":  # Path("") would be the current directory
+        raise ValueError("empty path")
     path = Path(path)
-    if str(path) in ("", "."):
+    if str(path) == ".":
         raise ValueError(f"{str(path)!r} is not a file name")
     if path.is_dir():
         raise ValueError(f"{str(path)!r} is a directory, not a file")
@@ -89,13 +91,16 @@ def check_output_file(path: str | os.PathLike) -> Path:
 def check_output_dir(path: str | os.PathLike) -> Path:
     """A directory result files can be written into, checked before any work.
 
-    It must exist as a writable directory or be creatable. Nothing is left behind.
+    It must exist as a writable directory or be creatable. Nothing is left behind. An empty
+    path is refused (``Path("")`` would be the current directory).
 
     Raises
     ------
     ValueError
         Naming the path and what is wrong with it.
     """
+    if str(path) == "":
+        raise ValueError("empty path")
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{str(path)!r} is not a directory")
@@ -149,7 +154,9 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     removed if ``write`` fails; the target is untouched until ``write`` has returned. Stale
     temporaries of the same target (a killed earlier write) are removed first
     (:func:`remove_stale_temporaries`). The
-    file gets the permissions of a newly created file (``0o666`` minus the umask).
+    file gets the permissions of a newly created file (``0o666`` minus the umask). An
+    ``OSError`` (a full disk, a read-only file system, a quota) is raised again as one line
+    naming ``path``, its errno kept.
 
     Parameters
     ----------
@@ -165,9 +172,14 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
     """
     path = Path(path)
     directory = path.parent
-    directory.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    fd, name = tempfile.mkstemp(dir=directory, prefix=_temporary_prefix(path), suffix=path.suffix)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(path)
+        fd, name = tempfile.mkstemp(
+            dir=directory, prefix=_temporary_prefix(path), suffix=path.suffix
+        )
+    except OSError as exc:
+        raise _naming(exc, path) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -176,10 +188,25 @@ def write_atomic(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise _naming(exc, path) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def _naming(exc: OSError, path: Path) -> OSError:
+    """``exc`` as one line naming the target file (a full disk's error names none).
+
+    The errno is kept (``ENOSPC``, ``EDQUOT``, ``EROFS``, ...), so callers can still tell
+    them apart; the message says the file is unchanged, since the target is replaced only
+    once the whole temporary file is written.
+    """
+    reason = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+    message = f"cannot write {str(path)!r}: {reason} (the file is unchanged)"
+    return OSError(exc.errno, message) if exc.errno is not None else OSError(message)
 
 
 def write_json(
