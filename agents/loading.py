@@ -22,7 +22,8 @@ convert it (:func:`untrusted`), before any byte of it is unpickled.
 
 The name ``pretrained`` (:data:`PRETRAINED`) means the policy shipped in the package,
 :data:`PRETRAINED_FILE` in ``agents/pretrained/`` (a policy file; package data, read with
-``importlib.resources``). :mod:`agents.policies` resolves every policy name in one place.
+``importlib.resources``); ``pretrained-ppo`` the one shipped before it (:data:`SHIPPED`).
+:mod:`agents.policies` resolves every policy name in one place.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ __all__ = [
     "NO_PRETRAINED",
     "PRETRAINED",
     "PRETRAINED_FILE",
+    "SHIPPED",
     "SB3Policy",
     "check_spaces",
     "load_policy",
@@ -64,8 +66,11 @@ __all__ = [
 ALGORITHMS = ("a2c", "ddpg", "dqn", "ppo", "sac", "td3")
 #: The policy name meaning the shipped policy.
 PRETRAINED = "pretrained"
-#: The shipped policy's file name in the package ``agents.pretrained``.
-PRETRAINED_FILE = "forest_v1_ppo.zip"
+#: The shipped policy's file name in the package ``agents.pretrained``: residual PPO on
+#: the paper's controller, trained wearing the safety shield (README's leaderboard).
+PRETRAINED_FILE = "forest_residual_v1_ppo.zip"
+#: Every shipped policy by name: ``pretrained`` and the PPO policy shipped before it.
+SHIPPED = {PRETRAINED: PRETRAINED_FILE, "pretrained-ppo": "forest_v1_ppo.zip"}
 #: The error when no policy is shipped.
 NO_PRETRAINED = "no pretrained policy shipped in this installation"
 
@@ -78,9 +83,9 @@ _POLICY_MODULES = {
 }
 
 
-def pretrained_resource() -> Any:
-    """The shipped policy as an ``importlib.resources`` Traversable (it may not exist)."""
-    return resources.files("agents.pretrained").joinpath(PRETRAINED_FILE)
+def pretrained_resource(name: str = PRETRAINED) -> Any:
+    """A shipped policy (:data:`SHIPPED`) as a ``resources`` Traversable (it may not exist)."""
+    return resources.files("agents.pretrained").joinpath(SHIPPED[name])
 
 
 class SB3Policy:
@@ -155,8 +160,8 @@ def load_policy(
     if algorithm is not None:
         check_choice(algorithm, "algorithm", ALGORITHMS)
     trust_pickle = check_bool(trust_pickle, "trust_pickle")
-    if isinstance(path, str) and path == PRETRAINED:
-        resource = pretrained_resource()
+    if isinstance(path, str) and path in SHIPPED:
+        resource = pretrained_resource(path)
         if not resource.is_file():
             raise ValueError(NO_PRETRAINED)
         with resources.as_file(resource) as file:  # a real file even from a zipped package

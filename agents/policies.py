@@ -2,8 +2,9 @@
 
 A name is a registered policy (:func:`registered_policies`: ``baseline``, the paper's
 potential-field controller; ``random``; ``pretrained``, the policy file shipped in the
-package; ``orca`` and ``hl``, navground's ORCA and human-like behaviours on the paper's
-attraction, :class:`agents.navground_policy.NavgroundPolicy`, the ``orca`` extra) or else
+package (``pretrained-ppo``: the one shipped before it); ``orca`` and ``hl``, navground's
+ORCA and human-like behaviours on the paper's attraction,
+:class:`agents.navground_policy.NavgroundPolicy`, the ``orca`` extra) or else
 the path of a saved policy (:func:`agents.load_policy`: a policy file, or with
 ``trust_pickle`` a stable-baselines3 zip or an RLlib checkpoint directory). Every command
 (evaluate, benchmark and its workers, the experiments) builds its policy with
@@ -130,7 +131,7 @@ def uses_torch(name: str) -> bool:
 def policy_env_id(name: str) -> str | None:
     """The env id a policy records, read from its manifest (no weights, never unpickled).
 
-    ``pretrained`` -> its env id (``"forest_v1"``); ``baseline`` and ``random`` -> None
+    ``pretrained`` -> its env id (``"forest_residual_v1"``); ``baseline`` and ``random`` -> None
     (they act in any env); a policy file -> its manifest's ``env_id``; an RLlib checkpoint
     directory -> its marker's env (JSON); anything else (a foreign SB3 zip records none) ->
     None.
@@ -169,10 +170,13 @@ def _random(env: Any, seed: int | None, trust_pickle: bool) -> Any:
     return RandomPolicy(env, seed)
 
 
-def _pretrained(env: Any, seed: int | None, trust_pickle: bool) -> Any:
-    from agents.loading import PRETRAINED, load_policy
+def _shipped(name: str) -> Callable[[Any, int | None, bool], Any]:
+    def build(env: Any, seed: int | None, trust_pickle: bool) -> Any:
+        from agents.loading import load_policy
 
-    return load_policy(PRETRAINED, env)
+        return load_policy(name, env)
+
+    return build
 
 
 def _navground(behavior: str) -> Callable[[Any, int | None, bool], Any]:
@@ -184,17 +188,20 @@ def _navground(behavior: str) -> Callable[[Any, int | None, bool], Any]:
     return build
 
 
-def _pretrained_env_id() -> str | None:
-    from importlib import resources
+def _shipped_env_id(name: str) -> Callable[[], str | None]:
+    def env_id() -> str | None:
+        from importlib import resources
 
-    from agents.loading import NO_PRETRAINED, pretrained_resource
-    from agents.policy_file import read_manifest
+        from agents.loading import NO_PRETRAINED, pretrained_resource
+        from agents.policy_file import read_manifest
 
-    resource = pretrained_resource()
-    if not resource.is_file():
-        raise ValueError(NO_PRETRAINED)
-    with resources.as_file(resource) as file:
-        return read_manifest(file).get("env_id")
+        resource = pretrained_resource(name)
+        if not resource.is_file():
+            raise ValueError(NO_PRETRAINED)
+        with resources.as_file(resource) as file:
+            return read_manifest(file).get("env_id")
+
+    return env_id
 
 
 register_policy(PolicySpec("baseline", _baseline, "the paper's potential-field controller"))
@@ -202,12 +209,22 @@ register_policy(PolicySpec("random", _random, "uniform random actions, seeded pe
 register_policy(
     PolicySpec(
         "pretrained",
-        _pretrained,
-        "the PPO policy file shipped in the package",
-        env_id=_pretrained_env_id,
+        _shipped("pretrained"),
+        "the residual PPO policy shipped in the package (trained wearing the shield)",
+        env_id=_shipped_env_id("pretrained"),
         per_episode=False,
         torch=True,
     )
 )
 register_policy(PolicySpec("orca", _navground("orca"), "navground's ORCA (the orca extra)"))
 register_policy(PolicySpec("hl", _navground("hl"), "navground's HL (the orca extra)"))
+register_policy(
+    PolicySpec(
+        "pretrained-ppo",
+        _shipped("pretrained-ppo"),
+        "the PPO policy shipped before the residual one",
+        env_id=_shipped_env_id("pretrained-ppo"),
+        per_episode=False,
+        torch=True,
+    )
+)

@@ -224,11 +224,11 @@ def suite_policy(text: str) -> str:
     ``pretrained`` is refused when the installation ships no policy.
     """
     from agents.evaluation import POLICIES
-    from agents.loading import NO_PRETRAINED, PRETRAINED, pretrained_resource
+    from agents.loading import NO_PRETRAINED, PRETRAINED, SHIPPED, pretrained_resource
 
     _check_policy_text(text)
-    if text == PRETRAINED:
-        if not pretrained_resource().is_file():
+    if text in SHIPPED:
+        if not pretrained_resource(text).is_file():
             raise argparse.ArgumentTypeError(NO_PRETRAINED)
         return text
     if text in POLICIES or Path(text).is_file() or Path(text).is_dir():

@@ -213,7 +213,8 @@ def test_a_policy_of_another_env_is_refused_naming_both(v0_file, tmp_path, capsy
 
 def test_policy_env_id_reads_the_manifest_only(v0_file):
     _, _, path = v0_file
-    assert policy_env_id("pretrained") == "forest_v1"
+    assert policy_env_id("pretrained") == "forest_residual_v1"
+    assert policy_env_id("pretrained-ppo") == "forest_v1"
     assert policy_env_id("baseline") is None and policy_env_id("random") is None
     assert policy_env_id(str(path)) == "forest_v0"
 
@@ -263,7 +264,7 @@ def test_the_shipped_policy_holds_the_weights_of_the_stable_baselines3_zip():
 
     from agents.loading import pretrained_resource
 
-    with resources.as_file(pretrained_resource()) as file:
+    with resources.as_file(pretrained_resource("pretrained-ppo")) as file:
         shipped = read_policy_file(file)
     weights = shipped.section("policy")
     digest = hashlib.sha256()
@@ -278,6 +279,24 @@ def test_the_shipped_policy_holds_the_weights_of_the_stable_baselines3_zip():
     assert m["env_id"] == "forest_v1" and m["observation"]["length"] == 29
     assert m["num_timesteps"] == 24_012_800 and m["command"][:2] == ["snmm-swarm", "train"]
     env = forest_v1.parallel_env(n_agents=3, forest="forest-i")
+    observations, _ = env.reset(seed=0)
+    actions = make_policy("pretrained-ppo", env)(observations)
+    assert set(actions) == set(env.agents)
+    assert all(a.shape == (2,) and np.isfinite(a).all() for a in actions.values())
+
+
+def test_the_shipped_residual_policy_is_a_policy_file_trained_with_the_shield():
+    from importlib import resources
+
+    from agents.loading import pretrained_resource
+    from agents.residual_env import ForestResidualEnv
+
+    with resources.as_file(pretrained_resource()) as file:
+        shipped = read_policy_file(file)
+    m = shipped.manifest
+    assert m["env_id"] == "forest_residual_v1" and m["policy"]["class"].startswith("Residual")
+    assert m["env_config"]["shield"] is True and m["num_timesteps"] >= 4_000_000
+    env = ForestResidualEnv(n_agents=3, forest="forest-i")
     observations, _ = env.reset(seed=0)
     actions = make_policy("pretrained", env)(observations)
     assert set(actions) == set(env.agents)

@@ -66,13 +66,13 @@ def _act(policy, batch):
 def test_the_two_formats_act_alike_bit_for_bit(old_zip):
     env = forest_v1.parallel_env(n_agents=300, forest="forest-i")
     batch = _observations(env)
-    new = make_policy("pretrained", env)
+    new = make_policy("pretrained-ppo", env)
     old = load_policy(old_zip, env, trust_pickle=True)
     ours = _act(new, batch)
     assert ours.shape == (len(batch), 2) and ours.dtype == np.float32
     assert np.array_equal(ours, _act(old, batch))
     assert np.array_equal(ours, _act(new, batch))  # deterministic
-    assert np.array_equal(ours, _act(make_policy("pretrained", env), batch))  # a fresh load
+    assert np.array_equal(ours, _act(make_policy("pretrained-ppo", env), batch))  # a fresh load
     assert len(np.unique(ours, axis=0)) > len(batch) // 2  # not a constant answer
     env.close()
 
@@ -82,9 +82,9 @@ def test_the_two_formats_give_the_same_suite_rows(old_zip):
     # Forest-II and two held-out layouts, both episode seeds, 100 agents
     suite = BenchmarkSuite("forest-suite-v1-parity", SUITE.layouts[1:4], EPISODE_SEEDS)
     kwargs = {"n_agents": 100, "workers": 1, "progress": False, "suite": suite}
-    new = run_suite("pretrained", **kwargs)
+    new = run_suite("pretrained-ppo", **kwargs)
     old = run_suite(str(old_zip), trust_pickle=True, **kwargs)
     assert len(new) == len(old) == 6
     for a, b in zip(new, old, strict=True):
-        assert a.pop("policy") == "pretrained" and b.pop("policy") == str(old_zip)
+        assert a.pop("policy") == "pretrained-ppo" and b.pop("policy") == str(old_zip)
         assert a == b

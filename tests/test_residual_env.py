@@ -97,7 +97,8 @@ def test_the_benchmark_runs_a_residual_policy_in_its_own_variant_of_the_suite_en
     vec = make_vec_env(ENV_ID, 1, n_agents=12, forest="forest-ii")
     path = save_checkpoint(_residual_model(vec), tmp_path / "r.zip", manifest={"env_id": ENV_ID})
     assert suite_env(str(path)) == ENV_ID
-    assert suite_env("baseline") == suite_env("pretrained") == "forest_v1"
+    assert suite_env("baseline") == suite_env("pretrained-ppo") == "forest_v1"
+    assert suite_env("pretrained") == "forest_residual_v1"
     tiny = BenchmarkSuite(name="tiny", layouts=SUITE.layouts[:1], episode_seeds=(10**9,))
     rows = run_suite(str(path), n_agents=12, workers=1, progress=False, suite=tiny, max_steps=6)
     assert rows[0]["env"] == ENV_ID and rows[0]["episode_steps"] == 6
