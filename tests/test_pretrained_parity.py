@@ -1,7 +1,8 @@
 """The shipped policy in its new format acts as the stable-baselines3 zip it was made from.
 
-The ``pretrained-ppo`` policy (``pretrained`` until the residual policy replaced it) used to ship as stable-baselines3's pickle-based zip; it now ships
-as a policy file (safetensors and a JSON manifest, nothing unpickled). The old zip is taken
+The ``pretrained-ppo`` policy (``pretrained`` until the residual policy replaced it) used
+to ship as stable-baselines3's pickle-based zip; it now ships as a policy file (safetensors
+and a JSON manifest, nothing unpickled). The old zip is taken
 from the repository's history (``git show``; the tests skip without the history) and loaded
 with the opt-in: its actions on the same observations, and the suite's rows it produces,
 must be those of the new file bit for bit.
