@@ -330,7 +330,7 @@ def _tiny_zip(env, path):
 
 
 def test_pretrained_is_a_one_line_error_when_none_is_shipped(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "absent.zip")
+    monkeypatch.setattr(loading, "pretrained_resource", lambda *_: tmp_path / "absent.zip")
     env = forest_v1.parallel_env(n_agents=3, forest="forest-i")
     with pytest.raises(ValueError, match=r"^no pretrained policy shipped in this installation$"):
         loading.load_policy("pretrained", env)
@@ -349,7 +349,7 @@ def test_pretrained_loads_the_shipped_policy_file(monkeypatch, tmp_path):
     model = _tiny_zip(env, tmp_path / "sb3.zip")
     shipped = tmp_path / "forest_v1_ppo.zip"
     save_checkpoint(model, shipped, manifest={"env_id": "forest_v1"})
-    monkeypatch.setattr(loading, "pretrained_resource", lambda: shipped)
+    monkeypatch.setattr(loading, "pretrained_resource", lambda *_: shipped)
     policy = loading.load_policy("pretrained", env)
     observations, _ = env.reset(seed=0)
     actions = policy(observations)
@@ -357,15 +357,18 @@ def test_pretrained_loads_the_shipped_policy_file(monkeypatch, tmp_path):
     expected, _ = model.predict(batch, deterministic=True)
     assert np.array_equal(np.stack([actions[a] for a in env.agents]), expected)
     # A stable-baselines3 zip in its place is not a policy file: refused, never unpickled.
-    monkeypatch.setattr(loading, "pretrained_resource", lambda: tmp_path / "sb3.zip")
+    monkeypatch.setattr(loading, "pretrained_resource", lambda *_: tmp_path / "sb3.zip")
     with pytest.raises(ValueError, match=r"has no manifest\.json$"):
         loading.load_policy("pretrained", env)
 
 
 def test_the_package_names_the_shipped_file():
     resource = loading.pretrained_resource()
-    assert resource.name == loading.PRETRAINED_FILE == "forest_v1_ppo.zip"
+    assert resource.name == loading.PRETRAINED_FILE == "forest_residual_v1_ppo.zip"
     assert resource.parent.joinpath("__init__.py").is_file()
+    assert loading.pretrained_resource("pretrained-ppo").name == "forest_v1_ppo.zip"
+    for name in loading.SHIPPED:
+        assert loading.pretrained_resource(name).is_file(), name
 
 
 # -- the command --------------------------------------------------------------------------
