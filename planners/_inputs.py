@@ -126,9 +126,10 @@ def planner_inputs(
             f"outside the workspace (Q = {q_goal[j]:.3g})"
         )
     quad = s_occ.quadrature(resolution)
+    window = getattr(start, "window_sigmas", None)  # the start's integrals, windowed or not
     for label, mix in (("start", s), ("goal", g)):
         with np.errstate(divide="ignore"):
-            log_c = log_normalizers(quad, mix.means, mix.covariances)
+            log_c = log_normalizers(quad, mix.means, mix.covariances, window=window)
         for k in np.flatnonzero(~(log_c >= math.log(1e-3))):
             raise ValueError(
                 f"{label} component {k} (mean {mix.means[k].tolist()}) has free mass "

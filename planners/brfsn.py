@@ -29,6 +29,7 @@ import numpy as np
 from planners import numerics
 from planners.numerics import log_gaussian, precision_cholesky
 from planners.occupancy import OccupancyMap, Quadrature
+from planners.windowed import window_moments
 
 __all__ = [
     "MAX_REJECTION_DRAWS",
@@ -83,6 +84,7 @@ def log_normalizers(
     covariances: np.ndarray | None = None,
     *,
     prec_chol: np.ndarray | None = None,
+    window: float | None = None,
 ) -> np.ndarray:
     """Log of each component's free mass c_i = ∫ φ(x | μ_i, Σ_i) Q(x) dx (Definition 3).
 
@@ -95,6 +97,10 @@ def log_normalizers(
         Give either these or ``prec_chol``.
     prec_chol : ndarray, shape (K, 2, 2), optional
         Lower-triangular L_i with Σ_i^-1 = L_i L_i^T.
+    window : float, optional
+        Sum each component over its window of ``window`` marginal standard deviations only
+        (:func:`planners.windowed.window_moments`: within ``4 Φ(-window)`` of the whole
+        grid's c_i); None (the default) sums the whole grid.
 
     Returns
     -------
@@ -103,6 +109,9 @@ def log_normalizers(
     """
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
+    if window is not None:
+        _free_nodes(quadrature, means)
+        return window_moments(quadrature, means, prec_chol, sigmas=window, moments=False)[0]
     nodes, log_q = _free_nodes(quadrature, means)[:2]
     return numerics.grid_log_normalizers(nodes, log_q, quadrature.cell_area, means, prec_chol)
 
@@ -113,6 +122,7 @@ def truncated_moments(
     covariances: np.ndarray | None = None,
     *,
     prec_chol: np.ndarray | None = None,
+    window: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Normaliser, mean and scatter about μ_i of each BRF-SN component f_i = φ_i Q / c_i.
 
@@ -128,6 +138,8 @@ def truncated_moments(
         Give either these or ``prec_chol``.
     prec_chol : ndarray, shape (K, 2, 2), optional
         Lower-triangular L_i with Σ_i^-1 = L_i L_i^T.
+    window : float, optional
+        As for :func:`log_normalizers`: each component summed over its window only.
 
     Returns
     -------
@@ -139,6 +151,9 @@ def truncated_moments(
     """
     if prec_chol is None:
         prec_chol = precision_cholesky(covariances)
+    if window is not None:
+        _free_nodes(quadrature, means)
+        return window_moments(quadrature, means, prec_chol, sigmas=window)
     nodes, log_q, centre, F = _free_nodes(quadrature, means)
     log_c, w = numerics.grid_masses(nodes, log_q, quadrature.cell_area, means, prec_chol)
     M = w @ F.T  # (K, 5): E[x'^2], E[x'y'], E[y'^2], E[x'], E[y'] with x' = X - centre
@@ -266,6 +281,7 @@ def m_step_gradients(
     prec_chol: np.ndarray,
     *,
     reg_covar: float = 0.0,
+    window: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gradients of the M-step objective J̃(Γ, Θ) with respect to μ_i and L_i.
 
@@ -291,6 +307,8 @@ def m_step_gradients(
         Lower-triangular L_i.
     reg_covar : float, >= 0
         r, added to the diagonal of the weighted scatter.
+    window : float, optional
+        As for :func:`log_normalizers`.
 
     Returns
     -------
@@ -298,7 +316,9 @@ def m_step_gradients(
     grad_means : ndarray, shape (K, 2)
     grad_prec_chol : ndarray, shape (K, 2, 2), lower triangular
     """
-    log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
+    log_c, t_mean, t_scatter = truncated_moments(
+        quadrature, means, prec_chol=prec_chol, window=window
+    )
     _, grad_means, grad_L = _theta_gradients(
         X, resp, means, prec_chol, t_mean, t_scatter, reg_covar
     )
@@ -334,6 +354,8 @@ def nll_gradients(
     weights: np.ndarray,
     means: np.ndarray,
     prec_chol: np.ndarray,
+    *,
+    window: float | None = None,
 ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """The negative log-likelihood J = -Σ_n log p(x_n) and its gradient.
 
@@ -351,6 +373,8 @@ def nll_gradients(
     weights : ndarray, shape (K,)
     means : ndarray, shape (K, 2)
     prec_chol : ndarray, shape (K, 2, 2)
+    window : float, optional
+        As for :func:`log_normalizers`.
 
     Returns
     -------
@@ -359,7 +383,9 @@ def nll_gradients(
     grad_means : ndarray, shape (K, 2)
     grad_prec_chol : ndarray, shape (K, 2, 2), lower triangular
     """
-    log_c, t_mean, t_scatter = truncated_moments(quadrature, means, prec_chol=prec_chol)
+    log_c, t_mean, t_scatter = truncated_moments(
+        quadrature, means, prec_chol=prec_chol, window=window
+    )
     with np.errstate(divide="ignore"):
         log_weights = np.log(weights)
     joint = log_gaussian(X, means, prec_chol) + (log_weights - log_c)[None, :]

@@ -219,6 +219,7 @@ def fit_lbfgs(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
     (nll, weights, means, covariances, converged, n_iter)
     """
     K, n = model.n_components, X.shape[0]
+    window = model.window_sigmas
     rows, cols = np.tril_indices(2)
     diag = rows == cols
     L0 = precision_cholesky(covariances)
@@ -257,7 +258,7 @@ def fit_lbfgs(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
     def objective(theta):
         w, mu, L = unpack(theta)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            nll, g_w, g_mu, g_L = brfsn.nll_gradients(X, log_q, quad, w, mu, L)
+            nll, g_w, g_mu, g_L = brfsn.nll_gradients(X, log_q, quad, w, mu, L, window=window)
         if not np.isfinite(nll):
             return np.inf, np.zeros_like(theta)
         Nk = -g_w * w  # N_k
@@ -305,6 +306,7 @@ def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
         standard deviation beyond :data:`MAX_STD_PER_DIAGONAL` workspace diagonals.
     """
     n = X.shape[0]
+    window = model.window_sigmas
     lr_mu, lr_L = model.learning_rate_mean, model.learning_rate_precision
     reg = float(model.reg_covar)
     w, mu, C = weights.copy(), means.copy(), covariances.copy()
@@ -315,7 +317,7 @@ def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
     try:
         for n_iter in range(1, model.max_iter + 1):
             L = precision_cholesky(C)
-            log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
+            log_c = brfsn.log_normalizers(quad, mu, prec_chol=L, window=window)
             _check_em_step(model, log_c, mu, C, n_iter, n)
             log_prob, resp = brfsn.responsibilities(
                 X, model.occupancy, w, mu, None, log_c, prec_chol=L
@@ -328,7 +330,9 @@ def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
             w = resp.mean(axis=0)  # eq. cal_omega_k
             for _ in range(model.inner_iter):
                 L = precision_cholesky(C)
-                _, g_mu, g_L = brfsn.m_step_gradients(X, resp, quad, mu, L, reg_covar=reg)
+                _, g_mu, g_L = brfsn.m_step_gradients(
+                    X, resp, quad, mu, L, reg_covar=reg, window=window
+                )
                 mu = mu - lr_mu * g_mu / n  # eq. update_mu
                 L = L - lr_L * g_L / n
                 C = cholesky_to_covariance(L)  # eq. update_Sigma
@@ -346,7 +350,7 @@ def fit_em(model: Any, X, log_q, quad, weights, means, covariances) -> tuple:
         ) from None
     finally:
         bar.close()
-    log_c = brfsn.log_normalizers(quad, mu, prec_chol=L)
+    log_c = brfsn.log_normalizers(quad, mu, prec_chol=L, window=window)
     _check_em_step(model, log_c, mu, C, n_iter, n)
     _check_em_spread(model, C, n)
     log_prob = brfsn.log_density(X, model.occupancy, w, mu, None, log_c, prec_chol=L)

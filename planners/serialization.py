@@ -275,6 +275,8 @@ def mixture_to_dict(model: Any) -> dict[str, Any]:
     params = model.get_params()
     params.pop("occupancy")
     params.pop("n_components")
+    if params.get("window_sigmas") is None:
+        params.pop("window_sigmas", None)  # the default: documents as before it existed
     for key, value in params.items():
         if isinstance(value, np.generic):  # numpy scalars are not JSON-serialisable
             params[key] = value.item()

@@ -122,6 +122,12 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         Seeds the initial Gaussian mixtures.
     verbose : bool, default False
         Show a progress bar.
+    window_sigmas : float or None, default None
+        Sum each component's integrals (its normaliser c_i, and in fitting its truncated
+        moments) over its window of this many marginal standard deviations about its mean
+        only (:mod:`planners.windowed`): within ``4 Φ(-window_sigmas)`` of the whole grid's
+        c_i (3.9e-9 at 6), at the cost of the window's nodes rather than the grid's. None
+        sums the whole grid.
 
     Attributes
     ----------
@@ -173,6 +179,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         covariances_init: Any = None,
         random_state: Any = None,
         verbose: bool = False,
+        window_sigmas: float | None = None,
     ) -> None:
         self.n_components = n_components
         self.occupancy = occupancy
@@ -190,6 +197,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         self.covariances_init = covariances_init
         self.random_state = random_state
         self.verbose = verbose
+        self.window_sigmas = window_sigmas
 
     # -- construction -------------------------------------------------------------------
 
@@ -267,6 +275,8 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         check_float(self.learning_rate_precision, "learning_rate_precision", low=0, low_open=True)
         check_random_state(self.random_state)
         check_bool(self.verbose, "verbose")
+        if self.window_sigmas is not None:
+            check_float(self.window_sigmas, "window_sigmas", low=3.0)
         fitting.check_start(self)
 
     def _quadrature(self):
@@ -286,7 +296,7 @@ class SkewNormalMixture(DensityMixin, BaseEstimator):
         """
         L = precision_cholesky(covariances)
         quad = self._quadrature()
-        log_c = brfsn.log_normalizers(quad, means, prec_chol=L)
+        log_c = brfsn.log_normalizers(quad, means, prec_chol=L, window=self.window_sigmas)
         self._check_free_mass(log_c, means, covariances)
         self._warn_coarse_grid(covariances, quad.spacing, stacklevel)
         self.weights_ = weights

@@ -135,6 +135,7 @@ class ClosedLoop:
         if int(working.sum()) < K:
             return
         cfg = env.config
+        field, index = env._pull_field, env._reference_index(t)
         try:
             record = replan(
                 env.world.positions[working],
@@ -149,11 +150,13 @@ class ClosedLoop:
                 sigmas=GOAL_REGION_SIGMAS,
                 planner_kwargs=cfg.planner_kwargs,
                 config=self.replanning,
+                agent_radius=cfg.agent_radius,
+                plan_now=(field.weights[index], field.covariances[index]),
             )
         except ValueError:
             self.skipped += 1
             return
-        self.last, self._previous = record, record.start
+        self.last, self._previous = record, record.fitted
         env.planned_trajectory = record.planned
         env.trajectory = record.trajectory
         env._pull_field = record.field

@@ -22,17 +22,30 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_choice, check_points
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION, Forest
 
-__all__ = ["START_MODES", "fit_positions", "fit_start", "planning_forest"]
+__all__ = ["START_MODES", "fit_positions", "fit_start", "one_blas_thread", "planning_forest"]
 
 #: The values of the env's ``start`` argument.
 START_MODES = ("nominal", "learned")
+
+_THREADPOOLS: list[ThreadpoolController] = []
+
+
+def one_blas_thread():
+    """A context with one BLAS thread; the libraries are looked up once per process.
+
+    (``threadpoolctl.threadpool_limits`` looks them up on every call: about 6 ms, more than
+    a windowed fit.)
+    """
+    if not _THREADPOOLS:
+        _THREADPOOLS.append(ThreadpoolController())
+    return _THREADPOOLS[0].limit(limits=1, user_api="blas")
 
 
 def fit_start(forest: Forest, positions: np.ndarray, rng: np.random.Generator) -> SkewNormalMixture:
@@ -78,6 +91,9 @@ def fit_positions(
     n_components: int,
     seed: int,
     init: SkewNormalMixture | None = None,
+    *,
+    window_sigmas: float | None = None,
+    tol: float = 1e-6,
 ) -> SkewNormalMixture:
     """The BRF-SNMM of ``n_components`` fitted to points X (n, 2) on ``occupancy``.
 
@@ -85,7 +101,8 @@ def fit_positions(
     quadrature grid (:data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`), with one BLAS
     thread so that the result does not depend on the thread count. It starts from
     scikit-learn's Gaussian mixture seeded by ``seed``, or from ``init``'s parameters (a warm
-    start; ``seed`` is then unused).
+    start; ``seed`` is then unused). ``window_sigmas`` and ``tol`` are the mixture's (the
+    defaults: the whole grid, and ``start="learned"``'s tolerance).
     """
     start = {}
     if init is not None:
@@ -99,9 +116,11 @@ def fit_positions(
         occupancy=occupancy,
         resolution=QUADRATURE_RESOLUTION,
         random_state=seed,
+        window_sigmas=window_sigmas,
+        tol=tol,
         **start,
     )
-    with threadpool_limits(limits=1, user_api="blas"):
+    with one_blas_thread():
         return model.fit(X)
 
 

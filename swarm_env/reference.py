@@ -23,6 +23,7 @@ import numpy as np
 from planners import numerics
 from planners.apf import APFSettings
 from planners.registry import PLANNERS, get_planner
+from planners.windowed import window_moments
 
 __all__ = [
     "MIX_CHUNK_VALUES",
@@ -125,9 +126,14 @@ class PullField:
         (T, K, 2, 2).
     sigmas : float
         Mahalanobis radius of the components' regions (:meth:`regions`).
+    window : float, optional
+        Sum the normalisers that are not summed by factors over each component's window of
+        this many marginal standard deviations (:mod:`planners.windowed`, within
+        ``4 Φ(-window)`` of the whole grid's), one time index at a time (a re-plan's field:
+        it is used for a few steps only); None (the default) sums the whole grid.
     """
 
-    def __init__(self, trajectory: Any, sigmas: float) -> None:
+    def __init__(self, trajectory: Any, sigmas: float, window: float | None = None) -> None:
         self.trajectory = trajectory
         self.weights = np.asarray(trajectory.weights, dtype=np.float64)
         self.means = np.asarray(trajectory.means, dtype=np.float64)
@@ -149,6 +155,7 @@ class PullField:
         self._log_mix = np.empty((T, K))
         self._have_mix = np.zeros(T, dtype=bool)
         self._grid: _PlanGrid | None = None
+        self._window = window
 
     def log_normalizers(self, k: int) -> np.ndarray:
         """The normalisers log c_i at time index k on the plan's quadrature grid, shape (K,)."""
@@ -172,6 +179,8 @@ class PullField:
                 else grid.nodes.shape[0]
             )
             stop = min(T, k + max(1, MIX_CHUNK_VALUES // max(per_time, 1)))
+            if self._window is not None:
+                stop = k + 1
             missing = ~self._have_mix[k:stop]  # missing[0]: k itself
             ks = np.arange(k, k + (missing.size if missing.all() else int(np.argmin(missing))))
             log_c = self._log_normalizers(ks)
@@ -200,7 +209,12 @@ class PullField:
                 *grid.axes, grid.cell_area, means, prec_chol
             )
             direct = ~done
-        if direct.any():
+        if direct.any() and self._window is not None:
+            quad = self._occupancy.quadrature(self._resolution)
+            log_c[direct] = window_moments(
+                quad, means[direct], prec_chol[direct], sigmas=self._window, moments=False
+            )[0]
+        elif direct.any():
             log_c[direct] = numerics.grid_log_normalizers(
                 grid.nodes, grid.log_q, grid.cell_area, means[direct], prec_chol[direct]
             )
@@ -418,18 +432,20 @@ def plan_between(
     verbose: bool = False,
     layout: dict[str, Any] | None = None,
     cache: bool = True,
+    window: float | None = None,
 ) -> tuple[Any, Any, PullField]:
     """:func:`plan` from any start mixture to any goal on one map (a re-plan's).
 
     ``layout`` names the plan in the cache (a forest's ``to_dict()``); by default the two
     mixtures' own descriptions (their map included) do. ``cache=False`` plans without
-    looking in the cache or adding to it.
+    looking in the cache or adding to it. ``window`` is the pull field's
+    (:class:`PullField`).
     """
     if name not in PLANNERS:
         raise ValueError(f"reference must be one of {sorted(PLANNERS)}; got {name!r}")
     _check_planner_kwargs(name, planner_kwargs)
     if not cache:
-        return _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose)
+        return _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose, window)
     if layout is None:
         layout = {"start": start.to_dict(), "goal": goal.to_dict()}
     key = json.dumps(
@@ -447,13 +463,15 @@ def plan_between(
     if key in _CACHE:
         _CACHE.move_to_end(key)
     else:
-        _CACHE[key] = _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose)
+        _CACHE[key] = _plan_now(
+            start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose, window
+        )
         while len(_CACHE) > PLAN_CACHE_SIZE:
             _CACHE.popitem(last=False)
     return _CACHE[key]
 
 
-def _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose):
+def _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose, window=None):
     """Run the planner, re-time its iterates and make their pull field."""
     func = get_planner(name)
     kwargs = dict(planner_kwargs)
@@ -461,7 +479,7 @@ def _plan_now(start, goal, name, max_speed, dt, planner_kwargs, sigmas, verbose)
         kwargs.setdefault("verbose", verbose)
     planned = func(start, goal, **kwargs)
     timed = planned.retime(max_speed, dt)
-    return planned, timed, PullField(timed, sigmas)
+    return planned, timed, PullField(timed, sigmas, window)
 
 
 def clear_cache() -> None:

@@ -38,11 +38,39 @@ import numpy as np
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_float, check_int, check_points
+from planners.windowed import WINDOW_SIGMAS
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION
-from swarm_env.learned_start import fit_positions
+from swarm_env.learned_start import fit_positions, one_blas_thread
 from swarm_env.reference import PullField, plan_between
+from swarm_env.world import AGENT_RADIUS
 
-__all__ = ["Replan", "ReplanConfig", "replan"]
+__all__ = [
+    "FIT_TOL",
+    "MIN_COMPONENT_AGENTS",
+    "PACKING_FRACTION",
+    "Replan",
+    "ReplanConfig",
+    "peak_density",
+    "replan",
+    "spread_floor",
+]
+
+#: A fitted component of less than this many agents' weight (ω_i n) explains no agent: the
+#: re-plan drops it (its warm start has one component fewer from then on).
+MIN_COMPONENT_AGENTS = 1.0
+#: The packing fraction of the spread floor: a component's peak agent density
+#: ``ω_i n / (2π sqrt(det Σ_i))`` is held at most ``η / (π r²)``, every agent a disc of
+#: radius ``r / sqrt(η)`` (twice its own at η = 1/4) to itself where the swarm is densest.
+PACKING_FRACTION = 0.25
+
+#: The re-plan's fit tolerance (:class:`planners.SkewNormalMixture`'s ``tol``; L-BFGS stops
+#: when an iteration lowers the mean negative log-likelihood by less than ``tol / 1000`` of
+#: it, about 3e-6 nats per point). The maximum-likelihood parameters themselves are uncertain
+#: by their sampling error, an excess of about ``p / 2n`` nats per point for p parameters (5e-4
+#: for 11 parameters at 10,000 agents): stopping there moves them by a small fraction of it
+#: (tests/test_replanning.py checks a re-plan still recovers a known mixture within sampling
+#: error).
+FIT_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -64,12 +92,29 @@ class ReplanConfig:
         normalisers, every step); the forest's
         (:data:`~swarm_env.forest_layout.QUADRATURE_RESOLUTION`) by default. Twice as coarse
         is four times fewer nodes (see BENCHMARKS.md for what it saves).
+    window_sigmas : float or None, >= 3
+        The fit's and the plan's integrals are summed over each component's window of this
+        many marginal standard deviations (:mod:`planners.windowed`: within ``4 Φ(-s)`` of
+        the whole grid's normaliser); None sums the whole grid.
+    fit_tol : float, >= 0
+        The fit's tolerance (:data:`FIT_TOL`).
+    packing_fraction : float in (0, 1] or None
+        η of the spread floor (:func:`spread_floor`, :data:`PACKING_FRACTION`); None: no
+        packing floor.
+    plan_floor : bool
+        Also hold every fitted component no denser at its peak than the densest component
+        of the plan in force at the re-plan's step (the swarm is not squeezed tighter than
+        the plan it was following would have it).
     """
 
     every: int = 0
     max_fit_points: int | None = None
     warm_start: bool = True
     resolution: float = QUADRATURE_RESOLUTION
+    window_sigmas: float | None = WINDOW_SIGMAS
+    fit_tol: float = FIT_TOL
+    packing_fraction: float | None = PACKING_FRACTION
+    plan_floor: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "every", check_int(self.every, "replan_every", low=0))
@@ -80,6 +125,15 @@ class ReplanConfig:
         object.__setattr__(self, "resolution", resolution)
         if not isinstance(self.warm_start, bool):
             raise ValueError(f"warm_start must be True or False; got {self.warm_start!r}")
+        if self.window_sigmas is not None:
+            window = check_float(self.window_sigmas, "window_sigmas", low=3.0)
+            object.__setattr__(self, "window_sigmas", window)
+        object.__setattr__(self, "fit_tol", check_float(self.fit_tol, "fit_tol", low=0.0))
+        if self.packing_fraction is not None:
+            eta = check_float(self.packing_fraction, "packing_fraction", low=0.0, high=1.0)
+            object.__setattr__(self, "packing_fraction", eta)
+        if not isinstance(self.plan_floor, bool):
+            raise ValueError(f"plan_floor must be True or False; got {self.plan_floor!r}")
 
     @property
     def active(self) -> bool:
@@ -100,7 +154,11 @@ class Replan:
     t : int
         The step it was made at: ``trajectory.at(0)`` is the planned density at step t.
     start : SkewNormalMixture
-        The mixture fitted to the agents' positions (the next re-plan's warm start).
+        The mixture planned from: the fit, its empty components dropped, its spread floored
+        (:func:`spread_floor`).
+    fitted : SkewNormalMixture
+        The fit with its empty components dropped, before the floor (the next re-plan's
+        warm start).
     planned, trajectory : planners.DensityTrajectory
         The planner's iterates and the plan re-timed from step t.
     field : PullField
@@ -115,6 +173,7 @@ class Replan:
 
     t: int
     start: SkewNormalMixture
+    fitted: SkewNormalMixture
     planned: Any
     trajectory: Any
     field: PullField
@@ -147,22 +206,101 @@ class Replan:
         return min(max(t - self.t, 0), self.trajectory.means.shape[0] - 1)
 
 
-def _on(model: SkewNormalMixture, occupancy: OccupancyMap, resolution: float) -> SkewNormalMixture:
-    """The mixture on ``occupancy`` and grid ``resolution`` (itself when it already is)."""
-    if model.occupancy is occupancy and model.resolution == resolution:
+def _on(model: SkewNormalMixture, occupancy: OccupancyMap, config: ReplanConfig):
+    """The mixture on ``occupancy``, the plan's grid and window (itself when it already is)."""
+    window = getattr(model, "window_sigmas", None)
+    if (
+        model.occupancy is occupancy
+        and model.resolution == config.resolution
+        and window == config.window_sigmas
+    ):
         return model
     return SkewNormalMixture.from_parameters(
         model.weights_,
         model.means_,
         model.covariances_,
         occupancy=occupancy,
-        resolution=resolution,
+        resolution=config.resolution,
+        window_sigmas=config.window_sigmas,
     )
 
 
-def _fit(X, occupancy, K, seed, init, resolution) -> SkewNormalMixture:
+def _fit(X, occupancy, K, seed, init, config: ReplanConfig) -> SkewNormalMixture:
     """The fit on the forest's grid, on the plan's grid; a ValueError if either fails."""
-    return _on(fit_positions(X, occupancy, K, seed, init), occupancy, resolution)
+    fitted = fit_positions(
+        X, occupancy, K, seed, init, window_sigmas=config.window_sigmas, tol=config.fit_tol
+    )
+    return _on(fitted, occupancy, config)
+
+
+def peak_density(weights: np.ndarray, covariances: np.ndarray, n: float) -> np.ndarray:
+    """Agents per m² at each component's centre, ``ω_i n / (2π sqrt(det Σ_i))``, shape (K,)."""
+    det = np.linalg.det(np.asarray(covariances, dtype=np.float64))
+    return np.asarray(weights, dtype=np.float64) * n / (2.0 * np.pi * np.sqrt(det))
+
+
+def spread_floor(weights: np.ndarray, covariances: np.ndarray, n: float, cap: float) -> np.ndarray:
+    """The covariances scaled up so that no component's peak density exceeds ``cap``.
+
+    Component i of a mixture of n agents holds ``ω_i n`` of them with peak density
+    :func:`peak_density` ρ_i. Where ρ_i > cap, Σ_i is multiplied by ``ρ_i / cap`` (its shape
+    and axes kept; sqrt(det Σ_i) grows by that factor, so its peak density is then cap);
+    the others are returned as they are.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (K,)
+    covariances : ndarray, shape (K, 2, 2)
+    n : float
+        Agents the mixture stands for.
+    cap : float, > 0
+        Agents per m².
+
+    Returns
+    -------
+    ndarray, shape (K, 2, 2)
+    """
+    covariances = np.asarray(covariances, dtype=np.float64)
+    scale = np.maximum(peak_density(weights, covariances, n) / cap, 1.0)
+    return covariances * scale[:, None, None]
+
+
+def _floored(
+    fitted: SkewNormalMixture, n: int, config: ReplanConfig, agent_radius: float, plan_now
+) -> SkewNormalMixture:
+    """The fit with its spread floored (:func:`spread_floor`): the packing and the plan caps."""
+    caps = []
+    if config.packing_fraction is not None:
+        caps.append(config.packing_fraction / (np.pi * agent_radius**2))
+    if config.plan_floor and plan_now is not None:
+        caps.append(float(np.max(peak_density(plan_now[0], plan_now[1], n))))
+    if not caps:
+        return fitted
+    C = spread_floor(fitted.weights_, fitted.covariances_, n, min(caps))
+    if np.array_equal(C, fitted.covariances_):
+        return fitted
+    return _with(fitted, fitted.weights_, fitted.means_, C)
+
+
+def _with(model: SkewNormalMixture, weights, means, covariances) -> SkewNormalMixture:
+    """A mixture of these parameters on ``model``'s map, grid and window."""
+    return SkewNormalMixture.from_parameters(
+        weights,
+        means,
+        covariances,
+        occupancy=model.occupancy,
+        resolution=model.resolution,
+        window_sigmas=model.window_sigmas,
+    )
+
+
+def _drop_empty(fitted: SkewNormalMixture, n: int) -> SkewNormalMixture:
+    """The fit without components of less than :data:`MIN_COMPONENT_AGENTS` agents' weight."""
+    keep = fitted.weights_ * n >= MIN_COMPONENT_AGENTS
+    if keep.all() or not keep.any():
+        return fitted
+    w = fitted.weights_[keep]
+    return _with(fitted, w / w.sum(), fitted.means_[keep], fitted.covariances_[keep])
 
 
 def _planner_kwargs(reference: str, planner_kwargs: dict[str, Any] | None) -> dict[str, Any]:
@@ -192,6 +330,8 @@ def replan(
     sigmas: float,
     planner_kwargs: dict[str, Any] | None = None,
     config: ReplanConfig = ReplanConfig(),
+    agent_radius: float = AGENT_RADIUS,
+    plan_now: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Replan:
     """Fit the agents' mixture now, plan from it to the goal, re-time from step t.
 
@@ -220,6 +360,10 @@ def replan(
     planner_kwargs : dict, optional
         As for :func:`swarm_env.reference.plan`.
     config : ReplanConfig
+    agent_radius : float
+        The agents' radius, m (the packing floor's).
+    plan_now : (weights (K',), covariances (K', 2, 2)), optional
+        The plan in force at step t (the plan floor's; see :class:`ReplanConfig`).
 
     Returns
     -------
@@ -239,6 +383,7 @@ def replan(
             f"a re-plan of {K} components needs at least {K} positions; got {X.shape[0]}"
         )
     t0 = time.perf_counter()
+    n = X.shape[0]
     m = config.max_fit_points
     if m is not None and X.shape[0] > m:
         X = X[np.sort(rng.choice(X.shape[0], size=m, replace=False))]
@@ -246,29 +391,34 @@ def replan(
     fitted, warm = None, config.warm_start
     if warm:
         try:
-            fitted = _fit(X, occupancy, K, seed, previous, config.resolution)
+            fitted = _fit(X, occupancy, K, seed, previous, config)
         except ValueError:
             warm = False
     if fitted is None:
         try:
-            fitted = _fit(X, occupancy, K, seed, None, config.resolution)
+            fitted = _fit(X, occupancy, K, seed, None, config)
         except ValueError as exc:
             raise ValueError(f"the re-plan at step {t} could not fit the agents: {exc}") from exc
+    fitted = _drop_empty(fitted, n)
+    start = _floored(fitted, n, config, agent_radius, plan_now)
     t1 = time.perf_counter()
-    planned, trajectory, pull = plan_between(
-        fitted,
-        _on(goal, occupancy, config.resolution),
-        reference,
-        max_speed=max_speed,
-        dt=dt,
-        planner_kwargs=_planner_kwargs(reference, planner_kwargs),
-        sigmas=sigmas,
-        cache=reference != "snmm-di",
-    )
+    with one_blas_thread():  # a threaded BLAS wakes its threads for the plan's few dot products
+        planned, trajectory, pull = plan_between(
+            start,
+            _on(goal, occupancy, config),
+            reference,
+            max_speed=max_speed,
+            dt=dt,
+            planner_kwargs=_planner_kwargs(reference, planner_kwargs),
+            sigmas=sigmas,
+            cache=reference != "snmm-di",
+            window=config.window_sigmas,
+        )
     t2 = time.perf_counter()
     return Replan(
         t=t,
-        start=fitted,
+        start=start,
+        fitted=fitted,
         planned=planned,
         trajectory=trajectory,
         field=pull,

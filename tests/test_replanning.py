@@ -77,7 +77,7 @@ def test_a_replan_recovers_the_mixture_the_positions_came_from(forest, warm_star
     X, _ = _truth(forest).sample(3000, random_state=1)
     r = _replan(X, forest, forest.start, max_fit_points=None, warm_start=warm_start)
     assert r.n_fitted == 3000 and r.warm == warm_start
-    _assert_within_standard_errors(r.start, 3000)
+    _assert_within_standard_errors(r.fitted, 3000)
     with pytest.raises(AssertionError):  # the check can fail: the nominal start is refused
         _assert_within_standard_errors(forest.start, 3000)
     # The warm start began elsewhere (the forest's start mixture), so this is the fit's work.
@@ -88,7 +88,7 @@ def test_a_subsampled_replan_is_within_the_subsample_s_error(forest):
     X, _ = _truth(forest).sample(6000, random_state=2)
     r = _replan(X, forest, forest.start, max_fit_points=800)
     assert r.n_fitted == 800
-    _assert_within_standard_errors(r.start, 800)
+    _assert_within_standard_errors(r.fitted, 800)
 
 
 def test_warm_and_cold_fits_reach_the_same_optimum(forest):
