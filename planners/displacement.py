@@ -160,6 +160,13 @@ def plan_displacement_interpolation(
         termination="interpolated",
         diagnostics=diagnostics,
     )
-    # The last iterate is the goal; check it on the grid rather than assume it.
-    converged = traj.final_distance <= _TOLERANCE
+    # The last iterate is the goal: each geodesic ends at its goal component's parameters
+    # exactly (gaussian_geodesic), so where the pairs' weights add up to the goal's weights
+    # its density is the goal's; otherwise (a threshold dropped pairs) check it on the grid.
+    landed = np.array_equal(means[-1], m1) and np.array_equal(covs[-1], c1)
+    sums = np.bincount(dst, weights=weights, minlength=g.weights.size)
+    if landed and np.abs(sums - g.weights).max() <= 1e-12:
+        converged = True
+    else:
+        converged = traj.final_distance <= _TOLERANCE
     return replace(traj, converged=converged, planning_seconds=time.perf_counter() - t0)

@@ -143,10 +143,13 @@ def window_moments(
         j = (min(max(J[0], 0), nx), min(max(J[1], 0), nx))
         i = (min(max(I[0], 0), ny), min(max(I[1], 0), ny))
         inside = (j[1] - j[0]) * (i[1] - i[0])
-        outside = (J[1] - J[0]) * (I[1] - I[0]) - inside
-        blocked = int(g.row_start[i[1]] - g.row_start[i[0]])
+        off_rows = (I[1] - I[0]) - (i[1] - i[0])
+        off_cols = (J[1] - J[0]) - (j[1] - j[0])
+        # The complement's terms: the band's blocked nodes, the off-grid lines, the corners.
+        terms = int(g.row_start[i[1]] - g.row_start[i[0]]) + off_rows + off_cols
+        terms += off_rows * off_cols
         done = False
-        if g.binary and not aliased[k] and 2 * (outside + blocked) < inside:
+        if g.binary and not aliased[k] and 2 * terms < inside:
             done = _complement(g, k, I, J, i, j, means, P, cov, log_norm, log_c, mean, scatter)
         if not done:
             _direct(g, k, i, j, means, P, cov, log_norm, log_c, mean, scatter)
@@ -180,40 +183,68 @@ def _complement(g, k, I, J, i, j, means, P, cov, log_norm, log_c, mean, scatter)
 
     False (nothing set) where less than :data:`COMPLEMENT_MIN_FREE` of it is free.
     """
-    p, mu = P[k], means[k]
-    b = g.blocked[g.row_start[i[0]] : g.row_start[i[1]]]
-    x_lo, x_hi = g.xs[0] + J[0] * g.dx, g.xs[0] + (J[1] - 1) * g.dx
-    d = b[(b[:, 0] >= x_lo - 1e-9 * g.dx) & (b[:, 0] <= x_hi + 1e-9 * g.dx)] - mu
-    e = np.exp(
-        log_norm[k]
-        - 0.5
-        * (p[0, 0] * d[:, 0] ** 2 + 2.0 * p[0, 1] * d[:, 0] * d[:, 1] + p[1, 1] * d[:, 1] ** 2)
-    )
-    s0, s1, s2 = float(e.sum()), e @ d, (d * e[:, None]).T @ d
-    # The window's lattice off the grid: below, above, left of and right of it.
-    strips = (
-        (J, (I[0], i[0])),
-        (J, (i[1], I[1])),
-        ((J[0], j[0]), i),
-        ((j[1], J[1]), i),
-    )
-    for (c0, c1), (r0, r1) in strips:
-        if c1 <= c0 or r1 <= r0:
-            continue
-        dxs = g.xs[0] + np.arange(c0, c1) * g.dx - mu[0]
-        dys = g.ys[0] + np.arange(r0, r1) * g.dy - mu[1]
-        a = _exponent(p, dxs, dys)
-        a += log_norm[k]
-        t0, t1, t2 = _sums(np.exp(a, out=a), dxs, dys)
-        s0, s1, s2 = s0 + t0, s1 + t1, s2 + t2
+    p, mu, C = P[k], means[k], cov[k]
+    band = slice(g.row_start[i[0]], g.row_start[i[1]])
+    u, v = g.blocked[band, 0] - mu[0], g.blocked[band, 1] - mu[1]
+    e = np.exp(log_norm[k] - 0.5 * (u * (p[0, 0] * u + 2.0 * p[0, 1] * v) + p[1, 1] * v * v))
+    eu, ev = e * u, e * v
+    s0 = float(e.sum())
+    s1 = np.array([eu.sum(), ev.sum()])
+    s2 = np.array([[eu @ u, eu @ v], [eu @ v, ev @ v]])
+    # The lattice off the grid: whole lattice rows below and above it, whole lattice columns
+    # left and right of it (each a 1-D sum, exact up to aliasing), less the corners that
+    # both count (2-D sums).
+    rows = np.concatenate([np.arange(I[0], i[0]), np.arange(i[1], I[1])])
+    cols = np.concatenate([np.arange(J[0], j[0]), np.arange(j[1], J[1])])
+    for axis, idx in ((1, rows), (0, cols)):
+        if idx.size:
+            t0, t1, t2 = _lattice_lines(g, axis, idx, mu, C)
+            s0, s1, s2 = s0 + t0, s1 + t1, s2 + t2
+    for r0, r1 in ((I[0], i[0]), (i[1], I[1])):
+        for c0, c1 in ((J[0], j[0]), (j[1], J[1])):
+            if r1 > r0 and c1 > c0:
+                dxs = g.xs[0] + np.arange(c0, c1) * g.dx - mu[0]
+                dys = g.ys[0] + np.arange(r0, r1) * g.dy - mu[1]
+                a = _exponent(p, dxs, dys)
+                a += log_norm[k]
+                t0, t1, t2 = _sums(np.exp(a, out=a), dxs, dys)
+                s0, s1, s2 = s0 - t0, s1 - t1, s2 - t2
     c = 1.0 - s0
     if not c >= COMPLEMENT_MIN_FREE:
         return False
     log_c[k] = math.log(c)
     if mean is not None:
         mean[k] = mu - s1 / c
-        scatter[k] = (cov[k] - s2) / c
+        scatter[k] = (C - s2) / c
     return True
+
+
+def _lattice_lines(g, axis: int, idx: np.ndarray, mu: np.ndarray, C: np.ndarray):
+    """Σ φ ΔA and its first and second moments about μ over whole lattice lines.
+
+    ``axis=1``: the rows ``y = ys[0] + idx dy``, every lattice column; ``axis=0``: the columns
+    ``x = xs[0] + idx dx``, every lattice row. Along a whole line the lattice sum of the
+    conditional Gaussian (standard deviation at least :data:`ALIAS_CELLS` cells) is 1, its
+    mean and second moment the conditional's, up to aliasing: what is left is a 1-D sum of
+    the line's marginal density.
+    """
+    o = 1 - axis  # the coordinate along the line
+    step = g.dy if axis == 1 else g.dx
+    first = g.ys[0] if axis == 1 else g.xs[0]
+    d = first + idx * step - mu[axis]  # offsets of the lines across them
+    var = C[axis, axis]
+    b = C[o, axis] / var  # the conditional mean's slope
+    s2c = C[o, o] - b * C[o, axis]  # the conditional variance
+    w = np.exp(-0.5 * d * d / var) * (step / math.sqrt(2.0 * math.pi * var))
+    t0 = float(w.sum())
+    wd, wdd = float(w @ d), float(w @ (d * d))
+    t1 = np.empty(2)
+    t1[axis], t1[o] = wd, b * wd
+    t2 = np.empty((2, 2))
+    t2[axis, axis] = wdd
+    t2[o, axis] = t2[axis, o] = b * wdd
+    t2[o, o] = s2c * t0 + b * b * wdd
+    return t0, t1, t2
 
 
 def _direct(g, k, i, j, means, P, cov, log_norm, log_c, mean, scatter) -> None:

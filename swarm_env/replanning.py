@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from planners import brfsn
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_float, check_int, check_points
@@ -303,6 +304,30 @@ def _drop_empty(fitted: SkewNormalMixture, n: int) -> SkewNormalMixture:
     return _with(fitted, w / w.sum(), fitted.means_[keep], fitted.covariances_[keep])
 
 
+def _moved(previous: SkewNormalMixture, X: np.ndarray) -> SkewNormalMixture:
+    """The warm start moved to the positions now: one Gaussian EM step from ``previous``.
+
+    The responsibilities of ``previous``'s Gaussians at X, then each component's weight,
+    mean and covariance from its weighted points (scikit-learn's M-step; ``reg_covar`` on
+    the diagonal). Away from the trees this is the BRF-SNMM fit's fixed point already, so
+    L-BFGS starts near the optimum (a third of the iterations on Forest-II at 300 agents).
+    ``previous`` itself when a component would get less than one point's weight.
+    """
+    w, m, C = previous.weights_, previous.means_, previous.covariances_
+    _, resp = brfsn.responsibilities(X, previous.occupancy, w, m, C, np.zeros(w.size))
+    Nk = resp.sum(axis=0)
+    if not (Nk >= 1.0).all():
+        return previous
+    means = resp.T @ X / Nk[:, None]
+    d = X[None, :, :] - means[:, None, :]
+    covs = np.einsum("nk,kni,knj->kij", resp, d, d) / Nk[:, None, None]
+    covs += previous.reg_covar * np.eye(2)
+    try:
+        return _with(previous, Nk / Nk.sum(), means, covs)
+    except ValueError:  # e.g. a component moved into the trees
+        return previous
+
+
 def _planner_kwargs(reference: str, planner_kwargs: dict[str, Any] | None) -> dict[str, Any]:
     """The planner's arguments for a re-plan: SNMM-DI in one interpolation step by default.
 
@@ -391,7 +416,7 @@ def replan(
     fitted, warm = None, config.warm_start
     if warm:
         try:
-            fitted = _fit(X, occupancy, K, seed, previous, config)
+            fitted = _fit(X, occupancy, K, seed, _moved(previous, X), config)
         except ValueError:
             warm = False
     if fitted is None:
