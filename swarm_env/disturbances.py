@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from planners.obstacles import Circle
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_float, check_int
@@ -447,10 +448,21 @@ class Disturbances:
         return world.current_trees() if self.moving_trees is not None else self._forest.trees
 
     def occupancy_now(self, world: SwarmWorld) -> OccupancyMap:
-        """The occupancy map of the trees now (the forest's own while no tree moves)."""
-        if self.moving_trees is None or not self.moving_trees.indices.size:
+        """The occupancy map a re-plan sees now: the trees where they are, the failed agents.
+
+        Each failed agent is a disc of the agents' radius where it stopped (an obstacle the
+        others collide with, as the physics has it). The forest's own map while no tree
+        moves and no agent has failed; a new map only when either changes.
+        """
+        moving = self.moving_trees is not None and bool(self.moving_trees.indices.size)
+        failed = world.frozen if self.failures is not None else None
+        if not moving and (failed is None or not failed.any()):
             return self._forest.occupancy
-        trees = world.current_trees()
+        trees = world.current_trees() if moving else self._forest.trees
+        if failed is not None and failed.any():
+            r = world.agent_radius
+            stopped = world.positions[failed]
+            trees = tuple(trees) + tuple(Circle((float(x), float(y)), r) for x, y in stopped)
         if self._occupancy is None or self._occupancy[0] != trees:
             self._occupancy = (trees, OccupancyMap(trees, self._forest.bounds))
         return self._occupancy[1]

@@ -363,7 +363,8 @@ def replan(
     Parameters
     ----------
     positions : array-like, shape (n, 2)
-        The working agents' positions now, metres (n at least the components).
+        The working agents' positions now, metres (n at least the components). Those where
+        the occupancy's Q is 0 (an agent pressed into a failed agent's disc) are left out.
     occupancy : OccupancyMap
         The trees now (the forest's map while no tree moves).
     goal : SkewNormalMixture
@@ -408,6 +409,11 @@ def replan(
             f"a re-plan of {K} components needs at least {K} positions; got {X.shape[0]}"
         )
     t0 = time.perf_counter()
+    free = occupancy.free_probability(X) > 0.0
+    if not free.all():  # an agent pressed into a failed one's disc: the fit cannot see it
+        X = X[free]
+        if X.shape[0] < K:
+            raise ValueError(f"a re-plan of {K} components has {X.shape[0]} free positions")
     n = X.shape[0]
     m = config.max_fit_points
     if m is not None and X.shape[0] > m:

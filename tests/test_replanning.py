@@ -11,7 +11,7 @@ from planners import SkewNormalMixture, plan_displacement_interpolation
 from swarm_env import forest_i
 from swarm_env.disturbances import Disturbances, GoalShiftConfig
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION
-from swarm_env.replanning import ReplanConfig, replan
+from swarm_env.replanning import FIT_TOL, ReplanConfig, replan
 from swarm_env.world import SwarmWorld
 
 TRUTH_WEIGHTS = np.array([0.4, 0.6])
@@ -92,12 +92,17 @@ def test_a_subsampled_replan_is_within_the_subsample_s_error(forest):
 
 
 def test_warm_and_cold_fits_reach_the_same_optimum(forest):
+    # Within a tenth of the smallest standard error of a mean (the fit's tolerance, FIT_TOL,
+    # stops L-BFGS once an iteration gains far less than the sampling noise); with the
+    # planners' own tolerance they agree to 1e-4.
     X, _ = _truth(forest).sample(1000, random_state=3)
-    warm = _replan(X, forest, forest.start, warm_start=True).start
-    cold = _replan(X, forest, forest.start, warm_start=False).start
-    a, b = np.argsort(warm.means_[:, 1]), np.argsort(cold.means_[:, 1])
-    np.testing.assert_allclose(warm.means_[a], cold.means_[b], atol=1e-3)
-    np.testing.assert_allclose(warm.covariances_[a], cold.covariances_[b], atol=1e-3)
+    se = math.sqrt(TRUTH_COVARIANCES[:, [0, 1], [0, 1]].min() / (1000 * TRUTH_WEIGHTS.min()))
+    for tol, atol in ((FIT_TOL, 0.1 * se), (1e-6, 1e-4)):
+        warm = _replan(X, forest, forest.start, warm_start=True, fit_tol=tol).fitted
+        cold = _replan(X, forest, forest.start, warm_start=False, fit_tol=tol).fitted
+        a, b = np.argsort(warm.means_[:, 1]), np.argsort(cold.means_[:, 1])
+        np.testing.assert_allclose(warm.means_[a], cold.means_[b], atol=atol)
+        np.testing.assert_allclose(warm.covariances_[a], cold.covariances_[b], atol=atol)
 
 
 def test_the_plan_starts_at_the_fit_now_and_ends_at_the_goal(forest):
@@ -164,7 +169,7 @@ def test_replan_config_and_inputs_are_checked(forest):
 _PROBE = """
 import numpy as np
 from swarm_env import forest_i
-from swarm_env.replanning import ReplanConfig, replan
+from swarm_env.replanning import FIT_TOL, ReplanConfig, replan
 forest = forest_i()
 X, _ = forest.start.sample(1500, random_state=8)
 r = replan(X, forest.occupancy, forest.goal, forest.start, 10, np.random.default_rng(8),
