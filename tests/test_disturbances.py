@@ -299,6 +299,31 @@ def test_occupancy_now_follows_the_moving_trees():
     assert isinstance(occ.obstacles[j], Circle)
 
 
+def test_the_replan_s_occupancy_has_the_failed_agents_as_obstacles():
+    forest = forest_i()
+    P = _grid_positions(forest, 1.0)
+    d = Disturbances(failures=FailureConfig(0.25, 3, 12))
+    _, _, world = _rollout(d, forest, P, 6)
+    failed = ~d.working(world)
+    assert 0 < failed.sum() < round(0.25 * P.shape[0])  # some have failed, not all yet
+    occ = d.occupancy_now(world)
+    assert occ is d.occupancy_now(world)  # one map until another agent fails
+    # Q = 0 on each failed agent's body (its centre and a point just inside its rim), free
+    # beside it; the trees are still there; the working agents are free.
+    r = world.agent_radius
+    stopped = world.positions[failed]
+    assert (occ.free_probability(stopped) == 0).all()
+    assert (occ.free_probability(stopped + np.array([0.9 * r, 0.0])) == 0).all()
+    assert (occ.free_probability(stopped + np.array([1.5 * r, 0.0])) == 1).all()
+    assert (occ.free_probability(forest.tree_centers) == 0).all()
+    assert (occ.free_probability(world.positions[~failed]) == 1).all()
+    assert len(occ.obstacles) == len(forest.trees) + failed.sum()
+    # Nothing failed, nothing moved: the forest's own map.
+    plain = Disturbances(failures=FailureConfig(0.25, 50, 60))
+    _, _, world = _rollout(plain, forest, P, 3)
+    assert plain.occupancy_now(world) is forest.occupancy
+
+
 _PROBE = """
 import hashlib
 import numpy as np

@@ -6,12 +6,20 @@ import sys
 
 import numpy as np
 import pytest
+from scipy.stats import multivariate_normal
 
 from planners import SkewNormalMixture, plan_displacement_interpolation
 from swarm_env import forest_i
 from swarm_env.disturbances import Disturbances, GoalShiftConfig
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION
-from swarm_env.replanning import FIT_TOL, ReplanConfig, replan
+from swarm_env.replanning import (
+    FIT_TOL,
+    PACKING_FRACTION,
+    ReplanConfig,
+    peak_density,
+    replan,
+    spread_floor,
+)
 from swarm_env.world import SwarmWorld
 
 TRUTH_WEIGHTS = np.array([0.4, 0.6])
@@ -169,7 +177,16 @@ def test_replan_config_and_inputs_are_checked(forest):
 _PROBE = """
 import numpy as np
 from swarm_env import forest_i
-from swarm_env.replanning import FIT_TOL, ReplanConfig, replan
+from scipy.stats import multivariate_normal
+
+from swarm_env.replanning import (
+    FIT_TOL,
+    PACKING_FRACTION,
+    ReplanConfig,
+    peak_density,
+    replan,
+    spread_floor,
+)
 forest = forest_i()
 X, _ = forest.start.sample(1500, random_state=8)
 r = replan(X, forest.occupancy, forest.goal, forest.start, 10, np.random.default_rng(8),
@@ -191,3 +208,62 @@ def test_a_replan_is_the_same_in_another_process(forest):
         r.trajectory.covariances.tobytes().hex()[-4000:],
     )
     assert out == " ".join(here)
+
+
+def test_the_spread_floor_caps_each_component_s_peak_density_and_keeps_its_shape():
+    rng = np.random.default_rng(5)
+    K, n = 6, 300
+    w = rng.dirichlet(np.ones(K))
+    A = rng.normal(size=(K, 2, 2)) * 0.6
+    C = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(2)
+    # Peak density from scipy's Gaussian pdf at the mean (an independent computation).
+    peak = np.array(
+        [w[k] * n * multivariate_normal(np.zeros(2), C[k]).pdf(np.zeros(2)) for k in range(K)]
+    )
+    np.testing.assert_allclose(peak_density(w, C, n), peak, rtol=1e-12)
+    cap = float(np.median(peak))
+    floored = spread_floor(w, C, n, cap)
+    after = np.array(
+        [w[k] * n * multivariate_normal(np.zeros(2), floored[k]).pdf(np.zeros(2)) for k in range(K)]
+    )
+    assert (after <= cap * (1 + 1e-9)).all()
+    over = peak > cap
+    assert over.any() and (~over).any()
+    np.testing.assert_allclose(after[over], cap, rtol=1e-9)  # no wider than it must be
+    np.testing.assert_array_equal(floored[~over], C[~over])  # the others untouched
+    scale = floored[:, 0, 0] / C[:, 0, 0]
+    np.testing.assert_allclose(floored, C * scale[:, None, None], rtol=1e-12)  # same shape
+
+
+def test_a_replan_plans_from_the_floored_fit_and_warm_starts_from_the_fit(forest):
+    X, _ = _truth(forest).sample(3000, random_state=6)
+    r = _replan(X, forest, forest.start)
+    cap = PACKING_FRACTION / (math.pi * 0.05**2)  # the agents' radius, 5 cm
+    raw = peak_density(r.fitted.weights_, r.fitted.covariances_, 3000)
+    assert (raw > cap).all()  # 3,000 agents in these two ellipses: denser than the floor
+    got = peak_density(r.start.weights_, r.start.covariances_, 3000)
+    np.testing.assert_allclose(got, cap, rtol=1e-9)
+    np.testing.assert_array_equal(r.start.means_, r.fitted.means_)
+    np.testing.assert_array_equal(r.trajectory.covariances[0], r.start.covariances_)
+    # The plan in force caps it too: a plan half as dense as the packing floor wins.
+    plan_w, plan_C = r.start.weights_, r.start.covariances_ * 2.0
+    capped = replan(
+        X,
+        forest.occupancy,
+        forest.goal,
+        forest.start,
+        30,
+        np.random.default_rng(0),
+        reference="snmm-di",
+        max_speed=1.0,
+        dt=0.1,
+        sigmas=3.0,
+        plan_now=(plan_w, plan_C),
+    )
+    top = peak_density(plan_w, plan_C, 3000).max()
+    np.testing.assert_allclose(
+        peak_density(capped.start.weights_, capped.start.covariances_, 3000), top, rtol=1e-9
+    )
+    # Off, the fit is planned from as it is.
+    bare = _replan(X, forest, forest.start, packing_fraction=None)
+    np.testing.assert_array_equal(bare.start.covariances_, bare.fitted.covariances_)
