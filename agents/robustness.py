@@ -44,12 +44,14 @@ from swarm_env.disturbances import (
     SensingNoiseConfig,
     WindConfig,
 )
+from swarm_env.shield import ShieldConfig
 
 __all__ = [
     "CONTROLLERS",
     "REPLAN_EVERY",
     "ROBUSTNESS_METRICS",
     "ROBUSTNESS_SUITE",
+    "SHIELD_LABEL",
     "STRENGTHS",
     "RobustnessCase",
     "RobustnessSuite",
@@ -61,6 +63,8 @@ __all__ = [
 
 #: The closed loop's re-planning period (control periods).
 REPLAN_EVERY = 20
+#: Appended to a controller's label when it wears the safety shield.
+SHIELD_LABEL = " +shield"
 #: The controllers ranked: (label, policy name, replan_every).
 CONTROLLERS: tuple[tuple[str, str, int], ...] = (
     ("paper open loop", "baseline", 0),
@@ -170,12 +174,19 @@ def robustness_episode(
     controller: tuple[str, str, int],
     n_agents: int = 300,
     max_steps: int | None = None,
+    shield: ShieldConfig | None = None,
 ) -> dict[str, Any]:
-    """One episode of ``case`` with ``controller``, in a fresh env, on arrays; its row."""
+    """One episode of ``case`` with ``controller``, in a fresh env, on arrays; its row.
+
+    With ``shield`` the controller wears the safety shield
+    (:func:`agents.shielded.wear_shield`); the row's ``controller`` then ends in
+    ``" +shield"`` and its ``shield`` is True.
+    """
     from importlib import import_module
 
     from agents.evaluation import swarm_goal_distance
     from agents.policies import make_policy
+    from agents.shielded import wear_shield
 
     label, policy_name, replan_every = controller
     module = import_module(f"swarm_env.{SUITE_ENV}")
@@ -191,7 +202,7 @@ def robustness_episode(
     env = module.parallel_env(**kwargs)
     try:
         obs, info = env.reset_arrays(seed=seed)
-        policy = make_policy(policy_name, env, seed)
+        policy = wear_shield(make_policy(policy_name, env, seed), env, shield)
         arrays = getattr(policy, "act_arrays", None)
         agents = env.possible_agents
         touched = np.zeros(n_agents, dtype=bool)
@@ -216,8 +227,9 @@ def robustness_episode(
             "layout": case.layout.name,
             "disturbance": case.disturbance,
             "strength": case.strength,
-            "controller": label,
+            "controller": label if shield is None else label + SHIELD_LABEL,
             "policy": policy_name,
+            "shield": shield is not None,
             "replan_every": replan_every,
             "seed": int(seed),
             "n_agents": n_agents,
@@ -242,8 +254,12 @@ def run_robustness(
     workers: int = 2,
     max_steps: int | None = None,
     progress: bool = True,
+    shield: ShieldConfig | None = None,
 ) -> list[dict[str, Any]]:
-    """Every (case, seed, controller) episode, in spawned worker processes; rows in order."""
+    """Every (case, seed, controller) episode, in spawned worker processes; rows in order.
+
+    ``shield``: every controller wears it (:func:`robustness_episode`).
+    """
     from tqdm.auto import tqdm
 
     jobs = [
@@ -256,13 +272,15 @@ def run_robustness(
     bar = tqdm(total=len(jobs), disable=not progress, desc=suite.name, unit="episode")
     if workers == 1:
         for k, job in enumerate(jobs):
-            rows[k] = robustness_episode(*job, n_agents=n_agents, max_steps=max_steps)
+            rows[k] = robustness_episode(
+                *job, n_agents=n_agents, max_steps=max_steps, shield=shield
+            )
             bar.update(1)
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = {
-                pool.submit(robustness_episode, *job, n_agents, max_steps): k
+                pool.submit(robustness_episode, *job, n_agents, max_steps, shield): k
                 for k, job in enumerate(jobs)
             }
             for future in as_completed(futures):

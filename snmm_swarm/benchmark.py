@@ -139,7 +139,12 @@ def command(
         if ray:
             raise ValueError(f"argument --ray: not with --suite {ROBUSTNESS}")
         return robustness(
-            policy=policy, n_agents=n_agents, json_path=json_path, workers=workers, quiet=quiet
+            policy=policy,
+            n_agents=n_agents,
+            json_path=json_path,
+            workers=workers,
+            quiet=quiet,
+            shield=shield,
         )
     t0 = time.perf_counter()
     chosen = SUITES[suite]

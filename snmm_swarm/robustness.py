@@ -23,8 +23,9 @@ from agents.robustness import (
     summarise_robustness,
 )
 from snmm_swarm.output import write_json
+from swarm_env.shield import ShieldConfig
 
-__all__ = ["command", "format_ranking"]
+__all__ = ["command", "controllers_for", "format_ranking"]
 
 
 def format_ranking(summary: list[dict[str, Any]]) -> str:
@@ -40,6 +41,22 @@ def format_ranking(summary: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def controllers_for(policy: str, learned: bool = True) -> tuple[str, tuple]:
+    """The learned policy ranked and the controllers run: (label, policy, replan_every) each.
+
+    The learned rows use ``policy`` when it names a policy file (or ``pretrained``), the
+    shipped ``pretrained`` policy for ``baseline`` and ``random``; ``learned=False`` keeps
+    the paper's controller's rows only.
+    """
+    learned_policy = "pretrained" if policy in ("baseline", "random") else policy
+    controllers = tuple(
+        (label, learned_policy if name == "pretrained" else name, k)
+        for label, name, k in CONTROLLERS
+        if learned or name != "pretrained"
+    )
+    return learned_policy, controllers
+
+
 def command(
     *,
     policy: str = "baseline",
@@ -47,18 +64,26 @@ def command(
     json_path: Path | None = None,
     workers: int = 2,
     quiet: bool = False,
+    shield: bool = False,
+    learned: bool = True,
 ) -> dict[str, Any]:
-    """Run the robustness suite, print the ranking, write the JSON; the document."""
-    learned = "pretrained" if policy in ("baseline", "random") else policy
-    controllers = tuple(
-        (label, learned if name == "pretrained" else name, k) for label, name, k in CONTROLLERS
-    )
+    """Run the robustness suite, print the ranking, write the JSON; the document.
+
+    ``shield``: every controller wears the safety shield. ``learned=False`` runs the
+    paper's controller's rows only (open and closed loop).
+    """
+    learned_policy, controllers = controllers_for(policy, learned)
     t0 = time.perf_counter()
     rows = run_robustness(
-        ROBUSTNESS_SUITE, controllers, n_agents=n_agents, workers=workers, progress=not quiet
+        ROBUSTNESS_SUITE,
+        controllers,
+        n_agents=n_agents,
+        workers=workers,
+        progress=not quiet,
+        shield=ShieldConfig() if shield else None,
     )
     summary = summarise_robustness(rows)
-    print(f"{ROBUSTNESS_SUITE.name} ({n_agents} agents), learned policy {learned}")
+    print(f"{ROBUSTNESS_SUITE.name} ({n_agents} agents), learned policy {learned_policy}")
     print(format_ranking(summary))
     if not quiet:
         print(f"({time.perf_counter() - t0:.1f} s with {workers} worker(s))")
@@ -66,6 +91,7 @@ def command(
         "suite": ROBUSTNESS_SUITE.name,
         "n_agents": n_agents,
         "controllers": [list(c) for c in controllers],
+        "shield": shield,
         "episode_seeds": list(ROBUSTNESS_SUITE.episode_seeds),
         "summary": summary,
         "rows": rows,

@@ -68,3 +68,20 @@ def test_the_command_knows_the_suite_by_its_name():
         ]
     )
     assert "paper open loop" in table and "0.500" in table
+
+
+def test_a_shielded_row_says_so_and_the_paper_s_rows_run_alone():
+    from snmm_swarm.robustness import controllers_for
+    from swarm_env.shield import ShieldConfig
+
+    case = ROBUSTNESS_SUITE.subset(disturbances=("wind",), strengths=(0,)).cases[0]
+    bare = robustness_episode(case, 3, CONTROLLERS[0], n_agents=30, max_steps=15)
+    worn = robustness_episode(
+        case, 3, CONTROLLERS[0], n_agents=30, max_steps=15, shield=ShieldConfig()
+    )
+    assert not bare["shield"] and bare["controller"] == "paper open loop"
+    assert worn["shield"] and worn["controller"] == "paper open loop +shield"
+    learned, paper = controllers_for("baseline", learned=False)
+    assert learned == "pretrained" and [c[1] for c in paper] == ["baseline", "baseline"]
+    _, both = controllers_for("my.zip")
+    assert [c[1] for c in both] == ["baseline", "baseline", "my.zip", "my.zip"]
