@@ -11,7 +11,20 @@ to the plan's time index. The pull and the reward's reference switch to it at st
 
 Every working agent is fitted, those already in the goal too: they stay counted, and the
 plan keeps a component where they are (its path to the goal is short) rather than pulling
-them out. Failed agents are left out of the fit (they cannot follow a plan).
+them out. Failed agents are left out of the fit (they cannot follow a plan) and are in the
+occupancy it is given as obstacles (:meth:`swarm_env.disturbances.Disturbances.occupancy_now`).
+
+What it costs (BENCHMARKS.md): the fit's integrals and the new plan's normalisers are summed
+over each component's window of :data:`~planners.windowed.WINDOW_SIGMAS` standard
+deviations (:mod:`planners.windowed`, within ``4 Φ(-6)`` of the whole grid's normaliser),
+the warm start is first moved to the positions by one Gaussian EM step, and L-BFGS stops at
+:data:`FIT_TOL`. A fitted component of less than one agent's weight is dropped.
+
+The plan starts from the fit with its spread floored (:func:`spread_floor`): a fit is as
+tight as the swarm is, and planning from a swarm packed against a gap keeps it packed. No
+component's peak agent density may exceed what the agents' discs allow at the packing
+fraction :data:`PACKING_FRACTION`, nor the densest component of the plan in force at that
+step.
 
 With ``max_fit_points`` set, above that many agents the fit sees a uniform subsample of
 that many (drawn from the env's generator): the parameters' sampling error then grows as
@@ -36,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from planners import brfsn
+from planners.fitting import MIN_CELLS_PER_STD
 from planners.occupancy import OccupancyMap
 from planners.snmm import SkewNormalMixture
 from planners.validation import check_float, check_int, check_points
@@ -308,9 +322,10 @@ def _moved(previous: SkewNormalMixture, X: np.ndarray) -> SkewNormalMixture:
     """The warm start moved to the positions now: one Gaussian EM step from ``previous``.
 
     The responsibilities of ``previous``'s Gaussians at X, then each component's weight,
-    mean and covariance from its weighted points (scikit-learn's M-step; ``reg_covar`` on
-    the diagonal). Away from the trees this is the BRF-SNMM fit's fixed point already, so
-    L-BFGS starts near the optimum (a third of the iterations on Forest-II at 300 agents).
+    mean and covariance from its weighted points (scikit-learn's M-step, its variances no
+    smaller than the fit's bounds allow). Away from the trees this is the BRF-SNMM fit's
+    fixed point already, so L-BFGS starts near the optimum (fewer iterations: 6 against 14
+    in one Forest-II state at 300 agents).
     ``previous`` itself when a component would get less than one point's weight.
     """
     w, m, C = previous.weights_, previous.means_, previous.covariances_
@@ -321,7 +336,11 @@ def _moved(previous: SkewNormalMixture, X: np.ndarray) -> SkewNormalMixture:
     means = resp.T @ X / Nk[:, None]
     d = X[None, :, :] - means[:, None, :]
     covs = np.einsum("nk,kni,knj->kij", resp, d, d) / Nk[:, None, None]
-    covs += previous.reg_covar * np.eye(2)
+    # No narrower than the fit's bounds allow (MIN_CELLS_PER_STD grid cells; a swarm lined
+    # up along a wall can be thinner than that).
+    lam, vec = np.linalg.eigh(covs)
+    lam = np.maximum(lam, (MIN_CELLS_PER_STD * QUADRATURE_RESOLUTION) ** 2)
+    covs = (vec * lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
     try:
         return _with(previous, Nk / Nk.sum(), means, covs)
     except ValueError:  # e.g. a component moved into the trees
