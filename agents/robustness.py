@@ -75,11 +75,13 @@ CONTROLLERS: tuple[tuple[str, str, int], ...] = (
 #: Each disturbance's two strengths (weak, strong), in the units of its config's first field:
 #: wind speed (m/s, gusts of a third of it), failing fraction, moving-tree fraction (0.3 m/s),
 #: sensing noise (m), goal shift (m). Chosen with the paper's controller open loop on
-#: validation layouts (300 agents, seed 7): wind 0.6 and failures 0.3 succeeded on 3/3
-#: layouts, a 4 m goal shift on 0/3; wind 1.2 and failures 0.6 on 0/2. Moving trees and
-#: sensing noise were not calibrated. Wind 1.2 m/s is faster than the agents (1 m/s).
+#: validation layouts (300 agents, seed 7): wind 0.5 / 0.7 / 0.85 m/s succeeded on 12/12,
+#: 9/12 and 0/12 of the 12 validation layouts (benchmarks/robustness_validation.py), so the
+#: strong wind is 0.7 m/s (75% < 80%, slower than the agents' 1 m/s); failures 0.3 succeeded
+#: on 3/3 layouts and 0.6 on 0/2, a 4 m goal shift on 0/3. Moving trees and sensing noise
+#: were not calibrated.
 STRENGTHS: dict[str, tuple[float, float]] = {
-    "wind": (0.6, 1.2),
+    "wind": (0.5, 0.7),
     "failures": (0.3, 0.6),
     "moving_trees": (0.2, 0.5),
     "sensing_noise": (0.05, 0.2),
