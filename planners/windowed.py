@@ -37,7 +37,13 @@ import numpy as np
 
 from planners.occupancy import Quadrature
 
-__all__ = ["ALIAS_CELLS", "COMPLEMENT_MIN_FREE", "WINDOW_SIGMAS", "window_moments"]
+__all__ = [
+    "ALIAS_CELLS",
+    "COMPLEMENT_MIN_FREE",
+    "WINDOW_SIGMAS",
+    "window_log_normalizers",
+    "window_moments",
+]
 
 #: The window's half-width in marginal standard deviations: 4 Φ(-6) = 3.9e-9 of the mass lies
 #: outside it.
@@ -49,6 +55,7 @@ ALIAS_CELLS = 1.5
 COMPLEMENT_MIN_FREE = 1e-3
 
 _LOG_2PI = math.log(2.0 * math.pi)
+_BLOCK_VALUES = 1 << 18  # component x node values summed at once
 
 
 class _Grid(NamedTuple):
@@ -154,6 +161,102 @@ def window_moments(
         if not done:
             _direct(g, k, i, j, means, P, cov, log_norm, log_c, mean, scatter)
     return log_c, mean, scatter
+
+
+def window_log_normalizers(
+    quadrature: Quadrature,
+    means: np.ndarray,
+    prec_chol: np.ndarray,
+    *,
+    sigmas: float = WINDOW_SIGMAS,
+) -> np.ndarray:
+    """:func:`window_moments`'s ``log c_i`` alone, many components summed at once.
+
+    The complement's sums (see the module docstring) of every component whose window crosses
+    at most one pair of the grid's edges are made together, over the blocked nodes of the
+    rows any of their windows covers and over the off-grid lattice lines; the others (and
+    any with too little free mass) go through :func:`window_moments`. Within ``4 Φ(-s)`` of
+    the whole grid's c_i, as :func:`window_moments` (the same terms, and blocked nodes
+    farther out that add at most rounding). For many components of a plan at once (the
+    pull field's normalisers at a run of time indices).
+
+    Parameters
+    ----------
+    quadrature : Quadrature
+    means : ndarray, shape (K, 2)
+    prec_chol : ndarray, shape (K, 2, 2)
+    sigmas : float
+
+    Returns
+    -------
+    ndarray, shape (K,)
+    """
+    g = _grid(quadrature)
+    means = np.asarray(means, dtype=np.float64)
+    L = np.asarray(prec_chol, dtype=np.float64)
+    P = L @ np.swapaxes(L, 1, 2)
+    det_l = np.abs(L[:, 0, 0] * L[:, 1, 1])
+    var_x, var_y = P[:, 1, 1] / det_l**2, P[:, 0, 0] / det_l**2
+    cov_xy = -P[:, 0, 1] / det_l**2
+    lam_min = 0.5 * (var_x + var_y) - np.hypot(0.5 * (var_x - var_y), cov_xy)
+    aliased = lam_min < (ALIAS_CELLS * max(g.dx, g.dy)) ** 2
+    log_norm = np.log(det_l) - _LOG_2PI + math.log(g.cell_area)
+    nx, ny = g.xs.size, g.ys.size
+
+    def lattice(centre, half, first, step, n):
+        lo = np.ceil((centre - half - first) / step - 1e-9).astype(np.int64)
+        hi = np.maximum(lo, np.floor((centre + half - first) / step + 1e-9).astype(np.int64) + 1)
+        return lo, hi, np.clip(lo, 0, n), np.clip(hi, 0, n)
+
+    J0, J1, j0, j1 = lattice(means[:, 0], sigmas * np.sqrt(var_x), g.xs[0], g.dx, nx)
+    I0, I1, i0, i1 = lattice(means[:, 1], sigmas * np.sqrt(var_y), g.ys[0], g.dy, ny)
+    off_rows, off_cols = (i0 - I0) + (I1 - i1), (j0 - J0) + (J1 - j1)
+    terms = g.row_start[i1] - g.row_start[i0] + off_rows + off_cols
+    fast = g.binary & ~aliased & (2 * terms < (j1 - j0) * (i1 - i0))
+    fast &= (off_rows == 0) | (off_cols == 0)  # no corner counted twice
+    log_c = np.empty(means.shape[0])
+    idx = np.flatnonzero(fast)
+    slow = np.flatnonzero(~fast)
+    if idx.size:
+        mu, p = means[idx], P[idx]
+        lost = np.zeros(idx.size)
+        band = g.blocked[g.row_start[i0[idx].min()] : g.row_start[i1[idx].max()]]
+        step = max(1, _BLOCK_VALUES // max(band.shape[0], 1))
+        for s in range(0, idx.size, step):
+            part = slice(s, s + step)
+            u = band[None, :, 0] - mu[part, 0, None]
+            v = band[None, :, 1] - mu[part, 1, None]
+            q = u * (p[part, 0, 0, None] * u + 2.0 * p[part, 0, 1, None] * v)
+            q += p[part, 1, 1, None] * v * v
+            q *= -0.5
+            q += log_norm[idx[part], None]
+            lost[part] += np.exp(q, out=q).sum(axis=1)
+        # Whole lattice lines off the grid: rows below and above, columns left and right
+        # (each line's sum its marginal density, as in _lattice_lines).
+        for (n_lo, n_hi, edge_lo, edge_hi), first, cell, var, centre in (
+            ((i0 - I0, I1 - i1, i0, i1), g.ys[0], g.dy, var_y[idx], mu[:, 1]),
+            ((j0 - J0, J1 - j1, j0, j1), g.xs[0], g.dx, var_x[idx], mu[:, 0]),
+        ):
+            for count, lines in (
+                (n_lo[idx], lambda r, e=edge_lo[idx]: e[:, None] - 1 - r[None, :]),
+                (n_hi[idx], lambda r, e=edge_hi[idx]: e[:, None] + r[None, :]),
+            ):
+                if not count.any():
+                    continue
+                r = np.arange(int(count.max()))
+                d = first + lines(r) * cell - centre[:, None]
+                w = np.exp(-0.5 * d * d / var[:, None])
+                w *= (cell / np.sqrt(2.0 * np.pi * var))[:, None]
+                lost += np.where(r[None, :] < count[:, None], w, 0.0).sum(axis=1)
+        c = 1.0 - lost
+        ok = c >= COMPLEMENT_MIN_FREE
+        log_c[idx[ok]] = np.log(c[ok])
+        slow = np.sort(np.concatenate([slow, idx[~ok]]))
+    if slow.size:
+        log_c[slow] = window_moments(
+            quadrature, means[slow], L[slow], sigmas=sigmas, moments=False
+        )[0]
+    return log_c
 
 
 def _index_range(lo: float, hi: float, first: float, step: float) -> tuple[int, int]:

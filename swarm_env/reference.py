@@ -23,11 +23,12 @@ import numpy as np
 from planners import numerics
 from planners.apf import APFSettings
 from planners.registry import PLANNERS, get_planner
-from planners.windowed import window_moments
+from planners.windowed import window_log_normalizers
 
 __all__ = [
     "MIX_CHUNK_VALUES",
     "PLAN_CACHE_SIZE",
+    "WINDOW_TIMES",
     "FieldAt",
     "PullField",
     "Regions",
@@ -42,6 +43,9 @@ PLAN_CACHE_SIZE = 32
 
 #: Grid values (components x grid terms) a pull field's normalisers are summed over at once.
 MIX_CHUNK_VALUES = 1 << 20
+#: Time indices a windowed pull field's normalisers are summed for at once (a re-plan's
+#: field is used for a few tens of steps).
+WINDOW_TIMES = 10
 
 _CACHE: OrderedDict[str, tuple[Any, Any, PullField]] = OrderedDict()
 
@@ -129,8 +133,9 @@ class PullField:
     window : float, optional
         Sum the normalisers that are not summed by factors over each component's window of
         this many marginal standard deviations (:mod:`planners.windowed`, within
-        ``4 Φ(-window)`` of the whole grid's), one time index at a time (a re-plan's field:
-        it is used for a few steps only); None (the default) sums the whole grid.
+        ``4 Φ(-window)`` of the whole grid's), :data:`WINDOW_TIMES` time indices at a time
+        (a re-plan's field is used for a few tens of steps); None (the default) sums the
+        whole grid.
     """
 
     def __init__(self, trajectory: Any, sigmas: float, window: float | None = None) -> None:
@@ -180,7 +185,7 @@ class PullField:
             )
             stop = min(T, k + max(1, MIX_CHUNK_VALUES // max(per_time, 1)))
             if self._window is not None:
-                stop = k + 1
+                stop = min(T, k + WINDOW_TIMES)
             missing = ~self._have_mix[k:stop]  # missing[0]: k itself
             ks = np.arange(k, k + (missing.size if missing.all() else int(np.argmin(missing))))
             log_c = self._log_normalizers(ks)
@@ -211,9 +216,9 @@ class PullField:
             direct = ~done
         if direct.any() and self._window is not None:
             quad = self._occupancy.quadrature(self._resolution)
-            log_c[direct] = window_moments(
-                quad, means[direct], prec_chol[direct], sigmas=self._window, moments=False
-            )[0]
+            log_c[direct] = window_log_normalizers(
+                quad, means[direct], prec_chol[direct], sigmas=self._window
+            )
         elif direct.any():
             log_c[direct] = numerics.grid_log_normalizers(
                 grid.nodes, grid.log_q, grid.cell_area, means[direct], prec_chol[direct]

@@ -9,7 +9,7 @@ from scipy.stats import norm
 from planners import OccupancyMap, SkewNormalMixture, brfsn
 from planners.numerics import precision_cholesky
 from planners.obstacles import Circle, Rectangle
-from planners.windowed import WINDOW_SIGMAS, window_moments
+from planners.windowed import WINDOW_SIGMAS, window_log_normalizers, window_moments
 from swarm_env import forest_ii
 
 # The mass of a Gaussian outside its window of s marginal standard deviations is at most
@@ -37,6 +37,9 @@ def _compare(quad, means, C):
     assert keep.sum() > 0.5 * keep.size
     c, wc = np.exp(log_c[keep]), np.exp(w_log_c[keep])
     assert np.abs(wc - c).max() <= BOUND
+    # The batched normalisers are the same sums (and blocked nodes farther out).
+    batched = np.exp(window_log_normalizers(quad, means, L)[keep])
+    assert np.abs(batched - c).max() <= BOUND
     # The moments' tails: E|Z| and E Z^2 beyond s sigmas are O(s φ(s)) per axis.
     sd = np.sqrt(np.linalg.eigvalsh(C[keep])[:, -1])
     tail = 4.0 * (WINDOW_SIGMAS + 1.0) ** 2 * norm.pdf(WINDOW_SIGMAS) / c
