@@ -177,16 +177,7 @@ def test_replan_config_and_inputs_are_checked(forest):
 _PROBE = """
 import numpy as np
 from swarm_env import forest_i
-from scipy.stats import multivariate_normal
-
-from swarm_env.replanning import (
-    FIT_TOL,
-    PACKING_FRACTION,
-    ReplanConfig,
-    peak_density,
-    replan,
-    spread_floor,
-)
+from swarm_env.replanning import ReplanConfig, replan
 forest = forest_i()
 X, _ = forest.start.sample(1500, random_state=8)
 r = replan(X, forest.occupancy, forest.goal, forest.start, 10, np.random.default_rng(8),
