@@ -10,22 +10,25 @@ lies at Mahalanobis distance at least s from μ_i, and the Gaussian's mass outsi
 most ``P(|X - μ_x| > s σ_x) + P(|Y - μ_y| > s σ_y) = 4 Φ(-s)`` (3.9e-9 at the default
 s = :data:`WINDOW_SIGMAS` = 6). :func:`window_moments` sums only over W_i, one of two ways:
 
-- **complement** (a binary Q, W_i inside the grid, and σ at least :data:`ALIAS_CELLS` grid
-  cells): ``Σ_m φ(ξ_m) Q(ξ_m) ΔA = Σ_lattice φ ΔA - Σ_{blocked m} φ(ξ_m) ΔA``. By Poisson
-  summation the lattice sum of a Gaussian and of its first and second moments equals the
-  integral up to terms ``exp(-2π² λ_min(Σ) / h²)`` (below 1e-19 at 1.5 cells), and the
-  lattice outside the grid lies outside W_i; so c_i = 1 - Σ_blocked φ ΔA, the mean
-  ``μ - Σ_blocked φ (ξ - μ) ΔA / c_i`` and the scatter about μ
-  ``(Σ - Σ_blocked φ (ξ - μ)(ξ - μ)^T ΔA) / c_i``, over the blocked nodes (the trees) of
-  W_i's rows only. It is used where c_i >= :data:`COMPLEMENT_MIN_FREE` (the subtraction
-  then loses at most 3 digits);
+- **complement** (a binary Q and σ at least :data:`ALIAS_CELLS` grid cells):
+  ``Σ_grid φ Q ΔA = Σ_lattice φ ΔA - Σ_{blocked m} φ(ξ_m) ΔA - Σ_{lattice off the grid} φ ΔA``.
+  By Poisson summation the lattice sum of a Gaussian and of its first and second moments
+  equals the integral up to terms ``exp(-2π² λ_min(Σ) / h²)`` (below 1e-19 at 1.5 cells), so
+  c_i = 1 - (the blocked nodes of W_i's rows) - (W_i's lattice off the grid); the mean is
+  ``μ - Σ φ (ξ - μ) ΔA / c_i`` and the scatter about μ ``(Σ - Σ φ (ξ - μ)(ξ - μ)^T ΔA) / c_i``
+  over the same nodes. The off-grid part is whole lattice rows below and above the grid and
+  whole columns left and right of it, each line's sum its marginal density (the conditional
+  Gaussian along a whole line sums to 1, up to aliasing), less the corners both count. It is
+  used where it has fewer terms than the window's grid nodes and where
+  c_i >= :data:`COMPLEMENT_MIN_FREE` (the subtraction then loses at most 3 digits);
 - **direct**: the sum over W_i ∩ grid of ``φ Q``, as the whole-grid sum restricted to W_i.
 
 Either differs from the whole-grid sum of :func:`planners.brfsn.truncated_moments` by at most
 the mass outside W_i, ``4 Φ(-s)`` in c_i (tests/test_windowed.py checks the bound on forests
-and smooth maps). The cost is the window's nodes (direct) or its rows' blocked nodes
-(complement) instead of the grid's: on Forest-II's 60,000-node grid a fitted component costs
-a few hundred to a few thousand terms.
+and smooth maps). The cost is the window's nodes (direct) or its rows' blocked nodes and a
+few lines (complement) instead of the grid's: on Forest-II's 60,000-node grid a fitted
+component costs a few thousand terms. :func:`window_log_normalizers` makes the complement's
+normalisers of many components at once (a plan's, over a run of time indices).
 """
 
 from __future__ import annotations
