@@ -1,7 +1,7 @@
 """Disturbance strengths and closed-loop settings tried on the VALIDATION layouts only.
 
 Usage: ``PYTHONPATH=. python benchmarks/robustness_validation.py --json OUT [--workers 2]
-[--layouts 12] [--wind 0.5 0.7 0.85] [--failures 0.3 0.6] [--closed]``.
+[--layouts 12] [--wind 0.5 0.7 0.85] [--failures 0.3 0.6] [--closed | --closed-only]``.
 
 Runs :func:`agents.robustness.robustness_episode` on the cases of
 :data:`agents.robustness.ROBUSTNESS_VALIDATION` (training-seed layouts, episode seed 7;
@@ -40,6 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--failures", type=float, nargs="*", default=[])
     p.add_argument("--goal-shift", type=float, nargs="*", default=[])
     p.add_argument("--closed", action="store_true", help="also the closed loop")
+    p.add_argument("--closed-only", action="store_true", help="the closed loop alone")
     args = p.parse_args(argv)
     layouts = []
     for case in ROBUSTNESS_VALIDATION.cases:
@@ -47,6 +48,8 @@ def main(argv=None) -> int:
             layouts.append(case.layout)
     layouts = layouts[: args.layouts]
     controllers = [CONTROLLERS[0]] + ([CONTROLLERS[1]] if args.closed else [])
+    if args.closed_only:
+        controllers = [CONTROLLERS[1]]
     jobs = [
         (RobustnessCase(layout, name, strength), seed, controller)
         for name, strengths in (
