@@ -339,7 +339,7 @@ def _moved(previous: SkewNormalMixture, X: np.ndarray) -> SkewNormalMixture:
     # No narrower than the fit's bounds allow (MIN_CELLS_PER_STD grid cells; a swarm lined
     # up along a wall can be thinner than that).
     lam, vec = np.linalg.eigh(covs)
-    lam = np.maximum(lam, (MIN_CELLS_PER_STD * QUADRATURE_RESOLUTION) ** 2)
+    lam = np.maximum(lam, (MIN_CELLS_PER_STD * QUADRATURE_RESOLUTION) ** 2 * (1.0 + 1e-9))
     covs = (vec * lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
     try:
         return _with(previous, Nk / Nk.sum(), means, covs)
