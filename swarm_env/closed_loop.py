@@ -139,7 +139,7 @@ class ClosedLoop:
         try:
             record = replan(
                 env.world.positions[working],
-                self.disturbances.occupancy_now(env.world),
+                self.disturbances.occupancy_now(env.world, self.replanning.failed_obstacles),
                 self.goal,
                 self._previous,
                 t,

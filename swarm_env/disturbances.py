@@ -447,15 +447,16 @@ class Disturbances:
         """The trees where they are now (tuple of Circle)."""
         return world.current_trees() if self.moving_trees is not None else self._forest.trees
 
-    def occupancy_now(self, world: SwarmWorld) -> OccupancyMap:
+    def occupancy_now(self, world: SwarmWorld, failed_agents: bool = True) -> OccupancyMap:
         """The occupancy map a re-plan sees now: the trees where they are, the failed agents.
 
-        Each failed agent is a disc of the agents' radius where it stopped (an obstacle the
-        others collide with, as the physics has it). The forest's own map while no tree
-        moves and no agent has failed; a new map only when either changes.
+        With ``failed_agents`` each failed agent is a disc of the agents' radius where it
+        stopped (an obstacle the others collide with, as the physics has it). The forest's
+        own map while no tree moves and no agent has failed; a new map only when either
+        changes.
         """
         moving = self.moving_trees is not None and bool(self.moving_trees.indices.size)
-        failed = world.frozen if self.failures is not None else None
+        failed = world.frozen if self.failures is not None and failed_agents else None
         if not moving and (failed is None or not failed.any()):
             return self._forest.occupancy
         trees = world.current_trees() if moving else self._forest.trees

@@ -60,6 +60,7 @@ from swarm_env.reference import PullField, plan_between
 from swarm_env.world import AGENT_RADIUS
 
 __all__ = [
+    "FAILED_OBSTACLES",
     "FIT_TOL",
     "MIN_COMPONENT_AGENTS",
     "PACKING_FRACTION",
@@ -73,6 +74,9 @@ __all__ = [
 #: A fitted component of less than this many agents' weight (ω_i n) explains no agent: the
 #: re-plan drops it (its warm start has one component fewer from then on).
 MIN_COMPONENT_AGENTS = 1.0
+#: Whether the re-plan's occupancy has the failed agents as obstacles by default (discs of the
+#: agents' radius where they stopped; see BENCHMARKS.md for what it did on validation layouts).
+FAILED_OBSTACLES = True
 #: The packing fraction of the spread floor: a component's peak agent density
 #: ``ω_i n / (2π sqrt(det Σ_i))`` is held at most ``η / (π r²)``, every agent a disc of
 #: radius ``r / sqrt(η)`` (twice its own at η = 1/4) to itself where the swarm is densest.
@@ -120,6 +124,10 @@ class ReplanConfig:
         Also hold every fitted component no denser at its peak than the densest component
         of the plan in force at the re-plan's step (the swarm is not squeezed tighter than
         the plan it was following would have it).
+    failed_obstacles : bool
+        The re-plan's occupancy has the failed agents as obstacles
+        (:meth:`swarm_env.disturbances.Disturbances.occupancy_now`); see
+        :data:`FAILED_OBSTACLES` for the default.
     """
 
     every: int = 0
@@ -130,6 +138,7 @@ class ReplanConfig:
     fit_tol: float = FIT_TOL
     packing_fraction: float | None = PACKING_FRACTION
     plan_floor: bool = True
+    failed_obstacles: bool = FAILED_OBSTACLES
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "every", check_int(self.every, "replan_every", low=0))
@@ -147,8 +156,9 @@ class ReplanConfig:
         if self.packing_fraction is not None:
             eta = check_float(self.packing_fraction, "packing_fraction", low=0.0, high=1.0)
             object.__setattr__(self, "packing_fraction", eta)
-        if not isinstance(self.plan_floor, bool):
-            raise ValueError(f"plan_floor must be True or False; got {self.plan_floor!r}")
+        for name in ("plan_floor", "failed_obstacles"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False; got {getattr(self, name)!r}")
 
     @property
     def active(self) -> bool:
