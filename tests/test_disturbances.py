@@ -318,6 +318,7 @@ def test_the_replan_s_occupancy_has_the_failed_agents_as_obstacles():
     assert (occ.free_probability(forest.tree_centers) == 0).all()
     assert (occ.free_probability(world.positions[~failed]) == 1).all()
     assert len(occ.obstacles) == len(forest.trees) + failed.sum()
+    assert d.occupancy_now(world, failed_agents=False) is forest.occupancy  # switched off
     # Nothing failed, nothing moved: the forest's own map.
     plain = Disturbances(failures=FailureConfig(0.25, 50, 60))
     _, _, world = _rollout(plain, forest, P, 3)
