@@ -135,10 +135,11 @@ class ClosedLoop:
         if int(working.sum()) < K:
             return
         cfg = env.config
+        field, index = env._pull_field, env._reference_index(t)
         try:
             record = replan(
                 env.world.positions[working],
-                self.disturbances.occupancy_now(env.world),
+                self.disturbances.occupancy_now(env.world, self.replanning.failed_obstacles),
                 self.goal,
                 self._previous,
                 t,
@@ -149,11 +150,13 @@ class ClosedLoop:
                 sigmas=GOAL_REGION_SIGMAS,
                 planner_kwargs=cfg.planner_kwargs,
                 config=self.replanning,
+                agent_radius=cfg.agent_radius,
+                plan_now=(field.weights[index], field.covariances[index]),
             )
         except ValueError:
             self.skipped += 1
             return
-        self.last, self._previous = record, record.start
+        self.last, self._previous = record, record.fitted
         env.planned_trajectory = record.planned
         env.trajectory = record.trajectory
         env._pull_field = record.field
