@@ -89,17 +89,17 @@ __all__ = ["add_arguments", "command", "make_vec_env", "run", "train"]
 
 
 def env_worker_count(requested: int | None, n_envs: int) -> int:
-    """The processes that step the env copies (``train --env-workers``).
+    """The processes that step the env copies (``train --env-workers``): ``requested``, else 0.
 
-    ``requested``, else one a core, at most ``n_envs``; none (this process) for a single
-    copy or a single core.
+    None (the default) steps the copies in this process: on the 2-core machine of
+    BENCHMARKS.md ("Training throughput before and after") two workers sped the env alone up
+    1.2-1.5x but training end to end only 1.03x with torch on one thread, and slowed it to
+    0.79x with torch on two (its thread pool and the workers contend for the cores). At most
+    ``n_envs`` are used.
     """
-    if requested is not None:
-        return check_int(requested, "env_workers", low=0)
-    from agents.torch_threads import available_cores
-
-    workers = min(n_envs, available_cores())
-    return workers if workers > 1 else 0
+    if requested is None:
+        return 0
+    return min(check_int(requested, "env_workers", low=0), n_envs)
 
 
 def make_vec_env(settings: EnvSettings, workers: int = 0) -> Any:
@@ -159,7 +159,7 @@ def train(
     ``.vecnormalize.pkl``), which unpickles: only for files you trust. torch's threads are
     set by :func:`agents.set_torch_threads` (``torch_threads``, else the rule for one process:
     every core, since rollouts and updates alternate in it). The env copies step in
-    ``env_workers`` processes (:func:`env_worker_count`' rule by default: one a core, at most
+    ``env_workers`` processes (:func:`env_worker_count`: none by default, at most
     ``env.n_envs``; the same rollout bit for bit). With ``ppo.cost_limit`` the
     rewards are shaped by a Lagrange multiplier stepped after every rollout
     (:mod:`snmm_swarm.lagrangian`); a resumed run starts its multiplier at 0 again.

@@ -155,8 +155,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--env-workers",
         type=types.int_at_least(0),
         default=None,
-        help="processes stepping the env copies, the same rollout bit for bit (default: one a "
-        "core, at most --n-envs; 0 steps them in this process)",
+        help="processes stepping the env copies, the same rollout bit for bit (default 0: in "
+        "this process; at most --n-envs)",
     )
     p.add_argument(
         "--out",
