@@ -11,13 +11,14 @@ controller (``baseline``) and the shipped learned policy (``pretrained``), each 
 (``replan_every=0``) and closed loop (``replan_every=20``).
 
 The env is :data:`~agents.benchmark.SUITE_ENV` (forest_v1) with SNMM-DI, as the held-out
-suite's. A row (:func:`robustness_episode`) measures: ``success`` (at least 95% of the
-working agents in the goal region), ``episode_steps``, ``tree_contacts`` and
-``agent_contacts`` (agent-periods of contact, summed over agents), ``safety_rate`` (the
-fraction of agents that never touched a tree or another agent), ``final_w2`` (the W2
-distance of the swarm's fitted Gaussian to the goal at the end, the moved goal when it
-moved; :func:`agents.evaluation.swarm_goal_distance`) and ``working_in_goal`` (the fraction
-of working agents inside the goal region at the end).
+suite's, or the variant of it a policy records (:func:`agents.benchmark.suite_env`: the
+shipped residual policy's ``forest_residual_v1``). A row (:func:`robustness_episode`)
+measures: ``success`` (at least 95% of the working agents in the goal region),
+``episode_steps``, ``tree_contacts`` and ``agent_contacts`` (agent-periods of contact, summed
+over agents), ``safety_rate`` (the fraction of agents that never touched a tree or another
+agent), ``final_w2`` (the W2 distance of the swarm's fitted Gaussian to the goal at the end,
+the moved goal when it moved; :func:`agents.evaluation.swarm_goal_distance`) and
+``working_in_goal`` (the fraction of working agents inside the goal region at the end).
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ import numpy as np
 from agents.benchmark import (
     EPISODE_SEEDS,
     SUITE,
-    SUITE_ENV,
     SUITE_REFERENCE,
     VALIDATION_SUITE,
     SuiteLayout,
@@ -184,14 +184,14 @@ def robustness_episode(
     (:func:`agents.shielded.wear_shield`); the row's ``controller`` then ends in
     ``" +shield"`` and its ``shield`` is True.
     """
-    from importlib import import_module
-
+    import swarm_env
+    from agents.benchmark import suite_env
     from agents.evaluation import swarm_goal_distance
     from agents.policies import make_policy
     from agents.shielded import wear_shield
 
     label, policy_name, replan_every = controller
-    module = import_module(f"swarm_env.{SUITE_ENV}")
+    env_id = suite_env(policy_name)  # forest_v1, or the variant the policy records
     kwargs: dict[str, Any] = dict(
         n_agents=n_agents,
         forest=case.layout.build(),
@@ -201,7 +201,7 @@ def robustness_episode(
     )
     if max_steps is not None:
         kwargs["max_steps"] = max_steps
-    env = module.parallel_env(**kwargs)
+    env = swarm_env.make(env_id, **kwargs)
     try:
         obs, info = env.reset_arrays(seed=seed)
         policy = wear_shield(make_policy(policy_name, env, seed), env, shield)
@@ -225,7 +225,7 @@ def robustness_episode(
         in_goal = info["in_goal"][working].mean() if working.any() else 0.0
         return {
             "suite": ROBUSTNESS_SUITE.name,
-            "env": SUITE_ENV,
+            "env": env_id,
             "layout": case.layout.name,
             "disturbance": case.disturbance,
             "strength": case.strength,

@@ -42,6 +42,15 @@ def test_a_row_counts_safety_and_working_agents_from_the_episode():
     np.testing.assert_allclose(only["final_w2"], row["final_w2"] / 2)
 
 
+def test_the_learned_rows_run_the_shipped_policy_in_the_env_it_records():
+    case = ROBUSTNESS_SUITE.subset(disturbances=("goal_shift",), strengths=(1,)).cases[0]
+    learned = [c for c in CONTROLLERS if c[1] == "pretrained"]
+    assert len(learned) == 2
+    for controller in learned:  # open loop and closed loop
+        row = robustness_episode(case, 3, controller, n_agents=12, max_steps=5)
+        assert row["env"] == "forest_residual_v1" and row["episode_steps"] == 5
+
+
 def test_the_command_knows_the_suite_by_its_name():
     from snmm_swarm.benchmark import ROBUSTNESS
     from snmm_swarm.robustness import format_ranking
