@@ -204,27 +204,20 @@ def _shipped_env_id(name: str) -> Callable[[], str | None]:
     return env_id
 
 
+def _shipped_spec(name: str, summary: str) -> PolicySpec:
+    """A policy file shipped in the package (:data:`agents.loading.SHIPPED`), loaded once."""
+    return PolicySpec(
+        name, _shipped(name), summary, env_id=_shipped_env_id(name), per_episode=False, torch=True
+    )
+
+
 register_policy(PolicySpec("baseline", _baseline, "the paper's potential-field controller"))
 register_policy(PolicySpec("random", _random, "uniform random actions, seeded per episode"))
 register_policy(
-    PolicySpec(
-        "pretrained",
-        _shipped("pretrained"),
-        "the residual PPO policy shipped in the package (trained wearing the shield)",
-        env_id=_shipped_env_id("pretrained"),
-        per_episode=False,
-        torch=True,
+    _shipped_spec(
+        "pretrained", "the residual PPO policy shipped in the package (trained wearing the shield)"
     )
 )
 register_policy(PolicySpec("orca", _navground("orca"), "navground's ORCA (the orca extra)"))
 register_policy(PolicySpec("hl", _navground("hl"), "navground's HL (the orca extra)"))
-register_policy(
-    PolicySpec(
-        "pretrained-ppo",
-        _shipped("pretrained-ppo"),
-        "the PPO policy shipped before the residual one",
-        env_id=_shipped_env_id("pretrained-ppo"),
-        per_episode=False,
-        torch=True,
-    )
-)
+register_policy(_shipped_spec("pretrained-ppo", "the PPO policy shipped before the residual one"))
