@@ -128,6 +128,13 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="*", default=None, help="variants to run")
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
+    if not (args.before / "swarm_env").is_dir():
+        parser.error(f"--before {str(args.before)!r} is not a checkout of this project")
+    unknown = sorted(set(args.only or ()) - set(VARIANTS))
+    if unknown:
+        parser.error(f"--only: unknown variant(s) {unknown}; expected some of {list(VARIANTS)}")
+    if args.json is not None and not os.access(args.json.resolve().parent, os.W_OK):
+        parser.error(f"--json {str(args.json)!r}: its folder is not writable")
     trees = {"before": args.before.resolve(), "after": ROOT}
     names = args.only or list(VARIANTS)
     totals = {n: {"env": 0.0, "policy": 0.0, "updates": 0.0, "agent_steps": 0} for n in names}
