@@ -24,7 +24,9 @@ The plan starts from the fit with its spread floored (:func:`spread_floor`): a f
 tight as the swarm is, and planning from a swarm packed against a gap keeps it packed. No
 component's peak agent density may exceed what the agents' discs allow at the packing
 fraction :data:`PACKING_FRACTION`, nor the densest component of the plan in force at that
-step.
+step. A component is widened across before it is lengthened:
+a swarm strung out in a line through a gap is floored to a band of the same length, not to
+a longer line whose plan would first pull its ends outwards.
 
 With ``max_fit_points`` set, above that many agents the fit sees a uniform subsample of
 that many (drawn from the env's generator): the parameters' sampling error then grows as
@@ -43,6 +45,7 @@ differ from run to run; nothing else does.
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -250,6 +253,25 @@ def _on(model: SkewNormalMixture, occupancy: OccupancyMap, config: ReplanConfig)
     )
 
 
+_GOALS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _goal_on(goal: SkewNormalMixture, occupancy: OccupancyMap, config: ReplanConfig):
+    """:func:`_on` for the goal, kept while the goal and its map live.
+
+    A goal rarely moves and an episode re-plans to it many times: this saves building it
+    (its normalisers) again at every re-plan.
+    """
+    key = (config.resolution, config.window_sigmas)
+    held = _GOALS.get(goal)
+    if held is not None and held[0] is occupancy and held[1] == key:
+        return goal if held[2] is None else held[2]
+    moved = _on(goal, occupancy, config)
+    # The goal itself is not held in its own entry (the entry would keep it alive).
+    _GOALS[goal] = (occupancy, key, None if moved is goal else moved)
+    return moved
+
+
 def _fit(X, occupancy, K, seed, init, config: ReplanConfig) -> SkewNormalMixture:
     """The fit on the forest's grid, on the plan's grid; a ValueError if either fails."""
     fitted = fit_positions(
@@ -265,12 +287,14 @@ def peak_density(weights: np.ndarray, covariances: np.ndarray, n: float) -> np.n
 
 
 def spread_floor(weights: np.ndarray, covariances: np.ndarray, n: float, cap: float) -> np.ndarray:
-    """The covariances scaled up so that no component's peak density exceeds ``cap``.
+    """The covariances widened so that no component's peak density exceeds ``cap``.
 
     Component i of a mixture of n agents holds ``ω_i n`` of them with peak density
-    :func:`peak_density` ρ_i. Where ρ_i > cap, Σ_i is multiplied by ``ρ_i / cap`` (its shape
-    and axes kept; sqrt(det Σ_i) grows by that factor, so its peak density is then cap);
-    the others are returned as they are.
+    :func:`peak_density` ρ_i. Where ρ_i > cap, sqrt(det Σ_i) must grow by ``s = ρ_i / cap``
+    (its peak density is then cap), its axes kept: with eigenvalues ``λ_1 >= λ_2``, the
+    minor one grows first, ``λ_2' = min(λ_1, λ_2 s²)``, and only a component made round
+    grows along both, each eigenvalue times ``sqrt(λ_2 s² / λ_2')`` (the determinant is
+    ``λ_1 λ_2 s²`` either way). The others are returned as they are.
 
     Parameters
     ----------
@@ -286,8 +310,19 @@ def spread_floor(weights: np.ndarray, covariances: np.ndarray, n: float, cap: fl
     ndarray, shape (K, 2, 2)
     """
     covariances = np.asarray(covariances, dtype=np.float64)
-    scale = np.maximum(peak_density(weights, covariances, n) / cap, 1.0)
-    return covariances * scale[:, None, None]
+    scale = peak_density(weights, covariances, n) / cap
+    over = scale > 1.0
+    if not over.any():
+        return covariances
+    lam, vec = np.linalg.eigh(covariances[over])  # ascending: lam[:, 0] is the minor axis
+    s2 = scale[over] ** 2
+    minor = np.minimum(lam[:, 1], lam[:, 0] * s2)
+    both = lam[:, 0] * s2 / minor  # 1 unless the component was made round
+    lam = np.stack([minor * np.sqrt(both), lam[:, 1] * np.sqrt(both)], axis=1)
+    out = covariances.copy()
+    widened = (vec * lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
+    out[over] = 0.5 * (widened + np.swapaxes(widened, 1, 2))
+    return out
 
 
 def _floored(
@@ -465,7 +500,7 @@ def replan(
     with one_blas_thread():  # a threaded BLAS wakes its threads for the plan's few dot products
         planned, trajectory, pull = plan_between(
             start,
-            _on(goal, occupancy, config),
+            _goal_on(goal, occupancy, config),
             reference,
             max_speed=max_speed,
             dt=dt,

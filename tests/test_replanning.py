@@ -201,12 +201,13 @@ def test_a_replan_is_the_same_in_another_process(forest):
     assert out == " ".join(here)
 
 
-def test_the_spread_floor_caps_each_component_s_peak_density_and_keeps_its_shape():
+def test_the_spread_floor_caps_each_component_s_peak_density_widening_it_across_first():
     rng = np.random.default_rng(5)
-    K, n = 6, 300
+    K, n = 8, 300
     w = rng.dirichlet(np.ones(K))
     A = rng.normal(size=(K, 2, 2)) * 0.6
     C = A @ np.swapaxes(A, 1, 2) + 0.01 * np.eye(2)
+    C[0] = 0.002 * np.array([[1.1, 0.05], [0.05, 1.0]])  # compact and nearly round
     # Peak density from scipy's Gaussian pdf at the mean (an independent computation).
     peak = np.array(
         [w[k] * n * multivariate_normal(np.zeros(2), C[k]).pdf(np.zeros(2)) for k in range(K)]
@@ -222,8 +223,47 @@ def test_the_spread_floor_caps_each_component_s_peak_density_and_keeps_its_shape
     assert over.any() and (~over).any()
     np.testing.assert_allclose(after[over], cap, rtol=1e-9)  # no wider than it must be
     np.testing.assert_array_equal(floored[~over], C[~over])  # the others untouched
-    scale = floored[:, 0, 0] / C[:, 0, 0]
-    np.testing.assert_allclose(floored, C * scale[:, None, None], rtol=1e-12)  # same shape
+    for k in np.flatnonzero(over):
+        lam, vec = np.linalg.eigh(C[k])
+        lam2 = np.linalg.eigh(floored[k])[0]
+        # The axes kept: the floored covariance is diagonal in the fit's eigenvectors.
+        rotated = vec.T @ floored[k] @ vec
+        assert abs(rotated[0, 1]) < 1e-9 * lam2[1]
+        # The minor axis grows first; the major one only once the component is round.
+        if lam2[0] < lam[1] * (1 - 1e-9):
+            np.testing.assert_allclose(lam2[1], lam[1], rtol=1e-9)
+        else:
+            np.testing.assert_allclose(lam2[0], lam2[1], rtol=1e-9)
+    # Both kinds occur in this draw: a thin component widened across, a round one grown.
+    kinds = {bool(np.isclose(*np.linalg.eigh(floored[k])[0])) for k in np.flatnonzero(over)}
+    assert kinds == {True, False}
+
+
+def test_the_goal_is_moved_to_the_plan_s_grid_once_and_re_plans_are_unchanged(forest):
+    from swarm_env import replanning
+
+    X, _ = _truth(forest).sample(600, random_state=3)
+    replanning._GOALS.clear()
+    first = _replan(X, forest, forest.start, resolution=0.2)
+    held = replanning._GOALS[forest.goal][2]
+    assert held is not None and held.resolution == 0.2
+    again = _replan(X, forest, forest.start, resolution=0.2)
+    assert replanning._GOALS[forest.goal][2] is held  # not built again
+    np.testing.assert_array_equal(again.trajectory.means, first.trajectory.means)
+    np.testing.assert_array_equal(again.trajectory.covariances, first.trajectory.covariances)
+    replanning._GOALS.clear()  # and without the cache the same plan
+    fresh = _replan(X, forest, forest.start, resolution=0.2)
+    np.testing.assert_array_equal(fresh.trajectory.means, first.trajectory.means)
+
+
+def test_the_spread_floor_widens_a_line_of_agents_across_not_along():
+    # 200 agents strung out along x through a gap: 4 m long, 5 cm thick.
+    w, C = np.array([1.0]), np.array([[[4.0, 0.0], [0.0, 0.0025]]])
+    floored = spread_floor(w, C, 200, cap=10.0)
+    np.testing.assert_allclose(floored[0, 0, 0], 4.0, rtol=1e-12)  # as long as it was
+    # sqrt(4 * v) = 200 / (2π * 10): the thickness that brings the peak to the cap.
+    np.testing.assert_allclose(floored[0, 1, 1], (200 / (2 * math.pi * 10)) ** 2 / 4, rtol=1e-12)
+    assert floored[0, 0, 1] == 0.0
 
 
 def test_a_replan_plans_from_the_floored_fit_and_warm_starts_from_the_fit(forest):
