@@ -170,6 +170,17 @@ def _goal_now(env: Any) -> Any:
     return env.forest.goal if loop is None or loop.goal is None else loop.goal
 
 
+def _torch_threads_now(policy_name: str) -> int | None:
+    """Torch's intra-op threads in this process, for a policy that runs torch (else None)."""
+    from agents.policies import uses_torch
+
+    if not uses_torch(policy_name):
+        return None
+    import torch
+
+    return int(torch.get_num_threads())
+
+
 def robustness_episode(
     case: RobustnessCase,
     seed: int,
@@ -243,6 +254,7 @@ def robustness_episode(
             "final_w2": swarm_goal_distance(env.positions[working], goal),
             "working_in_goal": float(in_goal),
             "replan_seconds": replans,
+            "torch_threads": _torch_threads_now(policy_name),
         }
     finally:
         env.close()
@@ -257,12 +269,20 @@ def run_robustness(
     max_steps: int | None = None,
     progress: bool = True,
     shield: ShieldConfig | None = None,
+    torch_threads: int | None = None,
 ) -> list[dict[str, Any]]:
     """Every (case, seed, controller) episode, in spawned worker processes; rows in order.
 
-    ``shield``: every controller wears it (:func:`robustness_episode`).
+    ``shield``: every controller wears it (:func:`robustness_episode`). ``torch_threads``:
+    torch's threads in each process that runs a torch policy (None: the rule of
+    :mod:`agents.torch_threads` for ``workers`` processes side by side; set at each worker's
+    start, :func:`agents.benchmark.start_worker`).
     """
     from tqdm.auto import tqdm
+
+    from agents.benchmark import start_worker
+
+    learned = next((name for _, name, _ in controllers if name != "baseline"), "baseline")
 
     jobs = [
         (case, seed, controller)
@@ -273,6 +293,7 @@ def run_robustness(
     rows: dict[int, dict[str, Any]] = {}
     bar = tqdm(total=len(jobs), disable=not progress, desc=suite.name, unit="episode")
     if workers == 1:
+        start_worker(learned, torch_threads, 1)
         for k, job in enumerate(jobs):
             rows[k] = robustness_episode(
                 *job, n_agents=n_agents, max_steps=max_steps, shield=shield
@@ -280,7 +301,12 @@ def run_robustness(
             bar.update(1)
     else:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=context,
+            initializer=start_worker,
+            initargs=(learned, torch_threads, workers),
+        ) as pool:
             futures = {
                 pool.submit(robustness_episode, *job, n_agents, max_steps, shield): k
                 for k, job in enumerate(jobs)

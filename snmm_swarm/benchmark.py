@@ -144,6 +144,7 @@ def command(
             workers=workers,
             quiet=quiet,
             shield=shield,
+            torch_threads=torch_threads,
         )
     t0 = time.perf_counter()
     chosen = SUITES[suite]

@@ -66,6 +66,7 @@ def command(
     quiet: bool = False,
     shield: bool = False,
     learned: bool = True,
+    torch_threads: int | None = None,
 ) -> dict[str, Any]:
     """Run the robustness suite, print the ranking, write the JSON; the document.
 
@@ -81,6 +82,7 @@ def command(
         workers=workers,
         progress=not quiet,
         shield=ShieldConfig() if shield else None,
+        torch_threads=torch_threads,
     )
     summary = summarise_robustness(rows)
     print(f"{ROBUSTNESS_SUITE.name} ({n_agents} agents), learned policy {learned_policy}")

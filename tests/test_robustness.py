@@ -51,6 +51,26 @@ def test_the_learned_rows_run_the_shipped_policy_in_the_env_it_records():
         assert row["env"] == "forest_residual_v1" and row["episode_steps"] == 5
 
 
+def test_the_workers_set_torch_s_threads_by_the_rule_or_as_asked():
+    from agents.robustness import RobustnessSuite, run_robustness
+    from agents.torch_threads import torch_threads
+
+    case = ROBUSTNESS_SUITE.subset(disturbances=("sensing_noise",), strengths=(0,)).cases[0]
+    suite = RobustnessSuite("tiny", (case,), (3,))
+    controllers = (CONTROLLERS[0], CONTROLLERS[2])  # the paper's (no torch), the shipped
+    kw = dict(n_agents=12, max_steps=3, progress=False)
+    asked = run_robustness(suite, controllers, workers=2, torch_threads=1, **kw)
+    assert [r["torch_threads"] for r in asked] == [None, 1]
+    import torch
+
+    before = torch.get_num_threads()
+    try:  # one process: the rule gives it every core
+        rule = run_robustness(suite, controllers[1:], workers=1, **kw)
+    finally:
+        torch.set_num_threads(before)
+    assert rule[0]["torch_threads"] == torch_threads(None, workers=1)
+
+
 def test_the_command_knows_the_suite_by_its_name():
     from snmm_swarm.benchmark import ROBUSTNESS
     from snmm_swarm.robustness import format_ranking
