@@ -45,6 +45,7 @@ differ from run to run; nothing else does.
 from __future__ import annotations
 
 import time
+import warnings
 import weakref
 from dataclasses import dataclass, field
 from typing import Any
@@ -273,10 +274,15 @@ def _goal_on(goal: SkewNormalMixture, occupancy: OccupancyMap, config: ReplanCon
 
 
 def _fit(X, occupancy, K, seed, init, config: ReplanConfig) -> SkewNormalMixture:
-    """The fit on the forest's grid, on the plan's grid; a ValueError if either fails."""
-    fitted = fit_positions(
-        X, occupancy, K, seed, init, window_sigmas=config.window_sigmas, tol=config.fit_tol
-    )
+    """The fit on the forest's grid, on the plan's grid; a ValueError if either fails.
+
+    A component wider than the workspace is not warned of: :func:`_drop_empty` drops it.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*wider than the workspace")
+        fitted = fit_positions(
+            X, occupancy, K, seed, init, window_sigmas=config.window_sigmas, tol=config.fit_tol
+        )
     return _on(fitted, occupancy, config)
 
 
@@ -355,8 +361,16 @@ def _with(model: SkewNormalMixture, weights, means, covariances) -> SkewNormalMi
 
 
 def _drop_empty(fitted: SkewNormalMixture, n: int) -> SkewNormalMixture:
-    """The fit without components of less than :data:`MIN_COMPONENT_AGENTS` agents' weight."""
-    keep = fitted.weights_ * n >= MIN_COMPONENT_AGENTS
+    """The fit without its empty and its flat components (kept if none would be left).
+
+    Empty: less than :data:`MIN_COMPONENT_AGENTS` agents' weight. Flat: a standard deviation
+    wider than the workspace's diagonal (a few agents scattered far from the rest, which the
+    likelihood explains by an ever wider component: the solver's stopping point sets its
+    covariance, not the agents). The agents a dropped component held are then the others'.
+    """
+    (x0, y0), (x1, y1) = fitted.occupancy.bounds
+    widest = np.sqrt(np.linalg.eigvalsh(fitted.covariances_)[:, -1])
+    keep = (fitted.weights_ * n >= MIN_COMPONENT_AGENTS) & (widest <= np.hypot(x1 - x0, y1 - y0))
     if keep.all() or not keep.any():
         return fitted
     w = fitted.weights_[keep]

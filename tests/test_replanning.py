@@ -298,3 +298,32 @@ def test_a_replan_plans_from_the_floored_fit_and_warm_starts_from_the_fit(forest
     # Off, the fit is planned from as it is.
     bare = _replan(X, forest, forest.start, packing_fraction=None)
     np.testing.assert_array_equal(bare.start.covariances_, bare.fitted.covariances_)
+
+
+def test_a_re_plan_drops_a_component_gone_flat_without_a_warning(forest):
+    import warnings
+
+    from swarm_env.learned_start import fit_positions
+
+    # 297 agents in the goal, three scattered into corners: a second component explains them
+    # by flattening (the likelihood rises as it widens), wider than the workspace.
+    rng = np.random.default_rng(0)
+    m = forest.goal.means_[0]
+    (x0, y0), (x1, y1) = forest.bounds
+    corners = [[x0 + 1, y0 + 1], [x1 - 1, y0 + 1], [x0 + 1, y1 - 1]]
+    X = np.vstack([m + 0.5 * rng.normal(size=(297, 2)), corners])
+    prev = SkewNormalMixture.from_parameters(
+        [0.9, 0.1],
+        [m, [(x0 + x1) / 2, (y0 + y1) / 2]],
+        [0.25 * np.eye(2), 1600.0 * np.eye(2)],
+        occupancy=forest.occupancy,
+        resolution=QUADRATURE_RESOLUTION,
+    )
+    with pytest.warns(Warning, match="wider than the workspace"):
+        raw = fit_positions(X, forest.occupancy, 2, 0, prev, window_sigmas=6.0, tol=1e-3)
+    assert np.sqrt(np.linalg.eigvalsh(raw.covariances_)[:, -1]).max() > math.hypot(x1 - x0, y1 - y0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = _replan(X, forest, prev)
+    assert r.fitted.weights_.tolist() == [1.0]  # the flat one dropped, the goal's kept
+    np.testing.assert_allclose(r.fitted.means_[0], X[:297].mean(axis=0), atol=0.1)
