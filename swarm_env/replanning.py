@@ -20,13 +20,13 @@ deviations (:mod:`planners.windowed`, within ``4 Φ(-6)`` of the whole grid's no
 the warm start is first moved to the positions by one Gaussian EM step, and L-BFGS stops at
 :data:`FIT_TOL`. A fitted component of less than one agent's weight is dropped.
 
-The plan starts from the fit with its spread floored (:func:`spread_floor`): a fit is as
+The plan starts from the fit with its spread floored (:mod:`swarm_env.packing`): a fit is as
 tight as the swarm is, and planning from a swarm packed against a gap keeps it packed. No
 component's peak agent density may exceed what the agents' discs allow at the packing
-fraction :data:`PACKING_FRACTION`, nor the densest component of the plan in force at that
-step. A component is widened across before it is lengthened:
-a swarm strung out in a line through a gap is floored to a band of the same length, not to
-a longer line whose plan would first pull its ends outwards.
+fraction, nor the densest component of the plan in force at that step. A component is
+widened across before it is lengthened: a swarm strung out in a line through a gap is
+floored to a band of the same length, not to a longer line whose plan would first pull its
+ends outwards.
 
 With ``max_fit_points`` set, above that many agents the fit sees a uniform subsample of
 that many (drawn from the env's generator): the parameters' sampling error then grows as
@@ -60,6 +60,7 @@ from planners.validation import check_float, check_int, check_points
 from planners.windowed import WINDOW_SIGMAS
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION
 from swarm_env.learned_start import fit_positions, one_blas_thread
+from swarm_env.packing import PACKING_FRACTION, peak_density, spread_floor
 from swarm_env.reference import PullField, plan_between
 from swarm_env.world import AGENT_RADIUS
 
@@ -67,12 +68,9 @@ __all__ = [
     "FAILED_OBSTACLES",
     "FIT_TOL",
     "MIN_COMPONENT_AGENTS",
-    "PACKING_FRACTION",
     "Replan",
     "ReplanConfig",
-    "peak_density",
     "replan",
-    "spread_floor",
 ]
 
 #: A fitted component of less than this many agents' weight (ω_i n) explains no agent: the
@@ -81,11 +79,6 @@ MIN_COMPONENT_AGENTS = 1.0
 #: Whether the re-plan's occupancy has the failed agents as obstacles by default (discs of the
 #: agents' radius where they stopped; see BENCHMARKS.md for what it did on validation layouts).
 FAILED_OBSTACLES = True
-#: The packing fraction of the spread floor: a component's peak agent density
-#: ``ω_i n / (2π sqrt(det Σ_i))`` is held at most ``η / (π r²)``, every agent a disc of
-#: radius ``r / sqrt(η)`` (twice its own at η = 1/4) to itself where the swarm is densest.
-PACKING_FRACTION = 0.25
-
 #: The re-plan's fit tolerance (:class:`planners.SkewNormalMixture`'s ``tol``; L-BFGS stops
 #: when an iteration lowers the mean negative log-likelihood by less than ``tol / 1000`` of
 #: it, about 3e-6 nats per point). The maximum-likelihood parameters themselves are uncertain
@@ -122,8 +115,8 @@ class ReplanConfig:
     fit_tol : float, >= 0
         The fit's tolerance (:data:`FIT_TOL`).
     packing_fraction : float in (0, 1] or None
-        η of the spread floor (:func:`spread_floor`, :data:`PACKING_FRACTION`); None: no
-        packing floor.
+        η of the spread floor (:func:`swarm_env.packing.spread_floor`, its default
+        :data:`swarm_env.packing.PACKING_FRACTION`); None: no packing floor.
     plan_floor : bool
         Also hold every fitted component no denser at its peak than the densest component
         of the plan in force at the re-plan's step (the swarm is not squeezed tighter than
@@ -184,7 +177,7 @@ class Replan:
         The step it was made at: ``trajectory.at(0)`` is the planned density at step t.
     start : SkewNormalMixture
         The mixture planned from: the fit, its empty components dropped, its spread floored
-        (:func:`spread_floor`).
+        (:func:`~swarm_env.packing.spread_floor`).
     fitted : SkewNormalMixture
         The fit with its empty components dropped, before the floor (the next re-plan's
         warm start).
@@ -286,55 +279,10 @@ def _fit(X, occupancy, K, seed, init, config: ReplanConfig) -> SkewNormalMixture
     return _on(fitted, occupancy, config)
 
 
-def peak_density(weights: np.ndarray, covariances: np.ndarray, n: float) -> np.ndarray:
-    """Agents per m² at each component's centre, ``ω_i n / (2π sqrt(det Σ_i))``, shape (K,)."""
-    det = np.linalg.det(np.asarray(covariances, dtype=np.float64))
-    return np.asarray(weights, dtype=np.float64) * n / (2.0 * np.pi * np.sqrt(det))
-
-
-def spread_floor(weights: np.ndarray, covariances: np.ndarray, n: float, cap: float) -> np.ndarray:
-    """The covariances widened so that no component's peak density exceeds ``cap``.
-
-    Component i of a mixture of n agents holds ``ω_i n`` of them with peak density
-    :func:`peak_density` ρ_i. Where ρ_i > cap, sqrt(det Σ_i) must grow by ``s = ρ_i / cap``
-    (its peak density is then cap), its axes kept: with eigenvalues ``λ_1 >= λ_2``, the
-    minor one grows first, ``λ_2' = min(λ_1, λ_2 s²)``, and only a component made round
-    grows along both, each eigenvalue times ``sqrt(λ_2 s² / λ_2')`` (the determinant is
-    ``λ_1 λ_2 s²`` either way). The others are returned as they are.
-
-    Parameters
-    ----------
-    weights : ndarray, shape (K,)
-    covariances : ndarray, shape (K, 2, 2)
-    n : float
-        Agents the mixture stands for.
-    cap : float, > 0
-        Agents per m².
-
-    Returns
-    -------
-    ndarray, shape (K, 2, 2)
-    """
-    covariances = np.asarray(covariances, dtype=np.float64)
-    scale = peak_density(weights, covariances, n) / cap
-    over = scale > 1.0
-    if not over.any():
-        return covariances
-    lam, vec = np.linalg.eigh(covariances[over])  # ascending: lam[:, 0] is the minor axis
-    s2 = scale[over] ** 2
-    minor = np.minimum(lam[:, 1], lam[:, 0] * s2)
-    both = lam[:, 0] * s2 / minor  # 1 unless the component was made round
-    lam = np.stack([minor * np.sqrt(both), lam[:, 1] * np.sqrt(both)], axis=1)
-    out = covariances.copy()
-    widened = (vec * lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
-    out[over] = 0.5 * (widened + np.swapaxes(widened, 1, 2))
-    return out
-
-
 def _floored(
     fitted: SkewNormalMixture, n: int, config: ReplanConfig, agent_radius: float, plan_now
 ) -> SkewNormalMixture:
-    """The fit with its spread floored (:func:`spread_floor`): the packing and the plan caps."""
+    """The fit with its spread floored (:func:`~swarm_env.packing.spread_floor`): both caps."""
     caps = []
     if config.packing_fraction is not None:
         caps.append(config.packing_fraction / (np.pi * agent_radius**2))

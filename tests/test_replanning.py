@@ -12,14 +12,8 @@ from planners import SkewNormalMixture, plan_displacement_interpolation
 from swarm_env import forest_i
 from swarm_env.disturbances import Disturbances, GoalShiftConfig
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION
-from swarm_env.replanning import (
-    FIT_TOL,
-    PACKING_FRACTION,
-    ReplanConfig,
-    peak_density,
-    replan,
-    spread_floor,
-)
+from swarm_env.packing import PACKING_FRACTION, peak_density, spread_floor
+from swarm_env.replanning import FIT_TOL, ReplanConfig, replan
 from swarm_env.world import SwarmWorld
 
 TRUTH_WEIGHTS = np.array([0.4, 0.6])
