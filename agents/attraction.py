@@ -12,13 +12,14 @@ density at time t. Its gradient (derived here; the paper gives none) is
 
 with r = p̂ - p the residual and * a convolution (K_h is symmetric).
 
-Evaluation: on an even grid (the occupancy map's quadrature grid), p̂ is the agents binned by
-cloud-in-cell (bilinear) deposit and smoothed with ``scipy.ndimage.gaussian_filter``; the
-gradient field ∇(r * K_h) is a Gaussian derivative filter of the residual, interpolated
-bilinearly at the agents. The paper does not give h, nor how its KDE is summed; an exact KDE
-sums every agent's kernel at every point. Here each kernel is cut at :data:`KDE_TRUNCATE`
-bandwidths (scipy's default, where a Gaussian has fallen to e^-8 of its peak), so an agent
-touches only the cells within 4 h of it. No Python loop over agents.
+Evaluation: on an even grid (the occupancy map's quadrature grid), p̂ is the agents binned
+by cloud-in-cell (bilinear) deposit and smoothed with ``scipy.ndimage.gaussian_filter`` (its
+separable passes, :func:`gaussian_filter`, with the kernels computed once); the gradient
+field ∇(r * K_h) is a Gaussian derivative filter of the residual, interpolated bilinearly at
+the agents. The paper does not give h, nor how its KDE is summed; an exact KDE sums every
+agent's kernel at every point. Here each kernel is cut at :data:`KDE_TRUNCATE` bandwidths
+(scipy's default, where a Gaussian has fallen to e^-8 of its peak), so an agent touches only
+the cells within 4 h of it. No Python loop over agents.
 
 Only the cells near the agents matter to their gradient: :func:`kde_window` is a
 rectangle of cells on which the filters give, at every agent, the very numbers they give on
@@ -31,6 +32,7 @@ attraction by N (it descends N g_Att U_Att) so that a gain means the same thing 
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -40,7 +42,7 @@ from agents.planned_density import Window, _whole, _window_shape
 from planners.occupancy import Quadrature
 from planners.validation import check_points
 
-__all__ = ["KDE_TRUNCATE", "attraction_gradient", "kde_on_grid", "kde_window"]
+__all__ = ["KDE_TRUNCATE", "attraction_gradient", "gaussian_filter", "kde_on_grid", "kde_window"]
 
 #: Gaussian kernels (the KDE's and its derivative's) are cut at this many standard
 #: deviations: ``scipy.ndimage.gaussian_filter``'s ``truncate`` (its default).
@@ -53,6 +55,49 @@ def _grid_coordinates(X: np.ndarray, grid: Quadrature) -> tuple[np.ndarray, np.n
     x0 = grid.points[0, 0]
     y0 = grid.points[0, 1]
     return (X[:, 0] - x0) / dx, (X[:, 1] - y0) / dy
+
+
+@lru_cache(maxsize=64)
+def _kernel(sigma: float, order: int, truncate: float) -> np.ndarray:
+    """The weights ``scipy.ndimage.gaussian_filter1d`` correlates with, read off a unit impulse.
+
+    Its response to a unit impulse (of its own length, zero beyond) is its kernel reversed,
+    exactly: each output is one product with 1.0 plus products with zeros.
+    """
+    radius = int(truncate * float(sigma) + 0.5)
+    impulse = np.zeros(2 * radius + 1)
+    impulse[radius] = 1.0
+    response = ndimage.gaussian_filter1d(
+        impulse, sigma, order=order, mode="constant", cval=0.0, truncate=truncate
+    )
+    weights = response[::-1].copy()
+    weights.setflags(write=False)
+    return weights
+
+
+def gaussian_filter(
+    values: np.ndarray, sigma: tuple[float, float], order: tuple[int, int] = (0, 0)
+) -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter(values, sigma, order, mode="constant", truncate=4)``.
+
+    The same separable passes (axis 0, then axis 1, each a ``correlate1d`` with the kernel
+    scipy would build), bit for bit, with each kernel built once per (sigma, order) rather
+    than at every call: a third of the filter's time on the controller's grids.
+
+    Parameters
+    ----------
+    values : ndarray, shape (ny, nx), float64
+    sigma : (float, float)
+        Standard deviations along axes 0 and 1, in cells.
+    order : (int, int)
+        Derivative orders along axes 0 and 1.
+    """
+    out = values
+    for axis in (0, 1):
+        if sigma[axis] > 1e-15:  # scipy skips such an axis
+            weights = _kernel(float(sigma[axis]), int(order[axis]), KDE_TRUNCATE)
+            out = ndimage.correlate1d(out, weights, axis, mode="constant", cval=0.0, origin=0)
+    return out if out is not values else values.copy()
 
 
 def _sigma(grid: Quadrature, bandwidth: float) -> tuple[float, float]:
@@ -162,9 +207,7 @@ def _kde(X: np.ndarray, grid: Quadrature, bandwidth: float, window: Window) -> n
         for dj, wv in ((0, 1.0 - fv), (1, fv)):
             counts += np.bincount((j0 + dj) * wx + i0 + di, weights=wu * wv, minlength=wy * wx)
     density = counts.reshape(wy, wx) / (X.shape[0] * grid.cell_area)
-    return ndimage.gaussian_filter(
-        density, _sigma(grid, bandwidth), mode="constant", truncate=KDE_TRUNCATE
-    )
+    return gaussian_filter(density, _sigma(grid, bandwidth))
 
 
 def attraction_gradient(
@@ -220,9 +263,8 @@ def _attraction(
     residual = _kde(X, grid, bandwidth, window) - planned
     potential = float(np.sum(residual**2) * grid.cell_area)
     dx, dy = grid.spacing
-    filters = {"mode": "constant", "truncate": KDE_TRUNCATE}
-    gx = ndimage.gaussian_filter(residual, sigma, order=(0, 1), **filters) / dx
-    gy = ndimage.gaussian_filter(residual, sigma, order=(1, 0), **filters) / dy
+    gx = gaussian_filter(residual, sigma, order=(0, 1)) / dx
+    gy = gaussian_filter(residual, sigma, order=(1, 0)) / dy
     u, v = _grid_coordinates(X, grid)
     # integer offsets: the differences are exact, so the interpolation weights are those of
     # the whole grid

@@ -111,3 +111,20 @@ def test_kde_window_gives_the_whole_grids_numbers_bit_for_bit(grid):
             assert max(planned[window].shape) <= 2 * 20 + 4
     with pytest.raises(ValueError, match="window"):
         kde_on_grid(np.array([[9.0, 7.0]]), grid, H, (slice(0, 10), slice(0, 10)))
+
+
+@pytest.mark.parametrize("order", [(0, 0), (0, 1), (1, 0), (1, 1), (2, 0)])
+@pytest.mark.parametrize("sigma", [(1.0, 1.0), (2.5, 0.7), (0.0, 3.2), (6.3, 6.3)])
+def test_the_cached_gaussian_filter_is_scipy_s_bit_for_bit(sigma, order):
+    from scipy import ndimage
+
+    from agents.attraction import KDE_TRUNCATE, gaussian_filter
+
+    values = np.random.default_rng(11).normal(size=(47, 61))
+    want = ndimage.gaussian_filter(
+        values, sigma, order=order, mode="constant", truncate=KDE_TRUNCATE
+    )
+    for _ in range(2):  # the kernels built, then read from the cache
+        got = gaussian_filter(values, sigma, order)
+        np.testing.assert_array_equal(got, want)
+    assert got is not values
