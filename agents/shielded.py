@@ -85,15 +85,32 @@ class Shielded:
     def act_arrays(self, observations: Any = None) -> np.ndarray:
         """The wrapped policy's ``act_arrays(observations)``, shielded, (n_agents, 2) float32.
 
+        A wrapped policy without an array path (a policy file, any dict-in dict-out callable)
+        is called with the rows of ``observations`` (n_agents, obs_dim) named by the env's
+        agents, and its actions are stacked in that order.
+
         Raises
         ------
         ValueError
-            If the wrapped policy has no array path.
+            If a policy without an array path is given no observations, or leaves an agent
+            without an action.
         """
         act = getattr(self.policy, "act_arrays", None)
-        if act is None:
-            raise ValueError(f"the wrapped policy {type(self.policy).__name__} has no act_arrays")
-        actions, self.last_changed = shield_env_actions(self.env, act(observations), self.config)
+        if act is not None:
+            chosen = act(observations)
+        else:
+            if observations is None:
+                raise ValueError(
+                    f"the wrapped policy {type(self.policy).__name__} has no act_arrays: "
+                    "give the observations (n_agents, obs_dim)"
+                )
+            agents = self.env.possible_agents
+            out = self.policy({a: observations[i] for i, a in enumerate(agents)})
+            missing = [a for a in agents if a not in out]
+            if missing:
+                raise ValueError(f"the wrapped policy gave no action for {missing[:3]}")
+            chosen = np.stack([np.asarray(out[a], dtype=np.float32) for a in agents])
+        actions, self.last_changed = shield_env_actions(self.env, chosen, self.config)
         return actions
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:

@@ -12,6 +12,7 @@ from agents.robustness import (
     robustness_episode,
     summarise_robustness,
 )
+from swarm_env.shield import ShieldConfig
 
 
 def test_the_suite_crosses_held_out_layouts_with_every_disturbance_at_two_strengths():
@@ -46,9 +47,11 @@ def test_the_learned_rows_run_the_shipped_policy_in_the_env_it_records():
     case = ROBUSTNESS_SUITE.subset(disturbances=("goal_shift",), strengths=(1,)).cases[0]
     learned = [c for c in CONTROLLERS if c[1] == "pretrained"]
     assert len(learned) == 2
-    for controller in learned:  # open loop and closed loop
+    for controller in learned:  # open loop and closed loop, with the shield and without
         row = robustness_episode(case, 3, controller, n_agents=12, max_steps=5)
         assert row["env"] == "forest_residual_v1" and row["episode_steps"] == 5
+        row = robustness_episode(case, 3, controller, 12, 5, shield=ShieldConfig())
+        assert row["shield"] and row["episode_steps"] == 5
 
 
 def test_the_workers_set_torch_s_threads_by_the_rule_or_as_asked():

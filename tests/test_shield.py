@@ -344,6 +344,26 @@ def test_the_array_path_equals_the_dict_path(env):
         observations, *_ = env.step(D)
 
 
+def test_a_dict_policy_has_an_array_path_when_shielded(env):
+    # A policy file (or any dict-in dict-out callable) has no act_arrays of its own.
+    from agents import PotentialFieldPolicy
+
+    inner = PotentialFieldPolicy(env)
+
+    def by_dict(observations):
+        return inner(observations)
+
+    arrays = Shielded(by_dict, env, ShieldConfig(k_agents=3))
+    dicts = Shielded(by_dict, env, ShieldConfig(k_agents=3))
+    observations, _ = env.reset(seed=2)
+    for _ in range(5):
+        stacked = np.stack([observations[a] for a in env.possible_agents])
+        A = arrays.act_arrays(stacked)
+        D = dicts(observations)
+        assert np.stack([D[a] for a in env.possible_agents]).tobytes() == A.tobytes()
+        observations, *_ = env.step(D)
+
+
 def test_off_is_the_policy_itself_and_on_needs_every_agent(env):
     from agents import RandomPolicy
 
