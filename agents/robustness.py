@@ -312,7 +312,17 @@ def run_robustness(
                 for k, job in enumerate(jobs)
             }
             for future in as_completed(futures):
-                rows[futures[future]] = future.result()
+                k = futures[future]
+                try:
+                    rows[k] = future.result()
+                except Exception as exc:  # stop at once: the queued episodes are dropped
+                    for pending in futures:
+                        pending.cancel()
+                    case, seed, (label, _, _) = jobs[k]
+                    raise ValueError(
+                        f"{suite.name}: the episode {case.layout.name} / {case.disturbance} "
+                        f"{case.strength:g} / seed {seed} / {label} failed: {exc}"
+                    ) from exc
                 bar.update(1)
     bar.close()
     return [rows[k] for k in range(len(jobs))]

@@ -74,6 +74,16 @@ def test_the_workers_set_torch_s_threads_by_the_rule_or_as_asked():
     assert rule[0]["torch_threads"] == torch_threads(None, workers=1)
 
 
+def test_a_failed_episode_stops_the_suite_naming_it():
+    from agents.robustness import RobustnessSuite, run_robustness
+
+    case = ROBUSTNESS_SUITE.subset(disturbances=("wind",), strengths=(0,)).cases[0]
+    suite = RobustnessSuite("tiny", (case,), (3, 4, 5))
+    broken = ("nobody", "no-such-policy", 0)
+    with pytest.raises(ValueError, match=r"tiny: the episode .* / wind 0.5 / seed \d / nobody"):
+        run_robustness(suite, (broken,), workers=2, n_agents=12, max_steps=3, progress=False)
+
+
 def test_the_command_knows_the_suite_by_its_name():
     from snmm_swarm.benchmark import ROBUSTNESS
     from snmm_swarm.robustness import format_ranking
