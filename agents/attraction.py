@@ -91,6 +91,11 @@ def gaussian_filter(
         Standard deviations along axes 0 and 1, in cells.
     order : (int, int)
         Derivative orders along axes 0 and 1.
+
+    Returns
+    -------
+    ndarray, shape (ny, nx)
+        A new array (``values`` is not written to).
     """
     out = values
     for axis in (0, 1):

@@ -273,16 +273,36 @@ def run_robustness(
 ) -> list[dict[str, Any]]:
     """Every (case, seed, controller) episode, in spawned worker processes; rows in order.
 
-    ``shield``: every controller wears it (:func:`robustness_episode`). ``torch_threads``:
-    torch's threads in each process that runs a torch policy (None: the rule of
-    :mod:`agents.torch_threads` for ``workers`` processes side by side; set at each worker's
-    start, :func:`agents.benchmark.start_worker`).
+    Parameters
+    ----------
+    suite : RobustnessSuite
+    controllers : tuple of (label, policy name, replan_every)
+    n_agents, max_steps : int
+        Each episode's agents, and its step limit (None: the env's).
+    workers : int
+        Spawned worker processes; 1 runs the episodes in this process (and sets torch's
+        threads in it for good).
+    progress : bool
+        A tqdm bar over the episodes.
+    shield : ShieldConfig, optional
+        Every controller wears it (:func:`robustness_episode`).
+    torch_threads : int, optional
+        Torch's threads in each process that runs a torch policy (None: the rule of
+        :mod:`agents.torch_threads` for ``workers`` processes side by side; set at each
+        worker's start, :func:`agents.benchmark.start_worker`).
+
+    Raises
+    ------
+    ValueError
+        At the first episode that fails (naming it); the episodes not yet started are
+        dropped.
     """
     from tqdm.auto import tqdm
 
     from agents.benchmark import start_worker
+    from agents.policies import uses_torch
 
-    learned = next((name for _, name, _ in controllers if name != "baseline"), "baseline")
+    learned = next((name for _, name, _ in controllers if uses_torch(name)), "baseline")
 
     jobs = [
         (case, seed, controller)
@@ -316,8 +336,8 @@ def run_robustness(
                 try:
                     rows[k] = future.result()
                 except Exception as exc:  # stop at once: the queued episodes are dropped
-                    for pending in futures:
-                        pending.cancel()
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    bar.close()
                     case, seed, (label, _, _) = jobs[k]
                     raise ValueError(
                         f"{suite.name}: the episode {case.layout.name} / {case.disturbance} "

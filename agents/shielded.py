@@ -105,10 +105,18 @@ class Shielded:
                     "give the observations (n_agents, obs_dim)"
                 )
             agents = self.env.possible_agents
+            if np.ndim(observations) < 1 or len(observations) != len(agents):
+                raise ValueError(
+                    f"observations must have one row per agent ({len(agents)}); got shape "
+                    f"{np.shape(observations)}"
+                )
             out = self.policy({a: observations[i] for i, a in enumerate(agents)})
             missing = [a for a in agents if a not in out]
             if missing:
-                raise ValueError(f"the wrapped policy gave no action for {missing[:3]}")
+                raise ValueError(
+                    f"the wrapped policy {type(self.policy).__name__} gave no action for "
+                    f"{missing[:3]}"
+                )
             chosen = np.stack([np.asarray(out[a], dtype=np.float32) for a in agents])
         actions, self.last_changed = shield_env_actions(self.env, chosen, self.config)
         return actions

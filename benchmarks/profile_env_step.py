@@ -28,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--top", type=int, default=25)
     args = parser.parse_args(argv)
+    for name in ("agents", "steps", "top"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be at least 1; got {getattr(args, name)}")
 
     import numpy as np
 

@@ -442,7 +442,13 @@ def _check_em_spread(model: Any, C: np.ndarray, n: int) -> None:
 
 
 def _warn_wide_components(model: Any, C: np.ndarray, stacklevel: int) -> None:
-    """A ConvergenceWarning for each component wider than the workspace."""
+    """A ConvergenceWarning for each component wider than the workspace.
+
+    Not for a model whose ``_quiet_wide`` is True: a caller that handles such components
+    itself (:func:`swarm_env.learned_start.fit_positions` with ``warn_wide=False``).
+    """
+    if getattr(model, "_quiet_wide", False):
+        return
     diagonal = _workspace_diagonal(model)
     std = _largest_std(C)
     for k in np.flatnonzero(std > diagonal):

@@ -94,6 +94,7 @@ def fit_positions(
     *,
     window_sigmas: float | None = None,
     tol: float = 1e-6,
+    warn_wide: bool = True,
 ) -> SkewNormalMixture:
     """The BRF-SNMM of ``n_components`` fitted to points X (n, 2) on ``occupancy``.
 
@@ -102,7 +103,9 @@ def fit_positions(
     thread so that the result does not depend on the thread count. It starts from
     scikit-learn's Gaussian mixture seeded by ``seed``, or from ``init``'s parameters (a warm
     start; ``seed`` is then unused). ``window_sigmas`` and ``tol`` are the mixture's (the
-    defaults: the whole grid, and ``start="learned"``'s tolerance).
+    defaults: the whole grid, and ``start="learned"``'s tolerance). ``warn_wide=False``: no
+    ConvergenceWarning for a component wider than the workspace (for a caller that drops
+    such components itself).
     """
     start = {}
     if init is not None:
@@ -120,6 +123,8 @@ def fit_positions(
         tol=tol,
         **start,
     )
+    if not warn_wide:
+        model._quiet_wide = True  # read by planners.fitting's warning of wide components
     with one_blas_thread():
         return model.fit(X)
 

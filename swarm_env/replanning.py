@@ -45,7 +45,6 @@ differ from run to run; nothing else does.
 from __future__ import annotations
 
 import time
-import warnings
 import weakref
 from dataclasses import dataclass, field
 from typing import Any
@@ -271,11 +270,16 @@ def _fit(X, occupancy, K, seed, init, config: ReplanConfig) -> SkewNormalMixture
 
     A component wider than the workspace is not warned of: :func:`_drop_empty` drops it.
     """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*wider than the workspace")
-        fitted = fit_positions(
-            X, occupancy, K, seed, init, window_sigmas=config.window_sigmas, tol=config.fit_tol
-        )
+    fitted = fit_positions(
+        X,
+        occupancy,
+        K,
+        seed,
+        init,
+        window_sigmas=config.window_sigmas,
+        tol=config.fit_tol,
+        warn_wide=False,
+    )
     return _on(fitted, occupancy, config)
 
 

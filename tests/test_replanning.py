@@ -233,6 +233,21 @@ def test_the_spread_floor_caps_each_component_s_peak_density_widening_it_across_
     assert kinds == {True, False}
 
 
+@pytest.mark.parametrize("minor", [1e-14, 1e-16, 1e-17, 0.0])
+def test_the_spread_floor_of_a_thin_or_singular_component_is_finite_and_at_the_cap(minor):
+    c, s = math.cos(math.pi / 6), math.sin(math.pi / 6)
+    R = np.array([[c, -s], [s, c]])
+    C = (R @ np.diag([4.0, minor]) @ R.T)[None]
+    floored = spread_floor(np.array([1.0]), C, 200, cap=10.0)
+    assert np.isfinite(floored).all()
+    after = 200 * multivariate_normal(np.zeros(2), floored[0]).pdf(np.zeros(2))
+    np.testing.assert_allclose(after, 10.0, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.eigvalsh(floored[0])[1], 4.0, rtol=1e-9)  # as long
+    for bad in (0.0, -1.0, float("nan"), "10"):
+        with pytest.raises(ValueError, match="cap"):
+            spread_floor(np.array([1.0]), C, 200, cap=bad)
+
+
 def test_the_goal_is_moved_to_the_plan_s_grid_once_and_re_plans_are_unchanged(forest):
     from swarm_env import replanning
 
