@@ -9,8 +9,10 @@ measured; set the variable in that command only, never in tests or CI). Each epi
 observation to the actions, so a last-bit difference of another BLAS kernel stays a last-bit
 difference), with a reference (the planner's iterates go through BLAS). Stored: every
 step's rewards (float64), the observations of every 20th step (float32), the final
-positions, one SHA-256 per step over all observations and rewards, and the OpenBLAS kernel
-(threadpoolctl's ``architecture``) it was recorded under.
+positions, one SHA-256 per step over all observations and rewards, and the machine it was
+recorded on: the OpenBLAS kernel (threadpoolctl's ``architecture``) and numpy's SIMD dispatch
+targets (:func:`simd`). ``NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"`` in the
+command replays an AVX2 recording bit for bit on an AVX-512 machine.
 """
 
 from __future__ import annotations
@@ -41,6 +43,21 @@ def blas_kernel() -> str:
     return next(
         (i.get("architecture", "") for i in threadpool_info() if i["user_api"] == "blas"), ""
     )
+
+
+def simd() -> str:
+    """numpy's SIMD dispatch targets in effect, e.g. "X86_V3" or "X86_V3,X86_V4,AVX512_ICL".
+
+    Its float64 loops (exp, log, sums) differ in the last bits between targets: on an
+    AVX-512 machine (X86_V4) the rewards differ from an AVX2 (X86_V3) recording by up to
+    9e-15 under the same OpenBLAS kernel.
+    """
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:  # numpy < 2
+        from numpy.core import _multiarray_umath as umath
+    features = umath.__cpu_features__
+    return ",".join(t for t in umath.__cpu_dispatch__ if features.get(t))
 
 
 def _digest(*arrays: np.ndarray) -> np.ndarray:
@@ -77,9 +94,10 @@ def run(name: str) -> dict[str, np.ndarray]:
 def write() -> None:
     arrays = {f"{name}/{k}": v for name in EPISODES for k, v in run(name).items()}
     arrays["kernel"] = np.array(blas_kernel())
+    arrays["simd"] = np.array(simd())
     FIXTURE.parent.mkdir(exist_ok=True)
     np.savez_compressed(FIXTURE, **arrays)
-    print(f"{FIXTURE}: {FIXTURE.stat().st_size} bytes, kernel {arrays['kernel']}")
+    print(f"{FIXTURE}: {FIXTURE.stat().st_size} bytes, kernel {arrays['kernel']} {arrays['simd']}")
 
 
 def spread() -> None:
@@ -89,7 +107,7 @@ def spread() -> None:
             now = run(name)
             for key in ("observations", "rewards", "positions"):
                 diff = np.abs(now[key].astype(np.float64) - data[f"{name}/{key}"]).max()
-                print(f"{blas_kernel()} {name} {key} {diff:.3g}")
+                print(f"{blas_kernel()} {simd()} {name} {key} {diff:.3g}")
 
 
 if __name__ == "__main__":

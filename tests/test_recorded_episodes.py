@@ -1,16 +1,18 @@
 """forest_v0 and forest_v1 replay their recorded episodes (tests/data/recorded_episodes.npz).
 
-Under the OpenBLAS kernel the fixture was recorded with (threadpoolctl's ``architecture``),
-every step's observations and rewards are bit-identical (one digest per step). Under another
-kernel the planner's iterates differ in their last bits, and so do the reference-pull
-columns and the progress rewards: they must agree within :data:`TOLERANCE`, measured by
-``OPENBLAS_CORETYPE=K python tests/recorded_episodes.py --spread`` (see the constant).
+On the machine the fixture was recorded on (the same OpenBLAS kernel, threadpoolctl's
+``architecture``, and the same numpy SIMD dispatch targets), every step's observations and
+rewards are bit-identical (one digest per step). Under another kernel the planner's iterates
+differ in their last bits, and under other SIMD targets numpy's float64 loops do: the
+reference-pull columns and the progress rewards must agree within :data:`TOLERANCE`,
+measured by ``OPENBLAS_CORETYPE=K python tests/recorded_episodes.py --spread`` (see the
+constant).
 """
 
 import numpy as np
 import pytest
 
-from tests.recorded_episodes import EPISODES, FIXTURE, blas_kernel, run
+from tests.recorded_episodes import EPISODES, FIXTURE, blas_kernel, run, simd
 
 #: Largest absolute difference allowed under another BLAS kernel than the recording's.
 #: Measured on a Haswell machine (the recording's kernel) with OPENBLAS_CORETYPE=Sandybridge,
@@ -18,6 +20,8 @@ from tests.recorded_episodes import EPISODES, FIXTURE, blas_kernel, run
 #: in the command, also with NPY_DISABLE_CPU_FEATURES=X86_V3: the largest difference was 0
 #: (these episodes' plans and observations do not move with the kernel). 1e-5 leaves room for
 #: kernels not available there: about 5 float32 ulps of the largest observation (30 m).
+#: On an AVX-512 machine (numpy's X86_V4 targets) against the AVX2 recording, Haswell
+#: kernel both: 9e-15 in the rewards, 0 in the observations and positions.
 TOLERANCE = 1e-5
 
 
@@ -30,7 +34,7 @@ def recorded():
 @pytest.mark.parametrize("name", sorted(EPISODES))
 def test_episode_replays_the_recording(name, recorded):
     now = run(name)
-    same_kernel = blas_kernel() == str(recorded["kernel"])
+    same_kernel = blas_kernel() == str(recorded["kernel"]) and simd() == str(recorded["simd"])
     for key in ("observations", "rewards", "positions"):
         want = recorded[f"{name}/{key}"]
         assert now[key].shape == want.shape, key
