@@ -175,10 +175,15 @@ class NavgroundPolicy:
 
     # -- acting ----------------------------------------------------------------------------
 
+    def _observed(self) -> Any:
+        """The env as the agents observed it: ``env.observed()`` (a noisy view) or the env."""
+        observed = getattr(self.env, "observed", None)
+        return self.env if observed is None else observed()
+
     def preferred_velocities(self) -> np.ndarray:
         """The attraction's velocity of every agent, saturated at top speed, (n, 2) m/s."""
         self._ensure_prepared()
-        v = self._controller.velocities(self.env.positions, self.reference())
+        v = self._controller.velocities(self._observed().positions, self.reference())
         speed = self.env.config.max_speed
         norm = np.sqrt(np.sum(v * v, axis=1, keepdims=True))
         return v * np.minimum(1.0, speed / np.maximum(norm, 1e-12))
@@ -198,9 +203,10 @@ class NavgroundPolicy:
         env, core, c = self.env, self._core, self.config
         self._ensure_prepared()
         preferred = self.preferred_velocities()
-        X = np.asarray(env.positions, dtype=np.float64)
+        view = self._observed()
+        X = np.asarray(view.positions, dtype=np.float64)
         V = np.asarray(env.velocities, dtype=np.float64)
-        sensed = env.sensing()
+        sensed = view.sensing()
         kn = min(c.n_neighbours, sensed.neighbour_index.shape[1])
         kt = min(c.n_trees, sensed.tree_gaps.shape[1])
         radius = env.config.agent_radius

@@ -26,7 +26,9 @@ class PotentialFieldPolicy:
     ``policy = PotentialFieldPolicy(env)``, then every step ``actions = policy(observations)``
     (the :class:`agents.protocol.Policy` protocol). The KDE term needs every agent's position,
     so the policy reads the env's global state (``env.positions``, rows in
-    ``env.possible_agents`` order) and the planned density now (``env.trajectory`` at
+    ``env.possible_agents`` order; of ``env.observed()`` where the env has it, which under
+    sensing noise is the view the last observation was formed from, so that the controller
+    decides on what the agents sensed) and the planned density now (``env.trajectory`` at
     ``env.t``; the forest's goal when the env has no reference), and at construction
     ``env.forest`` (``trees``, ``bounds``, ``occupancy``, ``goal``) and
     ``env.config.agent_radius``, ``max_speed``, ``control_period``; the observations only give
@@ -100,9 +102,13 @@ class PotentialFieldPolicy:
             )
         # The env's nearest trees and neighbours of this step, if it is still on the forest
         # the controller was built for (forest_v1 may draw a new one each reset).
-        sensing = getattr(self.env, "sensing", None)
+        # Under sensing noise the controller decides on what the agents observed
+        # (env.observed(): the noisy view of the last observation), as a learned policy does.
+        observed = getattr(self.env, "observed", None)
+        view = self.env if observed is None else observed()
+        sensing = getattr(view, "sensing", None)
         sensed = sensing() if sensing is not None and self.env.forest is self._forest else None
-        return self.controller.commands(self.env.positions, self.reference(), sensed)
+        return self.controller.commands(view.positions, self.reference(), sensed)
 
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """Actions for the agents in ``observations`` (the live agents), each shape (2,).

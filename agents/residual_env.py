@@ -74,7 +74,9 @@ class PaperCommandObservation:
         extras = env.episode.extras
         policy = extras.get(_EXTRAS_KEY)
         if policy is None or policy._forest is not env.forest:
-            policy = PotentialFieldPolicy(env, self.controller)
+            # on the env itself (a noisy view lasts one observation); the policy reads the
+            # view of each observation through env.observed()
+            policy = PotentialFieldPolicy(env.unwrapped, self.controller)
             extras[_EXTRAS_KEY] = policy
         return policy.act_arrays()
 

@@ -226,6 +226,8 @@ class NoisyView:
         self._sensed: Sensed | None = None
 
     def __getattr__(self, name: str) -> Any:
+        if name == "_env":  # not yet set (a copy being built): no recursion
+            raise AttributeError(name)
         return getattr(self._env, name)
 
     def sensing(self) -> Sensed:

@@ -55,6 +55,7 @@ class LayoutSupport:
         self._reference_cache = None
         self._components_cache = None
         self._here_cache = None  # StateViews' views now
+        self._observed_view = None  # the view the last observation read (sensing noise)
 
     def _next_forest(self) -> None:
         """With ``forest="random"``, draw this episode's layout from ``self.np_random``.

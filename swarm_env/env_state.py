@@ -16,6 +16,7 @@ the events, the reward and a controller.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import gymnasium
 import numpy as np
@@ -133,6 +134,20 @@ class StateViews:
             k_neighbours = max(1, self.config.n_neighbour_obs)
             here.sensed = sense(self.trees, here.positions, self.trees.k, k_neighbours)
         return here.sensed
+
+    def observed(self) -> Any:
+        """The env as the agents observed it in the last observation: itself, or a view.
+
+        With ``sensing_noise`` it is the :class:`swarm_env.closed_loop.NoisyView` the last
+        observation was formed from (its ``positions``, ``sensing()`` and
+        ``reference_pull()`` at the noisy positions, drawn once per observation); otherwise
+        the env itself. A controller that reads the env rather than the observation
+        (``agents.PotentialFieldPolicy``, the shield, ORCA) reads this, so that it decides
+        on what the agents sensed, as a learned policy does.
+        """
+        self._require_reset()
+        view = self._observed_view
+        return self if view is None else view
 
     def _here(self) -> Here:
         """The env at the agents' positions now, formed once per step and reset."""

@@ -404,10 +404,17 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, LayoutSupport, Paralle
             loop.reset(self, start.start)
         events = self._events(self)
         episode.record(events, step=False)
-        obs = self._observation(self if loop is None else loop.observed_env(self), events)
+        obs = self._observe(events)
         if self.render_mode == "human":
             self.render()
         return obs, self._info()
+
+    def _observe(self, events: Any) -> np.ndarray:
+        """The observation now, formed from :meth:`observed` (the env, or a noisy view)."""
+        loop = self._loop
+        view = self if loop is None else loop.observed_env(self)
+        self._observed_view = None if view is self else view
+        return self._observation(self.observed(), events)
 
     def _info(self) -> dict[str, np.ndarray]:
         info = self.episode.info()
@@ -477,11 +484,9 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, LayoutSupport, Paralle
         events = self._events(self, start)
         episode.record(events)
         rewards = self._reward(self, events)  # on the plan in force during the step
-        if loop is None:
-            obs = self._observation(self, events)
-        else:
+        if loop is not None:
             loop.after_reward(self)  # a re-plan due now: the observation reads the new plan
-            obs = self._observation(loop.observed_env(self), events)
+        obs = self._observe(events)
         truncated = episode.t >= self.config.max_steps and not events.success
         if events.success or truncated:
             self.agents = []

@@ -461,13 +461,16 @@ def env_scene(env: Any) -> dict[str, Any]:
     ``positions``, ``velocities``, ``sensed`` (``env.sensing()``: the step's own sensing,
     formed once and shared with the observation and the contacts), ``bounds``
     (``env.forest.bounds``) and ``agent_radius``, ``control_period``, ``max_speed`` from
-    ``env.config``.
+    ``env.config``. Under sensing noise the positions and the sensing are what the agents
+    observed (``env.observed()``, the view the last observation read), as the policy's.
     """
     cfg = env.config
+    observed = getattr(env, "observed", None)
+    view = env if observed is None else observed()
     return {
-        "positions": env.positions,
+        "positions": view.positions,
         "velocities": env.velocities,
-        "sensed": env.sensing(),
+        "sensed": view.sensing(),
         "bounds": env.forest.bounds,
         "agent_radius": cfg.agent_radius,
         "control_period": cfg.control_period,

@@ -86,3 +86,19 @@ def test_the_dict_step_is_shielded_too():
 def test_a_bad_shield_is_refused_naming_the_field():
     with pytest.raises(ValueError, match="shield must be"):
         swarm_env.make("forest_v0", n_agents=10, shield="on")
+
+
+def test_under_sensing_noise_the_shield_sees_what_the_agents_observed():
+    from swarm_env.disturbances import SensingNoiseConfig
+    from swarm_env.shield import env_scene
+
+    env = swarm_env.make(
+        "forest_v0", n_agents=20, forest="forest-ii", sensing_noise=SensingNoiseConfig(0.1)
+    )
+    env.reset_arrays(seed=0)
+    env.step_arrays(np.zeros((20, 2), np.float32))
+    scene = env_scene(env)
+    view = env.observed()
+    assert scene["positions"] is view.positions and scene["sensed"] is view.sensing()
+    assert np.abs(view.positions - env.positions).max() > 0.05
+    np.testing.assert_array_equal(scene["velocities"], env.velocities)  # noise on positions only

@@ -58,10 +58,22 @@ def test_potential_field_policy_reads_only_the_documented_env_state():
     policy = PotentialFieldPolicy(env)
     actions = policy(dict(list(observations.items())[1:]))
     assert list(actions) == real.agents[1:]
-    documented = {"positions", "trajectory", "plan_index", "forest", "config", "possible_agents"}
-    assert set(env.seen) == documented | {"sensing"}  # sensing: the step's, if it has one
+    documented = {"trajectory", "plan_index", "forest", "config", "possible_agents"}
+    # positions and sensing (the step's) are read from env.observed(): the env itself here
+    assert set(env.seen) == documented | {"observed"}
     assert set(env.seen["forest"].seen) == {"trees", "bounds", "occupancy", "goal"}
     assert set(env.seen["config"].seen) == {"agent_radius", "max_speed", "control_period"}
+
+
+def test_potential_field_policy_reads_positions_and_sensing_of_what_was_observed():
+    real = forest_v0.parallel_env(n_agents=5, forest="forest-i", reference="snmm-di", max_steps=3)
+    observations, _ = real.reset(seed=0)
+    view = _Recorder(real)
+    env = _Recorder(real, nested=("forest", "config"))
+    env.observed = lambda: view  # what the agents observed: read from it, not from env
+    PotentialFieldPolicy(env)(observations)
+    assert set(view.seen) == {"positions", "sensing"}
+    assert "positions" not in env.seen and "sensing" not in env.seen
 
 
 @pytest.mark.parametrize("seed", [True, -1, 1.5, "0"])

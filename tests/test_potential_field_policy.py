@@ -154,3 +154,30 @@ def test_the_envs_sensing_gives_the_controllers_own_commands():
         np.testing.assert_array_equal(A, own)
         obs, *_ = env.step_arrays(A)
         twin.step_arrays(own)
+
+
+def test_under_sensing_noise_the_controller_acts_on_what_the_agents_observed():
+    """The controller's commands are the controller's at the observation's noisy positions
+    (its own search, not the env's sensing), and not the ones at the true positions."""
+    from agents import PotentialFieldPolicy
+    from swarm_env.disturbances import SensingNoiseConfig
+
+    env = _env(n_agents=30, forest="forest-ii", sensing_noise=SensingNoiseConfig(0.1))
+    obs, _ = env.reset_arrays(seed=2)
+    policy = PotentialFieldPolicy(env)
+    for _ in range(6):
+        seen = env.observed().positions
+        np.testing.assert_array_equal(obs[:, :2], seen.astype(np.float32))  # forest_v0: x, y
+        assert np.abs(seen - env.positions).max() > 0.05
+        A = policy.act_arrays(obs)
+        reference = policy.reference()
+        np.testing.assert_allclose(A, policy.controller.commands(seen, reference), atol=1e-6)
+        truth = policy.controller.commands(env.positions, reference)
+        assert np.abs(A - truth).max() > 1e-3
+        obs, *_ = env.step_arrays(A)
+
+
+def test_without_sensing_noise_the_observed_env_is_the_env():
+    env = _env(n_agents=10, forest="forest-ii")
+    env.reset_arrays(seed=0)
+    assert env.observed() is env

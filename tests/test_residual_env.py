@@ -34,6 +34,19 @@ def test_the_observation_ends_with_the_paper_command_bit_for_bit():
     assert PaperCommandObservation().command_index(env) == 29
 
 
+def test_under_sensing_noise_the_observed_command_is_the_paper_command_at_each_observation():
+    """Each step's command columns are the paper's controller's at that observation's noisy
+    positions: a policy built afresh on the env gives them (not the reset's positions)."""
+    from swarm_env.disturbances import SensingNoiseConfig
+
+    env = _env(sensing_noise=SensingNoiseConfig(0.1))
+    obs, _ = env.reset_arrays(seed=1)
+    for _ in range(12):
+        np.testing.assert_array_equal(obs[:, -2:], PotentialFieldPolicy(env).act_arrays())
+        obs, *_ = env.step_arrays(obs[:, -2:])
+    assert np.abs(env.observed().positions - env.positions).max() > 0.05
+
+
 def test_it_passes_pettingzoos_parallel_api_test():
     parallel_api_test(_env(max_steps=20), num_cycles=20)
 
