@@ -76,5 +76,9 @@ def spread_floor(weights: np.ndarray, covariances: np.ndarray, n: float, cap: fl
     new_minor = np.where(round_, t, t * t / np.where(round_, 1.0, major))
     lam = np.stack([new_minor, new_major], axis=1)
     widened = (vec * lam[:, None, :]) @ np.swapaxes(vec, 1, 2)
-    covariances[over] = 0.5 * (widened + np.swapaxes(widened, 1, 2))
+    widened = 0.5 * (widened + np.swapaxes(widened, 1, 2))
+    # one made round is t I exactly (not V t I V^T, off the diagonal by rounding): an
+    # axis-aligned component, whose normalisers the env and the controller sum by factors
+    widened[round_] = t[round_, None, None] * np.eye(2)
+    covariances[over] = widened
     return covariances

@@ -275,6 +275,17 @@ def test_the_spread_floor_widens_a_line_of_agents_across_not_along():
     assert floored[0, 0, 1] == 0.0
 
 
+def test_a_clump_floored_round_is_exactly_round_and_axis_aligned():
+    # a tight, tilted clump: too dense even once the minor axis reaches the major one
+    angle = 0.7
+    R = np.array([[math.cos(angle), -math.sin(angle)], [math.sin(angle), math.cos(angle)]])
+    C = (R @ np.diag([0.02, 0.005]) @ R.T)[None]
+    floored = spread_floor(np.array([1.0]), C, 300, cap=10.0)
+    t = 300 / (2 * math.pi * 10)  # sqrt(det) at the cap, both axes alike
+    np.testing.assert_array_equal(floored[0], t * np.eye(2))  # off-diagonal exactly 0
+    np.testing.assert_allclose(peak_density(np.array([1.0]), floored, 300), 10.0, rtol=1e-12)
+
+
 def test_a_replan_plans_from_the_floored_fit_and_warm_starts_from_the_fit(forest):
     X, _ = _truth(forest).sample(3000, random_state=6)
     r = _replan(X, forest, forest.start)
