@@ -36,7 +36,7 @@ import numpy as np
 
 from swarm_env.disturbances import Disturbances
 from swarm_env.egocentric import PlannedComponents
-from swarm_env.learned_start import one_blas_thread
+from swarm_env.learned_start import blas_libraries
 from swarm_env.reference import Regions
 from swarm_env.replanning import Replan, ReplanConfig, replan
 from swarm_env.scenario import GOAL_REGION_SIGMAS
@@ -87,7 +87,7 @@ class ClosedLoop:
         if replanning.active:
             # the BLAS libraries looked up now, once per process (threadpoolctl reads the
             # process's maps: about 15 ms), not in the first re-plan of an episode
-            one_blas_thread()
+            blas_libraries()
 
     # -- the env's hooks ------------------------------------------------------------------
 

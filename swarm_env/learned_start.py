@@ -29,7 +29,14 @@ from planners.snmm import SkewNormalMixture
 from planners.validation import check_choice, check_points
 from swarm_env.forest_layout import QUADRATURE_RESOLUTION, Forest
 
-__all__ = ["START_MODES", "fit_positions", "fit_start", "one_blas_thread", "planning_forest"]
+__all__ = [
+    "START_MODES",
+    "blas_libraries",
+    "fit_positions",
+    "fit_start",
+    "one_blas_thread",
+    "planning_forest",
+]
 
 #: The values of the env's ``start`` argument.
 START_MODES = ("nominal", "learned")
@@ -37,15 +44,25 @@ START_MODES = ("nominal", "learned")
 _THREADPOOLS: list[ThreadpoolController] = []
 
 
-def one_blas_thread():
-    """A context with one BLAS thread; the libraries are looked up once per process.
+def blas_libraries() -> ThreadpoolController:
+    """The process's thread pools (threadpoolctl), looked up once per process.
 
-    (``threadpoolctl.threadpool_limits`` looks them up on every call: about 6 ms, more than
-    a windowed fit.)
+    The lookup reads the process's memory maps (about 15 ms); a re-planning env makes it
+    when it is built rather than in its first re-plan. Nothing is limited by this call.
     """
     if not _THREADPOOLS:
         _THREADPOOLS.append(ThreadpoolController())
-    return _THREADPOOLS[0].limit(limits=1, user_api="blas")
+    return _THREADPOOLS[0]
+
+
+def one_blas_thread():
+    """A context with one BLAS thread, the libraries from :func:`blas_libraries`.
+
+    Use it in a ``with`` statement only: threadpoolctl applies the limit when the context is
+    made and restores the previous one when it exits. (``threadpoolctl.threadpool_limits``
+    looks the libraries up on every call: about 6 ms, more than a windowed fit.)
+    """
+    return blas_libraries().limit(limits=1, user_api="blas")
 
 
 def fit_start(forest: Forest, positions: np.ndarray, rng: np.random.Generator) -> SkewNormalMixture:

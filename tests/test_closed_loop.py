@@ -332,3 +332,18 @@ def test_a_re_plan_the_fit_or_planner_refuses_keeps_the_plan_and_is_counted(monk
             np.testing.assert_array_equal(u, v)
     info = a[-1][3]
     assert (info["replan_step"] == -1).all() and (info["replan_skipped"] == 2).all()
+
+
+def test_building_a_re_planning_env_leaves_the_blas_threads_alone():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    env = swarm_env.make("forest_v0", **BASE, replan_every=10)
+    assert blas_threads() == before
+    env.reset_arrays(seed=0)
+    for a in _commands(12):
+        env.step_arrays(a)  # a re-plan at step 10 limits BLAS to one thread, then restores
+    assert blas_threads() == before

@@ -92,3 +92,15 @@ def test_a_missing_navground_is_one_line_naming_the_extra(monkeypatch):
 def test_bad_settings_name_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         NavgroundConfig(**{field: value})
+
+
+def test_under_sensing_noise_orca_acts_on_what_the_agents_observed():
+    from swarm_env.disturbances import SensingNoiseConfig
+
+    noisy, plain = _env(sensing_noise=SensingNoiseConfig(0.1)), _env()
+    noisy.reset_arrays(seed=0)
+    plain.reset_arrays(seed=0)
+    np.testing.assert_array_equal(noisy.positions, plain.positions)  # the same true start
+    a = NavgroundPolicy(noisy).act_arrays()
+    b = NavgroundPolicy(plain).act_arrays()
+    assert np.abs(a - b).max() > 1e-3  # the noise reaches ORCA's commands
