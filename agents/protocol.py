@@ -21,7 +21,8 @@ A policy may also have an array path, ``policy.act_arrays(observations) -> actio
 ``env.reset_arrays`` / ``env.step_arrays``: the observations of every agent as one
 (n_agents, obs_dim) array in, one (n_agents, 2) float32 array of actions out, row i for
 ``agent_i``, with no dict of n_agents entries on the way. ``PotentialFieldPolicy`` has one
-(its dict answer is that array plus the conversion).
+(its dict answer is that array plus the conversion); :func:`actions_array` gives any policy's
+actions as that array (its own array path, or its dict path row by row).
 
 What a policy reads beyond the observations:
 
@@ -29,7 +30,9 @@ What a policy reads beyond the observations:
 - ``RandomPolicy`` only ``env.action_space(agent)``, the bounds of its commands.
 - ``PotentialFieldPolicy`` the env's global state, because the KDE attraction needs every
   agent's position (including those not in ``observations``) and the planned density now:
-  ``env.positions`` (all agents, ``env.possible_agents`` order) and ``env.possible_agents``
+  ``env.positions`` (all agents, ``env.possible_agents`` order; of ``env.observed()``, the
+  view the last observation was formed from, where the env has it: under sensing noise the
+  noisy positions, and the nearest trees and neighbours sensed there) and ``env.possible_agents``
   (to map names to rows), ``env.trajectory`` at ``env.plan_index()`` (the re-timed plan in
   force and the control period it has reached: ``t``, or the steps since the last re-plan in
   a closed loop; the forest's goal when ``env.trajectory`` is None), ``env.forest``
@@ -45,7 +48,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy"]
+__all__ = ["Policy", "actions_array"]
 
 
 @runtime_checkable
@@ -55,3 +58,36 @@ class Policy(Protocol):
     def __call__(self, observations: dict[str, Any]) -> dict[str, np.ndarray]:
         """One action of shape (2,) per agent in ``observations``, in the same order."""
         ...
+
+
+def actions_array(policy: Any, agents: list[str], observations: Any) -> np.ndarray:
+    """Every agent's action as one array, row i for ``agents[i]``: the policy's array path.
+
+    ``policy.act_arrays(observations)`` where the policy has one; otherwise the policy is
+    called with the rows of ``observations`` (n_agents, obs_dim) named by ``agents`` and its
+    actions are stacked in that order, float32 (n_agents, 2).
+
+    Raises
+    ------
+    ValueError
+        If a policy without an array path is given no observations, observations without
+        one row per agent, or leaves an agent without an action.
+    """
+    act = getattr(policy, "act_arrays", None)
+    if act is not None:
+        return act(observations)
+    name = type(policy).__name__
+    if observations is None:
+        raise ValueError(
+            f"the policy {name} has no act_arrays: give the observations (n_agents, obs_dim)"
+        )
+    if np.ndim(observations) < 1 or len(observations) != len(agents):
+        raise ValueError(
+            f"observations must have one row per agent ({len(agents)}); got shape "
+            f"{np.shape(observations)}"
+        )
+    out = policy({a: observations[i] for i, a in enumerate(agents)})
+    missing = [a for a in agents if a not in out]
+    if missing:
+        raise ValueError(f"the policy {name} gave no action for {missing[:3]}")
+    return np.stack([np.asarray(out[a], dtype=np.float32) for a in agents])

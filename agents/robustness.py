@@ -199,6 +199,7 @@ def robustness_episode(
     from agents.benchmark import suite_env
     from agents.evaluation import swarm_goal_distance
     from agents.policies import make_policy
+    from agents.protocol import actions_array
     from agents.shielded import wear_shield
 
     label, policy_name, replan_every = controller
@@ -216,17 +217,12 @@ def robustness_episode(
     try:
         obs, info = env.reset_arrays(seed=seed)
         policy = wear_shield(make_policy(policy_name, env, seed), env, shield)
-        arrays = getattr(policy, "act_arrays", None)
         agents = env.possible_agents
         touched = np.zeros(n_agents, dtype=bool)
         terminated = truncated = False
         replans = 0.0
         while not (terminated or truncated):
-            if arrays is not None:
-                actions = arrays(obs)
-            else:
-                chosen = policy({a: obs[i] for i, a in enumerate(agents)})
-                actions = np.stack([chosen[a] for a in agents])
+            actions = actions_array(policy, agents, obs)
             obs, _, terminated, truncated, info = env.step_arrays(actions)
             touched |= info["cost"] > 0
             if "replan_step" in info and info["replan_step"][0] == env.t:

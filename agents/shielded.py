@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from agents._observations import live_agents
+from agents.protocol import actions_array
 from swarm_env.shield import ShieldConfig, env_scene, shield_actions
 
 __all__ = ["Shielded", "shield_env_actions", "wear_shield"]
@@ -95,29 +96,7 @@ class Shielded:
             If a policy without an array path is given no observations, or leaves an agent
             without an action.
         """
-        act = getattr(self.policy, "act_arrays", None)
-        if act is not None:
-            chosen = act(observations)
-        else:
-            if observations is None:
-                raise ValueError(
-                    f"the wrapped policy {type(self.policy).__name__} has no act_arrays: "
-                    "give the observations (n_agents, obs_dim)"
-                )
-            agents = self.env.possible_agents
-            if np.ndim(observations) < 1 or len(observations) != len(agents):
-                raise ValueError(
-                    f"observations must have one row per agent ({len(agents)}); got shape "
-                    f"{np.shape(observations)}"
-                )
-            out = self.policy({a: observations[i] for i, a in enumerate(agents)})
-            missing = [a for a in agents if a not in out]
-            if missing:
-                raise ValueError(
-                    f"the wrapped policy {type(self.policy).__name__} gave no action for "
-                    f"{missing[:3]}"
-                )
-            chosen = np.stack([np.asarray(out[a], dtype=np.float32) for a in agents])
+        chosen = actions_array(self.policy, self.env.possible_agents, observations)
         actions, self.last_changed = shield_env_actions(self.env, chosen, self.config)
         return actions
 
