@@ -461,6 +461,7 @@ def plan_between(
             "dt": dt,
             "kwargs": {k: v for k, v in planner_kwargs.items() if k != "verbose"},
             "sigmas": sigmas,
+            "window": window,
         },
         sort_keys=True,
         default=_key_value,

@@ -151,3 +151,16 @@ def test_field_at_points_shares_one_pass_and_matches_regions(field):
         d = X[:, None, :] - traj.means[k][None]
         sq = np.einsum("nki,kij,nkj->nk", d, np.linalg.inv(traj.covariances[k]), d)
         np.testing.assert_allclose(here.squared_mahalanobis(), sq, rtol=1e-12)
+
+
+def test_the_plan_cache_tells_a_windowed_pull_field_apart():
+    from swarm_env import forest_i
+    from swarm_env.reference import plan_between
+
+    forest = forest_i()
+    args = dict(max_speed=1.0, dt=0.1, planner_kwargs={}, sigmas=2.0)
+    whole = plan_between(forest.start, forest.goal, "snmm-di", **args)
+    windowed = plan_between(forest.start, forest.goal, "snmm-di", **args, window=6.0)
+    assert windowed[2] is not whole[2]
+    assert windowed[2]._window == 6.0 and whole[2]._window is None
+    assert plan_between(forest.start, forest.goal, "snmm-di", **args, window=6.0)[2] is windowed[2]
