@@ -32,6 +32,7 @@ from agents.config import PotentialFieldConfig
 from agents.controller import PotentialFieldController
 from planners import PlannedMixture
 from planners.validation import check_choice, check_float, check_int
+from swarm_env.env_state import observed_view
 
 __all__ = ["BEHAVIORS", "NavgroundConfig", "NavgroundPolicy", "require_navground"]
 
@@ -175,15 +176,10 @@ class NavgroundPolicy:
 
     # -- acting ----------------------------------------------------------------------------
 
-    def _observed(self) -> Any:
-        """The env as the agents observed it: ``env.observed()`` (a noisy view) or the env."""
-        observed = getattr(self.env, "observed", None)
-        return self.env if observed is None else observed()
-
     def preferred_velocities(self) -> np.ndarray:
         """The attraction's velocity of every agent, saturated at top speed, (n, 2) m/s."""
         self._ensure_prepared()
-        v = self._controller.velocities(self._observed().positions, self.reference())
+        v = self._controller.velocities(observed_view(self.env).positions, self.reference())
         speed = self.env.config.max_speed
         norm = np.sqrt(np.sum(v * v, axis=1, keepdims=True))
         return v * np.minimum(1.0, speed / np.maximum(norm, 1e-12))
@@ -203,7 +199,7 @@ class NavgroundPolicy:
         env, core, c = self.env, self._core, self.config
         self._ensure_prepared()
         preferred = self.preferred_velocities()
-        view = self._observed()
+        view = observed_view(env)
         X = np.asarray(view.positions, dtype=np.float64)
         V = np.asarray(env.velocities, dtype=np.float64)
         sensed = view.sensing()

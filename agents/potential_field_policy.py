@@ -16,6 +16,7 @@ from agents._observations import live_agents
 from agents.config import PotentialFieldConfig
 from agents.controller import PotentialFieldController
 from planners import PlannedMixture
+from swarm_env.env_state import observed_view
 
 __all__ = ["PotentialFieldPolicy"]
 
@@ -104,8 +105,7 @@ class PotentialFieldPolicy:
         # the controller was built for (forest_v1 may draw a new one each reset).
         # Under sensing noise the controller decides on what the agents observed
         # (env.observed(): the noisy view of the last observation), as a learned policy does.
-        observed = getattr(self.env, "observed", None)
-        view = self.env if observed is None else observed()
+        view = observed_view(self.env)
         sensing = getattr(view, "sensing", None)
         sensed = sensing() if sensing is not None and self.env.forest is self._forest else None
         return self.controller.commands(view.positions, self.reference(), sensed)

@@ -26,7 +26,7 @@ from swarm_env.egocentric import PlannedComponents
 from swarm_env.reference import FieldAt, Regions
 from swarm_env.sensing import Sensed, TreeIndex, sense
 
-__all__ = ["Here", "StateViews", "state_space"]
+__all__ = ["Here", "StateViews", "observed_view", "state_space"]
 
 
 @dataclasses.dataclass
@@ -54,6 +54,16 @@ class Here:
             else:
                 self.distance = self.field.outside_distance()
         return self.distance
+
+
+def observed_view(env: Any) -> Any:
+    """``env.observed()`` where the env has it (:meth:`StateViews.observed`), else the env.
+
+    What a controller that reads the env rather than the observation reads positions and
+    sensing from, so that under sensing noise it decides on what the agents observed.
+    """
+    observed = getattr(env, "observed", None)
+    return env if observed is None else observed()
 
 
 def state_space(bounds: np.ndarray, n_agents: int, max_speed: float) -> gymnasium.spaces.Box:

@@ -47,6 +47,7 @@ import numpy as np
 
 from planners.validation import check_float, check_int
 from swarm_env.actions import velocity_array
+from swarm_env.env_state import observed_view
 from swarm_env.sensing import Sensed
 
 __all__ = [
@@ -458,15 +459,11 @@ def shield_actions(
 def env_scene(env: Any) -> dict[str, Any]:
     """The keyword arguments of :func:`shield_velocities` / :func:`shield_actions` for an env now.
 
-    ``positions``, ``velocities``, ``sensed`` (``env.sensing()``: the step's own sensing,
-    formed once and shared with the observation and the contacts), ``bounds``
-    (``env.forest.bounds``) and ``agent_radius``, ``control_period``, ``max_speed`` from
-    ``env.config``. Under sensing noise the positions and the sensing are what the agents
-    observed (``env.observed()``, the view the last observation read), as the policy's.
+    ``positions``, ``sensed`` of :func:`~swarm_env.env_state.observed_view` (under sensing
+    noise what the agents observed), ``velocities``, ``bounds``, the agents' physics.
     """
     cfg = env.config
-    observed = getattr(env, "observed", None)
-    view = env if observed is None else observed()
+    view = observed_view(env)
     return {
         "positions": view.positions,
         "velocities": env.velocities,
