@@ -78,10 +78,14 @@ CHILD = textwrap.dedent(
             def train(self):
                 t0 = time.perf_counter(); super().train(); self.train_s += time.perf_counter() - t0
 
+        policy_kwargs = {"net_arch": [64, 64]}
+        if args["residual"]:
+            # forest_residual_v1's last two columns are the paper's command
+            policy_kwargs["command_index"] = vec.observation_space.shape[0] - 2
         torch.set_num_threads(args["torch_threads"])
         model = Timed(policy, vec, n_steps=128, batch_size=12800, n_epochs=4,
                       learning_rate=3e-4, gamma=0.99, seed=0, device="cpu", verbose=0,
-                      policy_kwargs={"net_arch": [64, 64]})
+                      policy_kwargs=policy_kwargs)
         per = 128 * vec.num_envs
         model.learn(per)
         clock["env"] = model.rollout_s = model.train_s = 0.0

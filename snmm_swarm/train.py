@@ -8,6 +8,7 @@ Usage::
         [--gamma 0.99] [--gae-lambda 0.95] [--ent-coef 0.0] [--net-arch 64,64]
         [--normalize] [--tree-contact-penalty 0.5] [--agent-contact-penalty 0.1]
         [--clearance-penalty 0.0] [--clearance-margin 0.1]
+        [--progress-sigmas S] [--progress-lead L]
         [--out results/ppo_forest.zip] [--log PATH] [--figure PATH]
         [--curve-json PATH] [--tensorboard DIR] [--checkpoint-every 10]
         [--resume CHECKPOINT] [--quiet]
@@ -285,6 +286,8 @@ def command(
     agent_contact_penalty: float = 0.1,
     clearance_penalty: float = 0.0,
     clearance_margin: float = 0.1,
+    progress_sigmas: float | None = None,
+    progress_lead: int = 0,
     shield: bool = False,
     layout_reuse: int = 1,
     out: Path = DEFAULT_OUT,

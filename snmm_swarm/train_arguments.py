@@ -116,6 +116,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="metres of free distance below which the closeness grows from 0 to 1",
     )
     p.add_argument(
+        "--progress-sigmas",
+        type=types.float_in(0.0, low_open=True),
+        default=None,
+        help="the progress reward's region in Mahalanobis units of the target's components "
+        "(default: the goal region's 3, where success is counted)",
+    )
+    p.add_argument(
+        "--progress-lead",
+        type=types.int_at_least(0),
+        default=0,
+        help="the progress reward's target this many plan steps ahead of the plan's time",
+    )
+    p.add_argument(
         "--shield",
         action="store_true",
         help="train with the safety shield in the env (swarm_env.shield), so the policy learns "

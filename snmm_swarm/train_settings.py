@@ -75,11 +75,13 @@ class EnvSettings:
     ``env`` is a registered env id (``swarm_env.registered_envs()``); ``forest``
     :data:`RANDOM_FOREST` (forest_v1 only) or a name ``swarm_env.make_forest`` reads;
     ``reference`` a planner name or ``"none"``; ``n_envs`` copies of ``n_agents`` agents,
-    episodes of at most ``max_steps`` control periods; ``normalize`` wraps the VecEnv in
-    ``VecNormalize`` (observations and rewards); ``shield`` trains with the env option
-    ``shield=ShieldConfig()`` (every command projected by the safety shield before the
-    physics, so the policy learns with it); ``layout_reuse`` episodes on each random layout
-    (the env argument: a layout drawn and planned serves that many resets).
+    episodes of at most ``max_steps`` control periods; the penalties, the clearance margin,
+    ``progress_sigmas`` and ``progress_lead`` are :class:`swarm_env.RewardWeights`' fields;
+    ``normalize`` wraps the VecEnv in ``VecNormalize`` (observations and rewards); ``shield``
+    trains with the env option ``shield=ShieldConfig()`` (every command projected by the
+    safety shield before the physics, so the policy learns with it); ``layout_reuse``
+    episodes on each random layout (the env argument: a layout drawn and planned serves
+    that many resets).
     """
 
     env: str = DEFAULT_ENV
@@ -93,6 +95,8 @@ class EnvSettings:
     agent_contact_penalty: float = 0.1
     clearance_penalty: float = 0.0
     clearance_margin: float = 0.1
+    progress_sigmas: float | None = None
+    progress_lead: int = 0
     shield: bool = False
     layout_reuse: int = 1
 
@@ -145,6 +149,8 @@ class EnvSettings:
                 "agent_contact": self.agent_contact_penalty,
                 "clearance": self.clearance_penalty,
                 "clearance_margin": self.clearance_margin,
+                "progress_sigmas": self.progress_sigmas,
+                "progress_lead": self.progress_lead,
             },
             "shield": self.shield,
             "layout_reuse": self.layout_reuse,

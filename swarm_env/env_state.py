@@ -46,8 +46,26 @@ class Here:
     distance: np.ndarray | None = None
     sensed: Sensed | None = None
 
-    def target_distance(self) -> np.ndarray:
-        """D_t(x): how far each agent lies outside the target's region, shape (n,)."""
+    def target_distance(self, sigmas: float | None = None, lead: int = 0) -> np.ndarray:
+        """D_t(x): how far each agent lies outside the target's region, shape (n,).
+
+        ``sigmas``: the region's size in Mahalanobis units instead of the target's own
+        (``min_i max(0, m_i(x) - sigmas) * scale_i``, :meth:`Regions.outside_distance`);
+        ``lead``: the target ``lead`` plan steps ahead (the plan's last at most).
+        """
+        if sigmas is not None or lead:
+            field = self.field
+            if field is None:
+                regions = self.goal_regions
+                m = regions.mahalanobis(self.positions)
+            else:
+                if lead:
+                    last = field.field.means.shape[0] - 1
+                    field = field.field.at(self.positions, min(field.k + lead, last))
+                regions = field.field.regions(field.k)
+                m = np.sqrt(field.squared_mahalanobis())
+            s = regions.sigmas if sigmas is None else sigmas
+            return (np.maximum(m - s, 0.0) * regions.scales[None, :]).min(axis=1)
         if self.distance is None:
             if self.field is None:
                 self.distance = self.goal_regions.outside_distance(self.positions)
@@ -180,10 +198,14 @@ class StateViews:
             here.pull = here.field.pull()
         return here.pull
 
-    def target_distance(self) -> np.ndarray:
-        """D_t(x_t): how far each agent lies outside the target's region now, shape (n,)."""
+    def target_distance(self, sigmas: float | None = None, lead: int = 0) -> np.ndarray:
+        """D_t(x_t): how far each agent lies outside the target's region now, shape (n,).
+
+        ``sigmas``, ``lead``: another region, or the target further on the plan
+        (:meth:`Here.target_distance`).
+        """
         self._require_reset()
-        return self._here().target_distance()
+        return self._here().target_distance(sigmas, lead)
 
     def plan_index(self) -> int:
         """The index of the plan in force now: ``t``, or ``t`` minus the last re-plan's step.

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from planners.validation import check_float
+from planners.validation import check_float, check_int
 from swarm_env.sensing import Sensed, TreeIndex, sense
 
 if TYPE_CHECKING:
@@ -40,6 +40,15 @@ class RewardWeights:
         1)`` with ``gap`` the free distance between the surfaces.
     clearance_margin : float, > 0
         The ``margin`` of the closeness, metres.
+    progress_sigmas : float > 0 or None
+        The region the progress term measures ``D_t`` from, in Mahalanobis units of the
+        target's components: None is the target's own region
+        (:data:`~swarm_env.scenario.GOAL_REGION_SIGMAS`, the one success counts); a smaller
+        value keeps pulling an agent in until it lies that close to a component's mean.
+    progress_lead : int, >= 0
+        The progress term's target is the plan this many steps ahead of the plan's time
+        (its last step at most): an agent is paid for running ahead of the plan. 0 (the
+        default) is the plan now.
 
     Notes
     -----
@@ -52,6 +61,8 @@ class RewardWeights:
     success: float = 10.0
     clearance: float = 0.0
     clearance_margin: float = 0.1
+    progress_sigmas: float | None = None
+    progress_lead: int = 0
 
     def __post_init__(self) -> None:
         for name in ("tree_contact", "agent_contact", "success", "clearance"):
@@ -59,6 +70,11 @@ class RewardWeights:
             object.__setattr__(self, name, value)
         margin = check_float(self.clearance_margin, "clearance_margin", low=0.0, low_open=True)
         object.__setattr__(self, "clearance_margin", margin)
+        if self.progress_sigmas is not None:
+            sigmas = check_float(self.progress_sigmas, "progress_sigmas", low=0.0, low_open=True)
+            object.__setattr__(self, "progress_sigmas", sigmas)
+        lead = check_int(self.progress_lead, "progress_lead", low=0)
+        object.__setattr__(self, "progress_lead", lead)
 
 
 #: forest_v0's reward weights.
@@ -126,16 +142,17 @@ class ProgressReward:
     """The forest envs' reward (:func:`reward`), weighted by the env's ``reward_weights``.
 
     ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)``: the target distance at
-    the step's start (``events.start``) less that now (``env.target_distance()``).
+    the step's start (``events.start``) less that now (``env.target_distance()``), both from
+    the region of ``reward_weights.progress_sigmas`` when it is set.
     """
 
     def __call__(self, env: Any, events: Events) -> np.ndarray:
         """The step's rewards, shape (n_agents,) float64."""
         cfg = env.config
-        progress = (events.start.target_distance() - env.target_distance()) / (
-            cfg.max_speed * cfg.control_period
-        )
         weights = cfg.reward_weights
+        sigmas, lead = weights.progress_sigmas, weights.progress_lead
+        start, now = events.start.target_distance(sigmas, lead), env.target_distance(sigmas, lead)
+        progress = (start - now) / (cfg.max_speed * cfg.control_period)
         near = None
         if weights.clearance:
             near = closeness(

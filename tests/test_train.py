@@ -219,15 +219,25 @@ def test_contact_penalties_reach_every_env_copy():
             agent_contact_penalty=0.4,
             clearance_penalty=0.3,
             clearance_margin=0.2,
+            progress_sigmas=1.5,
+            progress_lead=6,
         )
     )
     weights = [env.unwrapped.config.reward_weights for env in vec.envs]
     vec.close()
     got = [
-        (w.tree_contact, w.agent_contact, w.success, w.clearance, w.clearance_margin)
+        (
+            w.tree_contact,
+            w.agent_contact,
+            w.success,
+            w.clearance,
+            w.clearance_margin,
+            w.progress_sigmas,
+            w.progress_lead,
+        )
         for w in weights
     ]
-    assert got == [(2.0, 0.4, 10.0, 0.3, 0.2)] * 2
+    assert got == [(2.0, 0.4, 10.0, 0.3, 0.2, 1.5, 6)] * 2
     with pytest.raises(ValueError, match="agent_contact"):
         EnvSettings(agent_contact_penalty=-0.1)
 
@@ -270,6 +280,9 @@ def _v0_checkpoint(path, n_agents=4):
         (["--tree-contact-penalty", "-1"], "--tree-contact-penalty"),
         (["--agent-contact-penalty", "nan"], "--agent-contact-penalty"),
         (["--clearance-margin", "0"], "--clearance-margin"),
+        (["--progress-sigmas", "0"], "--progress-sigmas"),
+        (["--progress-sigmas", "two"], "--progress-sigmas"),
+        (["--progress-lead", "-3"], "--progress-lead"),
     ],
 )
 def test_bad_paths_and_options_exit_2_before_training(

@@ -33,22 +33,24 @@ def _drive(env, steps, rng):
         yield t, before, env.step(actions)
 
 
-def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
-    # PPO trains on the env's own reward: check it against a plain recomputation while the
-    # plan moves (an agent that trails the plan must not be paid for it).
-    env = forest_v0.parallel_env(n_agents=8, forest="forest-i", reference="snmm-di", max_steps=60)
+def _check_progress_reward(env, steps, sigmas=GOAL_REGION_SIGMAS, lead=0):
+    """Each step's rewards against a plain recomputation; returns the summed |D change|.
+
+    The progress term from :func:`_outside` on the trajectory's arrays, the plan ``lead``
+    steps ahead (its last at most), regions of ``sigmas``; the contact terms from the infos.
+    """
     env.reset(seed=3)
     base = env.unwrapped
     traj = base.trajectory
+    last = len(traj.means) - 1
     v_dt = base.config.max_speed * base.config.control_period
     rng = np.random.default_rng(0)
-    contacts = np.zeros((8, 2))
-    checked = 0
-    for t, before, (_, rewards, terms, _, infos) in _drive(env, 60, rng):
-        after = base.positions
-        k0, k1 = min(t, len(traj.means) - 1), min(t + 1, len(traj.means) - 1)
-        d0 = _outside(before, traj.means[k0], traj.covariances[k0], GOAL_REGION_SIGMAS)
-        d1 = _outside(after, traj.means[k1], traj.covariances[k1], GOAL_REGION_SIGMAS)
+    contacts = np.zeros((base.config.n_agents, 2))
+    checked, moved = 0, 0.0
+    for t, before, (_, rewards, terms, _, infos) in _drive(env, steps, rng):
+        k0, k1 = min(t + lead, last), min(t + 1 + lead, last)
+        d0 = _outside(before, traj.means[k0], traj.covariances[k0], sigmas)
+        d1 = _outside(base.positions, traj.means[k1], traj.covariances[k1], sigmas)
         now = np.array([[infos[a]["tree_contacts"], infos[a]["agent_contacts"]] for a in infos])
         touch, contacts = now - contacts, now
         expected = (
@@ -60,7 +62,49 @@ def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
         got = np.array([rewards[a] for a in base.possible_agents])
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         checked += 1
-    assert checked == 60
+        moved += np.abs(d0 - d1).sum()
+    assert checked == steps
+    return moved
+
+
+def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
+    # PPO trains on the env's own reward: check it against a plain recomputation while the
+    # plan moves (an agent that trails the plan must not be paid for it).
+    env = forest_v0.parallel_env(n_agents=8, forest="forest-i", reference="snmm-di", max_steps=60)
+    _check_progress_reward(env, 60)
+
+
+@pytest.mark.parametrize(("sigmas", "lead"), [(1.5, 0), (None, 7), (2.0, 12)])
+def test_the_progress_region_and_lead_against_a_plain_recomputation(sigmas, lead):
+    # progress_sigmas and progress_lead move the target the progress term measures from:
+    # the plan's components lead steps ahead (its last at most), their regions of sigmas
+    # Mahalanobis units.
+    weights = RewardWeights(progress_sigmas=sigmas, progress_lead=lead)
+    env = forest_v1.parallel_env(
+        n_agents=8, forest="forest-i", reference="snmm-di", max_steps=40, reward_weights=weights
+    )
+    s = GOAL_REGION_SIGMAS if sigmas is None else sigmas
+    assert _check_progress_reward(env, 40, s, lead) > 0  # the progress term was not always 0
+
+
+def test_the_default_progress_region_is_the_target_region_bit_for_bit():
+    env = forest_v1.parallel_env(n_agents=20, forest="forest-ii", reference="snmm-di")
+    env.reset(seed=1)
+    base = env.unwrapped
+    for _ in range(5):
+        env.step({a: np.array([0.7, 0.2]) for a in env.agents})
+        default = base.target_distance()
+        np.testing.assert_array_equal(base.target_distance(GOAL_REGION_SIGMAS), default)
+        np.testing.assert_array_equal(base.target_distance(None, 0), default)
+
+
+def test_progress_weights_are_checked():
+    with pytest.raises(ValueError, match="progress_sigmas"):
+        RewardWeights(progress_sigmas=0.0)
+    with pytest.raises(ValueError, match="progress_lead"):
+        RewardWeights(progress_lead=-1)
+    with pytest.raises(ValueError, match="progress_lead"):
+        RewardWeights(progress_lead=2.5)
 
 
 def test_reward_weights_change_only_the_contact_and_success_terms():
