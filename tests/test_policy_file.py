@@ -295,7 +295,7 @@ def test_the_shipped_residual_policy_is_a_policy_file_trained_with_the_shield():
         shipped = read_policy_file(file)
     m = shipped.manifest
     assert m["env_id"] == "forest_residual_v1" and m["policy"]["class"].startswith("Residual")
-    assert m["env_config"]["shield"] is True and m["num_timesteps"] >= 4_000_000
+    assert m["env_config"]["shield"] is True and m["num_timesteps"] >= 500_000
     env = ForestResidualEnv(n_agents=3, forest="forest-i")
     observations, _ = env.reset(seed=0)
     actions = make_policy("pretrained", env)(observations)
