@@ -35,7 +35,8 @@ class Here:
 
     The observation's pull and the reward's target distance share the field's one pass,
     and the step's start (``Events.start``) keeps the previous step's Here: its
-    ``target_distance()`` is D_t(x_t), formed once for both steps.
+    ``target_distance()`` is D_t(x_t), formed once for both steps. (Another region or a
+    lead, ``target_distance(sigmas, lead)``, is formed at each call, not kept.)
     """
 
     positions: np.ndarray  # the world's (read-only) array of that step
@@ -49,23 +50,23 @@ class Here:
     def target_distance(self, sigmas: float | None = None, lead: int = 0) -> np.ndarray:
         """D_t(x): how far each agent lies outside the target's region, shape (n,).
 
-        ``sigmas``: the region's size in Mahalanobis units instead of the target's own
-        (``min_i max(0, m_i(x) - sigmas) * scale_i``, :meth:`Regions.outside_distance`);
-        ``lead``: the target ``lead`` plan steps ahead (the plan's last at most).
+        ``D(x) = min_i max(0, m_i(x) - s) * scale_i``
+        (:meth:`~swarm_env.reference.Regions.outside_distance`), with m_i the Mahalanobis
+        distance to component i of the plan at index ``min(k + lead, T - 1)`` (k the
+        plan's index now, T its length) and s ``sigmas`` (default the target's own region,
+        :data:`~swarm_env.scenario.GOAL_REGION_SIGMAS`). Without a reference the target is
+        the goal, which does not move: ``lead`` is ignored.
         """
         if sigmas is not None or lead:
             field = self.field
             if field is None:
                 regions = self.goal_regions
-                m = regions.mahalanobis(self.positions)
-            else:
-                if lead:
-                    last = field.field.means.shape[0] - 1
-                    field = field.field.at(self.positions, min(field.k + lead, last))
-                regions = field.field.regions(field.k)
-                m = np.sqrt(field.squared_mahalanobis())
-            s = regions.sigmas if sigmas is None else sigmas
-            return (np.maximum(m - s, 0.0) * regions.scales[None, :]).min(axis=1)
+                return regions.outside_from_mahalanobis(regions.mahalanobis(self.positions), sigmas)
+            if lead:
+                last = field.field.means.shape[0] - 1
+                field = field.field.at(self.positions, min(field.k + lead, last))
+            m = np.sqrt(field.squared_mahalanobis())
+            return field.field.regions(field.k).outside_from_mahalanobis(m, sigmas)
         if self.distance is None:
             if self.field is None:
                 self.distance = self.goal_regions.outside_distance(self.positions)

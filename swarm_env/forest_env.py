@@ -135,7 +135,9 @@ class ForestEnv(PerAgentDicts, StateViews, RenderSupport, LayoutSupport, Paralle
       target is the planned density at time t with a reference (the last one after the
       plan ends), the goal without. Over an episode the terms add up to ``D_0(x_0) -
       D_T(x_T)`` (up to the clipping): keeping inside the moving region earns 0, closing
-      in earns, falling behind costs;
+      in earns, falling behind costs. ``reward_weights`` may measure it from a smaller
+      region (``progress_sigmas``) or from the plan further on (``progress_lead``:
+      ``RewardWeights``);
     - ``-TREE_CONTACT_PENALTY`` (0.5) when touching a tree, ``-AGENT_CONTACT_PENALTY``
       (0.1) when touching another agent (a gap below :data:`CONTACT_TOLERANCE`);
     - ``+SUCCESS_BONUS`` (10) on the step the swarm reaches the goal.

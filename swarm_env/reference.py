@@ -106,9 +106,13 @@ class Regions:
         """``min_i max(0, m_i(x) - s) * scale_i``: roughly metres outside the regions, (n,)."""
         return self.outside_from_mahalanobis(self.mahalanobis(X))
 
-    def outside_from_mahalanobis(self, m: np.ndarray) -> np.ndarray:
-        """:meth:`outside_distance` from the Mahalanobis distances m (n, K) of the points."""
-        excess = np.maximum(m - self.sigmas, 0.0) * self.scales[None, :]
+    def outside_from_mahalanobis(self, m: np.ndarray, sigmas: float | None = None) -> np.ndarray:
+        """:meth:`outside_distance` from the Mahalanobis distances m (n, K) of the points.
+
+        ``sigmas``: regions of that many Mahalanobis units instead of :attr:`sigmas`.
+        """
+        s = self.sigmas if sigmas is None else sigmas
+        excess = np.maximum(m - s, 0.0) * self.scales[None, :]
         return excess.min(axis=1)
 
 

@@ -40,7 +40,7 @@ class RewardWeights:
         1)`` with ``gap`` the free distance between the surfaces.
     clearance_margin : float, > 0
         The ``margin`` of the closeness, metres.
-    progress_sigmas : float > 0 or None
+    progress_sigmas : float, > 0, or None
         The region the progress term measures ``D_t`` from, in Mahalanobis units of the
         target's components: None is the target's own region
         (:data:`~swarm_env.scenario.GOAL_REGION_SIGMAS`, the one success counts); a smaller
@@ -48,7 +48,8 @@ class RewardWeights:
     progress_lead : int, >= 0
         The progress term's target is the plan this many steps ahead of the plan's time
         (its last step at most): an agent is paid for running ahead of the plan. 0 (the
-        default) is the plan now.
+        default) is the plan now; without a reference (the target is the goal) it has no
+        effect.
 
     Notes
     -----
@@ -142,8 +143,11 @@ class ProgressReward:
     """The forest envs' reward (:func:`reward`), weighted by the env's ``reward_weights``.
 
     ``progress = (D_t(x_t) - D_{t+1}(x_{t+1})) / (max_speed dt)``: the target distance at
-    the step's start (``events.start``) less that now (``env.target_distance()``), both from
-    the region of ``reward_weights.progress_sigmas`` when it is set.
+    the step's start (``events.start``) less that now (``env.target_distance()``), where
+    ``D_t(x) = min_i max(0, m_i(x) - s) * scale_i`` over the components of the plan at index
+    ``min(t + L, T - 1)``, s = ``reward_weights.progress_sigmas`` (default the target's
+    region) and L = ``reward_weights.progress_lead``
+    (:meth:`~swarm_env.env_state.Here.target_distance`).
     """
 
     def __call__(self, env: Any, events: Events) -> np.ndarray:

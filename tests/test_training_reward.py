@@ -1,4 +1,4 @@
-"""The reward PPO trains on (forest_v0): the change of distance to the moving plan."""
+"""The reward PPO trains on (forest_v0, forest_v1): the change of distance to the moving plan."""
 
 import numpy as np
 import pytest
@@ -36,21 +36,33 @@ def _drive(env, steps, rng):
 def _check_progress_reward(env, steps, sigmas=GOAL_REGION_SIGMAS, lead=0):
     """Each step's rewards against a plain recomputation; returns the summed |D change|.
 
-    The progress term from :func:`_outside` on the trajectory's arrays, the plan ``lead``
-    steps ahead (its last at most), regions of ``sigmas``; the contact terms from the infos.
+    The progress term from :func:`_outside` on the arrays of the plan in force during the
+    step (the goal's without a reference), ``lead`` steps ahead of its index (its last at
+    most; no lead for the goal), regions of ``sigmas``; the contact terms from the infos.
     """
     env.reset(seed=3)
     base = env.unwrapped
-    traj = base.trajectory
-    last = len(traj.means) - 1
+    goal = base.forest.goal
     v_dt = base.config.max_speed * base.config.control_period
     rng = np.random.default_rng(0)
     contacts = np.zeros((base.config.n_agents, 2))
     checked, moved = 0, 0.0
-    for t, before, (_, rewards, terms, _, infos) in _drive(env, steps, rng):
-        k0, k1 = min(t + lead, last), min(t + 1 + lead, last)
-        d0 = _outside(before, traj.means[k0], traj.covariances[k0], sigmas)
-        d1 = _outside(base.positions, traj.means[k1], traj.covariances[k1], sigmas)
+    for _ in range(steps):
+        traj, k = base.trajectory, base.plan_index()  # the plan in force during the step
+        before = np.array(base.positions)
+        actions = {a: np.clip(rng.normal([0.8, 0.0], 0.5), -1, 1) for a in env.agents}
+        _, rewards, terms, _, infos = env.step(actions)
+        if traj is None:
+            targets = [(goal.means_, goal.covariances_)] * 2
+        else:
+            last = len(traj.means) - 1
+            k0, k1 = min(k + lead, last), min(k + 1 + lead, last)
+            targets = [
+                (traj.means[k0], traj.covariances[k0]),
+                (traj.means[k1], traj.covariances[k1]),
+            ]
+        d0 = _outside(before, *targets[0], sigmas)
+        d1 = _outside(base.positions, *targets[1], sigmas)
         now = np.array([[infos[a]["tree_contacts"], infos[a]["agent_contacts"]] for a in infos])
         touch, contacts = now - contacts, now
         expected = (
@@ -63,6 +75,8 @@ def _check_progress_reward(env, steps, sigmas=GOAL_REGION_SIGMAS, lead=0):
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-9)
         checked += 1
         moved += np.abs(d0 - d1).sum()
+        if not env.agents:
+            break
     assert checked == steps
     return moved
 
@@ -74,17 +88,28 @@ def test_training_reward_is_the_change_of_distance_to_the_moving_plan():
     _check_progress_reward(env, 60)
 
 
-@pytest.mark.parametrize(("sigmas", "lead"), [(1.5, 0), (None, 7), (2.0, 12)])
-def test_the_progress_region_and_lead_against_a_plain_recomputation(sigmas, lead):
+@pytest.mark.parametrize(
+    ("sigmas", "lead", "kwargs"),
+    [
+        (1.5, 0, {}),
+        (None, 7, {}),
+        (2.0, 12, {}),
+        (None, 10_000, {}),  # beyond the plan's end: its last step throughout
+        (1.5, 9, {"reference": None}),  # the goal: no lead
+        (2.0, 5, {"replan_every": 15}),  # the plan in force, re-planned twice
+    ],
+)
+def test_the_progress_region_and_lead_against_a_plain_recomputation(sigmas, lead, kwargs):
     # progress_sigmas and progress_lead move the target the progress term measures from:
     # the plan's components lead steps ahead (its last at most), their regions of sigmas
     # Mahalanobis units.
     weights = RewardWeights(progress_sigmas=sigmas, progress_lead=lead)
-    env = forest_v1.parallel_env(
-        n_agents=8, forest="forest-i", reference="snmm-di", max_steps=40, reward_weights=weights
-    )
+    config = {"forest": "forest-i", "reference": "snmm-di", **kwargs}
+    env = forest_v1.parallel_env(n_agents=8, max_steps=40, reward_weights=weights, **config)
     s = GOAL_REGION_SIGMAS if sigmas is None else sigmas
     assert _check_progress_reward(env, 40, s, lead) > 0  # the progress term was not always 0
+    if "replan_every" in kwargs:
+        assert env.unwrapped.plan_index() < env.unwrapped.t  # a re-plan came into force
 
 
 def test_the_default_progress_region_is_the_target_region_bit_for_bit():
