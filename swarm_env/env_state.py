@@ -35,8 +35,8 @@ class Here:
 
     The observation's pull and the reward's target distance share the field's one pass,
     and the step's start (``Events.start``) keeps the previous step's Here: its
-    ``target_distance()`` is D_t(x_t), formed once for both steps. (Another region or a
-    lead, ``target_distance(sigmas, lead)``, is formed at each call, not kept.)
+    ``target_distance()`` is D_t(x_t), formed once for both steps (once for each region and
+    lead asked for).
     """
 
     positions: np.ndarray  # the world's (read-only) array of that step
@@ -44,7 +44,7 @@ class Here:
     field: FieldAt | None  # None without a reference
     goal_regions: Regions
     pull: np.ndarray | None = None
-    distance: np.ndarray | None = None
+    distances: dict[tuple[float | None, int], np.ndarray] = dataclasses.field(default_factory=dict)
     sensed: Sensed | None = None
 
     def target_distance(self, sigmas: float | None = None, lead: int = 0) -> np.ndarray:
@@ -57,22 +57,19 @@ class Here:
         :data:`~swarm_env.scenario.GOAL_REGION_SIGMAS`). Without a reference the target is
         the goal, which does not move: ``lead`` is ignored.
         """
-        if sigmas is not None or lead:
-            field = self.field
-            if field is None:
-                regions = self.goal_regions
-                return regions.outside_from_mahalanobis(regions.mahalanobis(self.positions), sigmas)
-            if lead:
-                last = field.field.means.shape[0] - 1
-                field = field.field.at(self.positions, min(field.k + lead, last))
-            m = np.sqrt(field.squared_mahalanobis())
-            return field.field.regions(field.k).outside_from_mahalanobis(m, sigmas)
-        if self.distance is None:
-            if self.field is None:
-                self.distance = self.goal_regions.outside_distance(self.positions)
+        key = (sigmas, lead)
+        distance = self.distances.get(key)
+        if distance is None:
+            at = self.field
+            if at is None:
+                distance = self.goal_regions.outside_distance(self.positions, sigmas)
             else:
-                self.distance = self.field.outside_distance()
-        return self.distance
+                if lead:
+                    last = at.field.means.shape[0] - 1
+                    at = at.field.at(self.positions, min(at.k + lead, last))
+                distance = at.outside_distance(sigmas)
+            self.distances[key] = distance
+        return distance
 
 
 def observed_view(env: Any) -> Any:

@@ -102,9 +102,12 @@ class Regions:
         """Whether each point lies in some component's region, shape (n,) of bool."""
         return (self.mahalanobis(X) <= self.sigmas).any(axis=1)
 
-    def outside_distance(self, X: np.ndarray) -> np.ndarray:
-        """``min_i max(0, m_i(x) - s) * scale_i``: roughly metres outside the regions, (n,)."""
-        return self.outside_from_mahalanobis(self.mahalanobis(X))
+    def outside_distance(self, X: np.ndarray, sigmas: float | None = None) -> np.ndarray:
+        """``min_i max(0, m_i(x) - s) * scale_i``: roughly metres outside the regions, (n,).
+
+        ``sigmas``: regions of that many Mahalanobis units instead of :attr:`sigmas`.
+        """
+        return self.outside_from_mahalanobis(self.mahalanobis(X), sigmas)
 
     def outside_from_mahalanobis(self, m: np.ndarray, sigmas: float | None = None) -> np.ndarray:
         """:meth:`outside_distance` from the Mahalanobis distances m (n, K) of the points.
@@ -331,10 +334,10 @@ class FieldAt:
         g = self.gradient()
         return g / np.maximum(1.0, np.sqrt(np.sum(g * g, axis=1)))[:, None]
 
-    def outside_distance(self) -> np.ndarray:
-        """:meth:`Regions.outside_distance` of X for the regions at k, shape (n,)."""
+    def outside_distance(self, sigmas: float | None = None) -> np.ndarray:
+        """:meth:`Regions.outside_distance` of X for the regions at k (of ``sigmas``), (n,)."""
         m = np.sqrt(self.squared_mahalanobis())
-        return self.field.regions(self.k).outside_from_mahalanobis(m)
+        return self.field.regions(self.k).outside_from_mahalanobis(m, sigmas)
 
 
 def _check_planner_kwargs(name: str, planner_kwargs: dict[str, Any]) -> None:
